@@ -1,0 +1,32 @@
+# One entry point per job; each installs what it needs into .venv first.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed-stamp
+MPLBACKEND ?= Agg
+export MPLBACKEND
+
+.PHONY: install demo test bench reproduce clean
+
+install: $(STAMP)
+
+$(STAMP): requirements.lock pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements.lock
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/standoff sim configs/s3_occlusion.toml
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+bench: $(STAMP)
+	$(BIN)/standoff bench -o docs/BENCHMARKS.md
+
+reproduce: $(STAMP)
+	$(BIN)/standoff reproduce
+
+clean:
+	rm -rf $(VENV) .pytest_cache .hypothesis
