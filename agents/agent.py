@@ -1,0 +1,147 @@
+"""One UAV: decision layer + guidance layer behind a single step function.
+
+`Agent.step` takes what arrived for one tick (own pose, own sensor reading if any, peer
+messages) and returns the command, the messages to send and a status. It does no I/O;
+the in-process runner and the agent process both call it, so they fly the same code.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Iterable
+
+import numpy as np
+
+from agents.decision.roles import DecisionLayer, DecisionParams
+from agents.decision.targets import TargetStore
+from agents.guidance import GuidanceInput, GuidanceParams, guidance_step
+from protocol.messages import (
+    Command,
+    PeerMessage,
+    Pose,
+    SensorReading,
+    StateTuple,
+    Status,
+    TargetShare,
+)
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    uav_id: int
+    uav_ids: tuple[int, ...]  # every UAV of the formation, ids 1..n
+    guidance: GuidanceParams
+    decision: DecisionParams = field(default_factory=DecisionParams)
+    dt: float = 0.05  # [s] guidance period
+    adjacency: tuple[tuple[int, float], ...] = ()  # (peer id, a_ij); empty: a_ij = 1 for every peer
+
+    def peers(self) -> tuple[int, ...]:
+        return tuple(j for j in self.uav_ids if j != self.uav_id)
+
+    def a(self, j: int) -> float:
+        table = dict(self.adjacency)
+        return table.get(j, 0.0) if table else 1.0
+
+
+@dataclass(frozen=True)
+class AgentOutput:
+    command: Command
+    outbox: tuple[PeerMessage, ...]
+    status: Status
+
+
+class Agent:
+    """Decision + guidance for UAV `cfg.uav_id`. Identical code on every UAV."""
+
+    def __init__(self, cfg: AgentConfig) -> None:
+        peers = cfg.peers()
+        if len(peers) > 1:
+            # D(Phi) is defined for two UAVs; role arbitration for n > 2 is a later issue.
+            raise ValueError(f"the decision layer handles one peer at most, got uav_ids={cfg.uav_ids}")
+        self.cfg = cfg
+        self.peer_id: int | None = peers[0] if peers else None  # None: a lone UAV
+        self.decision = DecisionLayer(cfg.uav_id, self.peer_id, cfg.decision)
+        self.targets = TargetStore()
+        self.integral = np.array(0.0)  # [m s] PI state of the guidance law
+        self.pub_every = max(1, round(cfg.decision.t_pub / cfg.dt))
+        self.share_seq = 0
+        n = len(cfg.uav_ids)
+        self.offset = (cfg.uav_id - (self.peer_id or cfg.uav_id)) * 2.0 * math.pi / n  # Delta_ij [rad]
+
+    def step(self, tick: int, t: float, pose: Pose, sensor: SensorReading | None, inbox: Iterable[PeerMessage]) -> AgentOutput:
+        dec = self.decision
+        outbox: list[PeerMessage] = []
+        for msg in inbox:
+            if isinstance(msg, StateTuple):
+                dec.receive_tuple(msg, t)
+            elif isinstance(msg, TargetShare):
+                self.targets.put_shared(msg.target)
+        if sensor is not None:
+            self.targets.put_own(sensor.target)
+            dec.note_observation(sensor.target.t)
+        if tick % self.pub_every == 0:
+            outbox.append(dec.decision_tick(t, pose.x, pose.y, pose.heading, pose.speed))
+        if sensor is not None and dec.should_share(t):
+            self.share_seq += 1
+            outbox.append(TargetShare(self.cfg.uav_id, self.share_seq, t, sensor.target))
+
+        est, source, age = self.targets.select(t, dec.params.obs_timeout, dec.master)
+        g = self.cfg.guidance
+        if est is None:
+            # Nothing known about the target yet: loiter on a circle of radius R where we are.
+            v_cmd, w_cmd, e, theta = g.v_cruise, g.direction * g.v_cruise / g.radius, math.nan, math.nan
+        else:
+            peer_theta, peer_a = self._peer_phase(t, est.x, est.y)
+            gi = GuidanceInput(
+                position=np.array([pose.x, pose.y]),
+                heading=np.array(pose.heading),
+                speed=np.array(pose.speed),
+                target_position=np.array([est.x, est.y]),
+                target_velocity=np.array([est.speed * math.cos(est.heading), est.speed * math.sin(est.heading)]),
+                peer_theta=peer_theta,
+                peer_adjacency=peer_a,
+                peer_offset=np.full(peer_theta.shape, self.offset),
+                integral=self.integral,
+            )
+            out = guidance_step(gi, g, self.cfg.dt)
+            self.integral = out.integral
+            v_cmd, w_cmd = float(out.speed_cmd), float(out.yaw_rate_cmd)
+            e, theta = float(out.range_error), float(out.theta)
+
+        cmd = Command(self.cfg.uav_id, tick, t, v_cmd, w_cmd)
+        c = dec.counters
+        status = Status(
+            uav=self.cfg.uav_id,
+            tick=tick,
+            t=t,
+            role=dec.role(),
+            master=dec.master,
+            mode=dec.mode(t),
+            decision=dec.last_decision,
+            s_now=dec.s_now,
+            s_prev=dec.s_prev,
+            target_source=source,
+            target_age=age,
+            range_error=e,
+            theta=theta,
+            tuples_received=c.tuples_received,
+            tuples_discarded=c.tuples_discarded,
+            decisions_invalid=c.decisions_invalid,
+            role_changes=c.role_changes,
+            peer_alive=dec.peer_alive(t),
+        )
+        return AgentOutput(cmd, tuple(outbox), status)
+
+    def _peer_phase(self, t: float, xt: float, yt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Peers' LOS angles theta_j on *our* target estimate, from their last valid tuple.
+
+        The peer's position is predicted forward by the tuple's age along its heading.
+        A silent peer drops out of the consensus (a_ij = 0).
+        """
+        tup = self.decision.peer_tuple
+        if tup is None or self.peer_id is None or not self.decision.peer_alive(t):
+            return np.zeros(0), np.zeros(0)
+        age = t - tup.t_send
+        xj = tup.x + tup.speed * math.cos(tup.heading) * age
+        yj = tup.y + tup.speed * math.sin(tup.heading) * age
+        return np.array([math.atan2(yt - yj, xt - xj)]), np.array([self.cfg.a(self.peer_id)])

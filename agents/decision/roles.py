@@ -1,0 +1,151 @@
+"""Decision layer of one UAV: observability, state tuples, the dt_sync filter, roles and modes.
+
+Identity independence: every UAV runs this same class; which one is Master comes only
+from the tuples. Decisions are taken on decision ticks (every T_pub), which is also when
+the own tuple is published, so s(i,t-1) is the value of the previous decision tick.
+
+Choices where SPEC is silent (documented in docs/DESIGN.md):
+* Bootstrap: until the first valid decision (D = 1 or 2) exists, the Master is the
+  lowest id among the UAVs that see the target. Without it, two UAVs that both see the
+  target from the start would sit at D = 0 ("keep") with nothing to keep.
+* A peer is *silent* when no tuple passed the dt_sync check for `peer_timeout`; Phi cannot
+  be formed, which counts as undecidable (-1): the last valid decision is kept.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from agents.decision.table import INVALID, KEEP, decide
+from protocol.messages import (
+    MODE_DUAL,
+    MODE_NONE,
+    MODE_SINGLE,
+    ROLE_MASTER,
+    ROLE_NONE,
+    ROLE_SLAVE,
+    StateTuple,
+)
+
+
+@dataclass(frozen=True)
+class DecisionParams:
+    t_pub: float = 0.1  # [s] tuple period = decision period
+    dt_sync: float = 0.2  # [s] a tuple is used only if |t_receiver - t_send| < dt_sync
+    obs_timeout: float = 0.5  # [s] s = 1 while the own sensor delivered within this time
+    peer_timeout: float = 1.0  # [s] no valid tuple for this long: the peer is silent
+
+
+@dataclass
+class DecisionCounters:
+    tuples_received: int = 0
+    tuples_discarded: int = 0  # failed the dt_sync check
+    tuples_out_of_order: int = 0
+    decisions_invalid: int = 0
+    role_changes: int = 0
+
+
+@dataclass
+class DecisionLayer:
+    uav_id: int
+    peer_id: int | None  # None: a lone UAV, Master of itself whenever it sees the target
+    params: DecisionParams
+    s_now: int = 0
+    s_prev: int = 0
+    master: int = 0  # 0: no decision yet
+    valid_decision_made: bool = False
+    last_decision: int = KEEP
+    last_obs_time: float = -math.inf  # [s] own clock
+    seq: int = 0
+    peer_tuple: StateTuple | None = None
+    peer_tuple_rx_time: float = -math.inf  # [s] own clock
+    counters: DecisionCounters = field(default_factory=DecisionCounters)
+
+    def note_observation(self, t_obs: float) -> None:
+        """The own sensor delivered a target state measured at t_obs [s]."""
+        self.last_obs_time = max(self.last_obs_time, t_obs)
+
+    def receive_tuple(self, tup: StateTuple, now: float) -> bool:
+        """Apply the dt_sync check (sender vs receiver clock); keep the newest valid tuple."""
+        self.counters.tuples_received += 1
+        if not abs(now - tup.t_send) < self.params.dt_sync:
+            self.counters.tuples_discarded += 1
+            return False
+        if self.peer_tuple is not None and tup.seq <= self.peer_tuple.seq:
+            self.counters.tuples_out_of_order += 1
+            return False
+        self.peer_tuple = tup
+        self.peer_tuple_rx_time = now
+        return True
+
+    def peer_alive(self, now: float) -> bool:
+        return self.peer_id is not None and self.peer_tuple is not None and now - self.peer_tuple_rx_time <= self.params.peer_timeout
+
+    def observable(self, now: float) -> int:
+        return int(now - self.last_obs_time <= self.params.obs_timeout)
+
+    def decision_tick(self, now: float, x: float, y: float, heading: float, speed: float) -> StateTuple:
+        """Update s, evaluate D(Phi), and return the tuple to publish."""
+        self.s_prev, self.s_now = self.s_now, self.observable(now)
+        self.seq += 1
+        out = StateTuple(self.uav_id, self.seq, now, self.s_now, self.s_prev, x, y, heading, speed)
+
+        if self.peer_id is None:
+            d = 1 if self.s_now else KEEP  # alone: nothing to arbitrate
+        elif self.peer_alive(now) and self.peer_tuple is not None:
+            mine = (self.s_now, self.s_prev)
+            theirs = (self.peer_tuple.s_now, self.peer_tuple.s_prev)
+            phi = mine + theirs if self.uav_id < self.peer_id else theirs + mine
+            d = decide(phi)  # table slots: UAV 1 = lower id, UAV 2 = higher id
+        else:
+            d = INVALID
+        self.last_decision = d
+        if d == INVALID:
+            self.counters.decisions_invalid += 1
+
+        if self.peer_id is None:
+            if d == 1:
+                self.valid_decision_made = True
+                self._set_master(self.uav_id)
+        elif d in (1, 2):
+            new_master = min(self.uav_id, self.peer_id) if d == 1 else max(self.uav_id, self.peer_id)
+            self.valid_decision_made = True
+            self._set_master(new_master)
+        elif not self.valid_decision_made:
+            self._set_master(self._bootstrap_master(now))
+        return out
+
+    def _bootstrap_master(self, now: float) -> int:
+        seers = [self.uav_id] if self.s_now else []
+        if self.peer_id is not None and self.peer_alive(now) and self.peer_tuple is not None and self.peer_tuple.s_now:
+            seers.append(self.peer_id)
+        return min(seers) if seers else self.master
+
+    def _set_master(self, m: int) -> None:
+        if m != self.master and self.master != 0 and m != 0:
+            self.counters.role_changes += 1
+        self.master = m
+
+    def role(self) -> str:
+        if self.master == 0:
+            return ROLE_NONE
+        return ROLE_MASTER if self.master == self.uav_id else ROLE_SLAVE
+
+    def mode(self, now: float) -> str:
+        peer_sees = bool(self.peer_alive(now) and self.peer_tuple is not None and self.peer_tuple.s_now)
+        count = int(self.s_now) + int(peer_sees)
+        return MODE_DUAL if count == 2 else MODE_SINGLE if count == 1 else MODE_NONE
+
+    def should_share(self, now: float) -> bool:
+        """Single-Observer: the Master sends; Dual-Observer: both send. Only what one sees is sent.
+
+        With a silent peer or no decision yet a UAV that sees shares anyway: a peer that
+        cannot answer may still listen.
+        """
+        if not self.observable(now):
+            return False
+        return (
+            self.role() != ROLE_SLAVE
+            or self.mode(now) == MODE_DUAL
+            or not self.peer_alive(now)
+        )

@@ -1,0 +1,51 @@
+"""Storage of target states (own and shared) and the choice of the one guidance steers on."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+from protocol.messages import SOURCE_NONE, SOURCE_OWN, SOURCE_PREDICTED, SOURCE_SHARED, TargetState
+
+
+def predict_target(ts: TargetState, t: float) -> TargetState:
+    """Constant-velocity prediction of a target state to time t [s] (SPEC: the Slave predicts by age)."""
+    dt = t - ts.t
+    return replace(
+        ts,
+        t=t,
+        x=ts.x + ts.speed * math.cos(ts.heading) * dt,
+        y=ts.y + ts.speed * math.sin(ts.heading) * dt,
+    )
+
+
+@dataclass
+class TargetStore:
+    own: TargetState | None = None
+    shared: dict[int, TargetState] = field(default_factory=dict)  # newest per sender
+
+    def put_own(self, ts: TargetState) -> None:
+        if self.own is None or ts.t >= self.own.t:
+            self.own = ts
+
+    def put_shared(self, ts: TargetState) -> None:
+        cur = self.shared.get(ts.source)
+        if cur is None or ts.t >= cur.t:
+            self.shared[ts.source] = ts
+
+    def select(self, now: float, fresh: float, preferred_peer: int) -> tuple[TargetState | None, str, float]:
+        """(state predicted to now, source label, age [s]) of the state to steer on.
+
+        Order: own measurement if fresh; else the freshest shared state (the Master's on a
+        tie); else the newest state of any kind, predicted forward ("predicted").
+        """
+        if self.own is not None and now - self.own.t <= fresh:
+            return predict_target(self.own, now), SOURCE_OWN, now - self.own.t
+        if self.shared:
+            best = max(self.shared.values(), key=lambda s: (s.t, s.source == preferred_peer))
+            if now - best.t <= fresh:
+                return predict_target(best, now), SOURCE_SHARED, now - best.t
+        candidates = [s for s in [self.own, *self.shared.values()] if s is not None]
+        if not candidates:
+            return None, SOURCE_NONE, math.inf
+        newest = max(candidates, key=lambda s: s.t)
+        return predict_target(newest, now), SOURCE_PREDICTED, now - newest.t

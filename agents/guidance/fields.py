@@ -1,0 +1,142 @@
+"""Desired-velocity fields, as pure functions of the geometry (SPEC sect. 2).
+
+Every function broadcasts over leading dimensions, so one call can evaluate one UAV
+or a batch of UAVs x runs. Notation:
+    rel    (..., 2)  UAV position relative to the target, p_i - p_t   [m, world frame]
+    vel_t  (..., 2)  target velocity estimate                        [m/s, world frame]
+    theta  (...)     LOS angle from the UAV to the target            [rad]
+    peers  (..., m)  LOS angles theta_j of neighbours, adjacency a_ij, offsets Delta_ij
+The result is the desired ground velocity V_i (..., 2) [m/s, world frame].
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from agents.geometry import Array, wrap
+from agents.guidance.params import GuidanceParams
+
+
+def los_frame(rel: Array, direction: int) -> tuple[Array, Array, Array, Array]:
+    """Range r [m], LOS angle theta [rad], LOS unit vector and circling unit vector.
+
+    The circling vector is the LOS rotated by -90 deg for CCW ([sin, -cos]), +90 deg for CW.
+    """
+    r = np.hypot(rel[..., 0], rel[..., 1])
+    theta = np.arctan2(-rel[..., 1], -rel[..., 0])
+    c, s = np.cos(theta), np.sin(theta)
+    los = np.stack([c, s], axis=-1)
+    circ = direction * np.stack([s, -c], axis=-1)
+    return r, theta, los, circ
+
+
+def smoothing_lambda(e: Array, mu: float) -> Array:
+    """lambda(e) = 2 / (1 + exp(|e|/mu)): 1 on the circle, -> 0 far away (SPEC's corrected form)."""
+    x = np.minimum(np.abs(e) / mu, 700.0)  # exp overflow guard; lambda is ~0 there anyway
+    return 2.0 / (1.0 + np.exp(x))
+
+
+def paper_lambda(e: Array, mu: float) -> Array:
+    """lambda as printed in the paper: 1 / (exp(1/|e/mu|) + 1) (-> 0 on the circle, 1/2 far away)."""
+    with np.errstate(divide="ignore", over="ignore"):
+        x = np.minimum(mu / np.abs(e), 700.0)
+    return 1.0 / (np.exp(x) + 1.0)
+
+
+def consensus_omega(theta: Array, theta_peers: Array, adj: Array, delta: Array) -> Array:
+    """Phase consensus omega_c,i = -sum_j a_ij sin(theta_i - theta_j - Delta_ij) [-]."""
+    err = theta[..., None] - theta_peers - delta
+    return -np.sum(adj * np.sin(err), axis=-1)
+
+
+def phase_errors(theta: Array, theta_peers: Array, adj: Array, delta: Array) -> Array:
+    """Adjacency-weighted mean wrapped phase error to the neighbours [rad] (0 when alone)."""
+    err = wrap(theta[..., None] - theta_peers - delta)
+    deg = np.sum(adj, axis=-1)
+    return np.where(deg > 0, np.sum(adj * err, axis=-1) / np.maximum(deg, 1e-12), 0.0)
+
+
+def vvf_velocity(
+    rel: Array,
+    vel_t: Array,
+    integral: Array,
+    theta_peers: Array,
+    adj: Array,
+    delta: Array,
+    p: GuidanceParams,
+) -> Array:
+    """Flyable VVF: V = V_t + v_a LOS + (v_e + v_c) CIRC, with the changes SPEC sect. 2 asks for.
+
+    Changes to the printed law, each next to the term it modifies:
+    * v_a: PI saturated smoothly, va_max * tanh((Kp e + Ki I) / va_max), so far from the
+      circle the field does not dive radially at the speed limit.
+    * outside the circle the field is blended (weight 1 - lambda) with the tangent-line
+      field: direction along the tangent from the UAV to the circle (angle asin(R/r) off
+      the LOS), relative speed from a braking schedule sqrt(v_cruise^2 + 2 a_plan d) capped at
+      v_max, d = sqrt(r^2 - R^2) the tangent length. This is what the Dubins-like bound path
+      does (head for the tangent, use the speed range, arrive tangentially at v_cruise); at
+      r = R its components are exactly (0, v_cruise), so it joins the circling term smoothly.
+    * v_c: k_coord * lambda * omega_c * r, saturated smoothly at vc_max; its sign follows the
+      circling direction so the phase error is driven to 0 for CW and CCW alike.
+    """
+    r, theta, los, circ = los_frame(rel, p.direction)
+    e = r - p.radius
+    lam = smoothing_lambda(e, p.mu)
+    v_pi = p.va_max * np.tanh((p.kp * e + p.ki * integral) / p.va_max)
+
+    outside = e > 0.0
+    d = np.sqrt(np.maximum(r * r - p.radius * p.radius, 0.0))
+    s = np.minimum(p.limits.v_max, np.sqrt(p.v_cruise**2 + 2.0 * p.a_plan * d))
+    r_safe = np.maximum(r, 1e-9)
+    tan_a = s * d / r_safe
+    tan_e = s * p.radius / r_safe
+
+    v_a = np.where(outside, lam * v_pi + (1.0 - lam) * tan_a, v_pi)
+    v_e = np.where(outside, lam * p.v_cruise + (1.0 - lam) * tan_e, lam * p.v_cruise)
+
+    w_c = consensus_omega(theta, theta_peers, adj, delta)
+    v_c_raw = p.direction * p.k_coord * lam * w_c * r
+    v_c = p.vc_max * np.tanh(v_c_raw / p.vc_max)
+
+    return vel_t + v_a[..., None] * los + (v_e + v_c)[..., None] * circ
+
+
+def paper_velocity(
+    rel: Array,
+    vel_t: Array,
+    integral: Array,
+    theta_peers: Array,
+    adj: Array,
+    delta: Array,
+    p: GuidanceParams,
+) -> Array:
+    """The law exactly as printed (paper Eqs. 7-13): unsaturated PI, printed lambda, v_c = lambda w_c r."""
+    r, theta, los, circ = los_frame(rel, p.direction)
+    e = r - p.radius
+    lam = paper_lambda(e, p.mu)
+    v_a = p.kp * e + p.ki * integral
+    v_e = lam * p.v_cruise
+    v_c = p.direction * lam * consensus_omega(theta, theta_peers, adj, delta) * r
+    return vel_t + v_a[..., None] * los + (v_e + v_c)[..., None] * circ
+
+
+def lvf_velocity(rel: Array, vel_t: Array, v0: Array, c: float, p: GuidanceParams) -> Array:
+    """c-parameterised Lyapunov vector field (c = 2: Frew's LVF) plus target velocity.
+
+        u = -v0 / (r sqrt(r^4 + (c^2 - 2) r^2 R^2 + R^4)) [(r^2-R^2) x + c r R y, (r^2-R^2) y - c r R x]
+
+    |u| = v0 for every c. The sign of the circulation terms follows `direction`.
+    """
+    x, y = rel[..., 0], rel[..., 1]
+    r = np.maximum(np.hypot(x, y), 1e-9)
+    R = p.radius
+    k = c * r * R * p.direction
+    q = r * r - R * R
+    den = r * np.sqrt(r**4 + (c * c - 2.0) * r * r * R * R + R**4)
+    gain = -v0 / den
+    u = np.stack([gain * (q * x + k * y), gain * (q * y - k * x)], axis=-1)
+    return vel_t + u
+
+
+def lvf_phase_speed(theta: Array, theta_peers: Array, adj: Array, delta: Array, p: GuidanceParams) -> Array:
+    """Frew's phase keeping by speed: v0_i = v0 (1 - k dir mean_j wrap(theta_i - theta_j - Delta_ij) / pi) [m/s]."""
+    return p.lvf_v0 * (1.0 - p.lvf_k * p.direction * phase_errors(theta, theta_peers, adj, delta) / np.pi)

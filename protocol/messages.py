@@ -1,0 +1,135 @@
+"""Typed messages exchanged between the world and the agents, and between agents.
+
+These are the payloads of the key expressions in ARCHITECTURE.md. The in-process
+runner passes them as objects; the distributed runtime serialises the same types.
+Times are the *sender's* clock [s]; positions are world frame (x east, y north) [m].
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+# Observation / role vocabularies, shared by agents, metrics and reports.
+ROLE_NONE, ROLE_MASTER, ROLE_SLAVE = "none", "master", "slave"
+MODE_NONE, MODE_SINGLE, MODE_DUAL = "none", "single", "dual"
+SOURCE_NONE, SOURCE_OWN, SOURCE_SHARED, SOURCE_PREDICTED = "none", "own", "shared", "predicted"
+
+
+@dataclass(frozen=True)
+class Pose:
+    """uav/<i>/pose: the UAV's own localisation output."""
+
+    uav: int
+    tick: int
+    t: float  # [s] time of the pose
+    x: float  # [m]
+    y: float  # [m]
+    heading: float  # [rad] CCW from +x
+    speed: float  # [m/s] ground speed
+
+
+@dataclass(frozen=True)
+class TargetState:
+    """A target state: a measurement or an estimate, with the time it is valid at."""
+
+    t: float  # [s] time the state refers to
+    x: float  # [m]
+    y: float  # [m]
+    speed: float  # [m/s]
+    heading: float  # [rad]
+    source: int  # id of the UAV whose sensor produced it
+
+
+@dataclass(frozen=True)
+class SensorReading:
+    """uav/<i>/sensor: the image sensor + VIO output; only published while the LOS is clear."""
+
+    uav: int
+    tick: int
+    target: TargetState
+
+
+@dataclass(frozen=True)
+class StateTuple:
+    """uav/<i>/tuple: (s(i,t), s(i,t-1)) every T_pub, plus the sender's pose for phase keeping."""
+
+    uav: int
+    seq: int
+    t_send: float  # [s] sender clock
+    s_now: int  # s(i,t) in {0, 1}
+    s_prev: int  # s(i,t-1) in {0, 1}
+    x: float  # [m] sender position at t_send
+    y: float  # [m]
+    heading: float  # [rad]
+    speed: float  # [m/s]
+
+
+@dataclass(frozen=True)
+class TargetShare:
+    """uav/<i>/target: a target state shared with the peers."""
+
+    uav: int
+    seq: int
+    t_send: float  # [s] sender clock
+    target: TargetState
+
+
+@dataclass(frozen=True)
+class Command:
+    """uav/<i>/cmd: speed and yaw-rate command for one tick."""
+
+    uav: int
+    tick: int
+    t: float  # [s]
+    speed: float  # [m/s]
+    yaw_rate: float  # [rad/s]
+
+
+@dataclass(frozen=True)
+class Status:
+    """uav/<i>/status: what a person watches (role, mode, D, counters) for one tick."""
+
+    uav: int
+    tick: int
+    t: float  # [s]
+    role: str
+    master: int  # current Master id, 0 if none decided yet
+    mode: str
+    decision: int  # last D(Phi) evaluated (1, 2, 0, -1; 0 also before the first decision)
+    s_now: int
+    s_prev: int
+    target_source: str
+    target_age: float  # [s] age of the target state guidance steers on (inf if none)
+    range_error: float  # [m] r - R on the estimate
+    theta: float  # [rad] own LOS angle on the estimate
+    tuples_received: int
+    tuples_discarded: int  # failed the dt_sync check
+    decisions_invalid: int  # D = -1 (or undecidable: peer silent)
+    role_changes: int
+    peer_alive: bool
+
+
+PeerMessage = StateTuple | TargetShare
+
+
+@dataclass(frozen=True)
+class UavTruth:
+    uav: int
+    x: float  # [m]
+    y: float  # [m]
+    heading: float  # [rad]
+    speed: float  # [m/s]
+    yaw_rate: float  # [rad/s] applied over the last tick
+    visible: bool  # LOS to the target is clear
+
+
+@dataclass(frozen=True)
+class Truth:
+    """world/truth: ground truth for the recorder and the metrics (agents must not read it)."""
+
+    tick: int
+    t: float  # [s]
+    target_x: float  # [m]
+    target_y: float  # [m]
+    target_heading: float  # [rad]
+    target_speed: float  # [m/s]
+    uavs: tuple[UavTruth, ...]

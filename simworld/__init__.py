@@ -1,0 +1,1 @@
+"""The world: everything outside the algorithm (target, obstacles, sensors, flight controllers)."""

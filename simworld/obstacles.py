@@ -1,0 +1,45 @@
+"""Cylinder obstacles and the line-of-sight test (SPEC sect. 1).
+
+2-D test: UAV i sees the target when the segment UAV -> target does not cross any
+obstacle disc. Touching the disc tangentially is *not* crossing (the segment's
+distance to the centre must be strictly less than the radius to block).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from agents.geometry import Array
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    center: tuple[float, float]  # [m, world frame]
+    radius: float  # [m]
+    height: float | None = None  # [m] only for the optional 3-D test (not used by default)
+
+
+def segment_disc_distance(a: ArrayLike, b: ArrayLike, centers: ArrayLike) -> Array:
+    """Distance [m] from each disc centre (k, 2) to the segment a -> b ((..., 2) each); shape (..., k)."""
+    a = np.asarray(a, dtype=float)[..., None, :]
+    b = np.asarray(b, dtype=float)[..., None, :]
+    c = np.asarray(centers, dtype=float)
+    ab = b - a
+    L2 = np.sum(ab * ab, axis=-1)
+    t = np.where(L2 > 0, np.sum((c - a) * ab, axis=-1) / np.where(L2 > 0, L2, 1.0), 0.0)
+    t = np.clip(t, 0.0, 1.0)
+    closest = a + t[..., None] * ab
+    return np.linalg.norm(c - closest, axis=-1)
+
+
+def line_of_sight(p_uav: ArrayLike, p_target: ArrayLike, obstacles: tuple[Obstacle, ...]) -> Array:
+    """True where no obstacle disc is crossed by the segment UAV -> target; shape (...)."""
+    p_uav = np.asarray(p_uav, dtype=float)
+    if not obstacles:
+        return np.ones(p_uav.shape[:-1], dtype=bool)
+    centers = np.array([o.center for o in obstacles], dtype=float)
+    radii = np.array([o.radius for o in obstacles], dtype=float)
+    dist = segment_disc_distance(p_uav, p_target, centers)
+    return ~np.any(dist < radii, axis=-1)

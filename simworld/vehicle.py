@@ -1,0 +1,42 @@
+"""Unicycle flight controller that enforces the airframe limits (SPEC sect. 1).
+
+x' = v cos psi, y' = v sin psi, psi' = omega. The vehicle, not guidance, is what makes
+the limits hold: whatever is commanded, speed stays in [v_min, v_max], |dv/dt| <= a_max
+and |omega| <= omega_max.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from agents.geometry import Array, wrap
+from agents.guidance.params import Limits
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    position: Array  # (..., 2) [m, world frame]
+    heading: Array  # (...) psi [rad]
+    speed: Array  # (...) ground speed [m/s]
+    yaw_rate: Array  # (...) yaw rate applied over the last tick [rad/s]
+
+
+def step_vehicle(state: VehicleState, speed_cmd: Array, yaw_rate_cmd: Array, limits: Limits, dt: float) -> VehicleState:
+    """Advance by dt [s] under constant yaw rate and constant acceleration (exact for that input)."""
+    v_target = np.clip(np.nan_to_num(speed_cmd, nan=state.speed), limits.v_min, limits.v_max)
+    dv = np.clip(v_target - state.speed, -limits.a_max * dt, limits.a_max * dt)
+    v_new = np.clip(state.speed + dv, limits.v_min, limits.v_max)
+    w = np.clip(np.nan_to_num(yaw_rate_cmd, nan=0.0), -limits.omega_max, limits.omega_max)
+    # Mean speed over the tick with constant acceleration; arc at constant turn rate.
+    v_mid = 0.5 * (state.speed + v_new)
+    psi0 = state.heading
+    dpsi = w * dt
+    small = np.abs(dpsi) < 1e-9
+    safe = np.where(small, 1.0, dpsi)
+    # chord factor sin(dpsi/2)/(dpsi/2) along the mean heading psi0 + dpsi/2
+    chord = np.where(small, 1.0, np.sin(0.5 * safe) / (0.5 * safe))
+    dist = v_mid * dt * chord
+    mid = psi0 + 0.5 * dpsi
+    pos = state.position + np.stack([dist * np.cos(mid), dist * np.sin(mid)], axis=-1)
+    return VehicleState(position=pos, heading=wrap(psi0 + dpsi), speed=v_new, yaw_rate=w)

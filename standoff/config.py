@@ -1,0 +1,338 @@
+"""Scenario configuration: one TOML file per scenario (configs/*.toml), validated field by field.
+
+Every error names the file, the key path and the problem; unknown keys are rejected.
+Vehicle-type defaults live in [airframe], [guidance], [decision] and [sensor]; each
+[[uav]] entry may override its law and adds its own start state and sensor dropouts.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from agents.decision.roles import DecisionParams
+from agents.guidance.params import LAWS, GuidanceParams, Limits
+from simworld.obstacles import Obstacle
+from simworld.sensor import SensorParams
+from simworld.target import Manoeuvre, TargetProfile
+
+CONFIG_VERSION = 1
+
+
+class ConfigError(ValueError):
+    """A configuration problem: names the file, the key and what is wrong."""
+
+    def __init__(self, source: str, key: str, problem: str) -> None:
+        super().__init__(f"{source}: {key}: {problem}")
+        self.source, self.key, self.problem = source, key, problem
+
+
+@dataclass(frozen=True)
+class UavSpec:
+    id: int
+    x: float  # [m]
+    y: float  # [m]
+    heading: float  # [rad]
+    speed: float  # [m/s]
+    guidance: GuidanceParams
+    limits: Limits
+    sensor: SensorParams
+
+
+@dataclass(frozen=True)
+class MetricsParams:
+    band: float = 2.0  # [m] convergence band around the final radius
+    window_before: float = 0.0  # [s] manoeuvre window starts this long before the manoeuvre
+    window_after: float = 50.0  # [s] ... and ends this long after it
+    phase_fraction: float = 0.05  # [-] phase converged below this fraction of its initial value
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    source: str  # file it was loaded from
+    description: str
+    duration: float  # [s]
+    dt: float  # [s]
+    seed: int
+    decision: DecisionParams
+    uavs: tuple[UavSpec, ...]
+    target: TargetProfile
+    obstacles: tuple[Obstacle, ...]
+    metrics: MetricsParams
+    paper: dict[str, Any] = field(default_factory=dict)  # the paper's figures, for reports
+    text: str = ""  # the file's text, kept for recordings and reports
+
+    @property
+    def uav_ids(self) -> tuple[int, ...]:
+        return tuple(u.id for u in self.uavs)
+
+    @property
+    def ticks(self) -> int:
+        return int(round(self.duration / self.dt))
+
+    def with_law(self, law: str) -> "Scenario":
+        """The same scenario with every UAV flying `law`."""
+        if law not in LAWS:
+            raise ConfigError(self.source, "guidance.law", f"unknown law {law!r}; expected one of {', '.join(LAWS)}")
+        return replace(self, uavs=tuple(replace(u, guidance=u.guidance.with_law(law)) for u in self.uavs))
+
+
+class _Table:
+    """A TOML table being read: typed getters that name the key path; unknown keys rejected at close."""
+
+    def __init__(self, source: str, path: str, data: Any) -> None:
+        if not isinstance(data, dict):
+            raise ConfigError(source, path or "(top level)", f"expected a table, got {type(data).__name__}")
+        self.source, self.path, self.data, self.used = source, path, data, set()
+
+    def key(self, k: str) -> str:
+        return f"{self.path}.{k}" if self.path else k
+
+    def err(self, k: str, problem: str) -> ConfigError:
+        return ConfigError(self.source, self.key(k), problem)
+
+    def raw(self, k: str, default: Any = None, required: bool = False) -> Any:
+        self.used.add(k)
+        if k not in self.data:
+            if required:
+                raise self.err(k, "is required")
+            return default
+        return self.data[k]
+
+    def num(self, k: str, default: float | None = None, *, lo: float | None = None, hi: float | None = None,
+            lo_open: bool = False, required: bool = False) -> float:
+        v = self.raw(k, default, required or default is None)
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise self.err(k, f"expected a number, got {v!r}")
+        v = float(v)
+        if not math.isfinite(v):
+            raise self.err(k, f"must be finite, got {v}")
+        if lo is not None and (v <= lo if lo_open else v < lo):
+            raise self.err(k, f"must be {'>' if lo_open else '>='} {lo}, got {v}")
+        if hi is not None and v > hi:
+            raise self.err(k, f"must be <= {hi}, got {v}")
+        return v
+
+    def int_(self, k: str, default: int | None = None, *, lo: int | None = None) -> int:
+        v = self.raw(k, default, default is None)
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise self.err(k, f"expected an integer, got {v!r}")
+        if lo is not None and v < lo:
+            raise self.err(k, f"must be >= {lo}, got {v}")
+        return v
+
+    def str_(self, k: str, default: str | None = None, *, choices: tuple[str, ...] | None = None) -> str:
+        v = self.raw(k, default, default is None)
+        if not isinstance(v, str):
+            raise self.err(k, f"expected a string, got {v!r}")
+        if choices is not None and v not in choices:
+            raise self.err(k, f"must be one of {', '.join(choices)}, got {v!r}")
+        return v
+
+    def vec2(self, k: str, default: tuple[float, float] | None = None) -> tuple[float, float]:
+        v = self.raw(k, default, default is None)
+        if (not isinstance(v, (list, tuple)) or len(v) != 2
+                or any(isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c) for c in v)):
+            raise self.err(k, f"expected [x, y] with two finite numbers, got {v!r}")
+        return float(v[0]), float(v[1])
+
+    def windows(self, k: str) -> tuple[tuple[float, float], ...]:
+        v = self.raw(k, [])
+        if not isinstance(v, list):
+            raise self.err(k, f"expected a list of [start, end] pairs, got {v!r}")
+        out = []
+        for n, w in enumerate(v):
+            if (not isinstance(w, list) or len(w) != 2
+                    or any(isinstance(c, bool) or not isinstance(c, (int, float)) for c in w) or not w[0] < w[1]):
+                raise ConfigError(self.source, f"{self.key(k)}[{n}]", f"expected [start, end] with start < end, got {w!r}")
+            out.append((float(w[0]), float(w[1])))
+        return tuple(out)
+
+    def sub(self, k: str) -> "_Table":
+        return _Table(self.source, self.key(k), self.raw(k, {}))
+
+    def array(self, k: str) -> list["_Table"]:
+        v = self.raw(k, [])
+        if not isinstance(v, list):
+            raise self.err(k, "expected an array of tables")
+        return [_Table(self.source, f"{self.key(k)}[{n}]", item) for n, item in enumerate(v)]
+
+    def close(self) -> None:
+        unknown = sorted(set(self.data) - self.used)
+        if unknown:
+            raise self.err(unknown[0], "unknown key" + (f" (also: {', '.join(unknown[1:])})" if len(unknown) > 1 else ""))
+
+
+def _limits(t: _Table, base: Limits) -> Limits:
+    v_min = t.num("v_min", base.v_min, lo=0.0, lo_open=True)
+    v_max = t.num("v_max", base.v_max, lo=0.0, lo_open=True)
+    if v_min > v_max:
+        raise t.err("v_min", f"must not exceed v_max ({v_min} > {v_max})")
+    lim = Limits(
+        v_min=v_min,
+        v_max=v_max,
+        a_max=t.num("a_max", base.a_max, lo=0.0, lo_open=True),
+        omega_max=math.radians(t.num("yaw_rate_max_deg", math.degrees(base.omega_max), lo=0.0, lo_open=True)),
+    )
+    t.close()
+    return lim
+
+
+def _guidance(t: _Table, base: GuidanceParams, limits: Limits) -> GuidanceParams:
+    direction = t.str_("direction", "ccw" if base.direction > 0 else "cw", choices=("ccw", "cw"))
+    g = GuidanceParams(
+        law=t.str_("law", base.law, choices=LAWS),
+        radius=t.num("radius", base.radius, lo=0.0, lo_open=True),
+        direction=1 if direction == "ccw" else -1,
+        kp=t.num("kp", base.kp, lo=0.0, lo_open=True),
+        ki=t.num("ki", base.ki, lo=0.0),
+        mu=t.num("mu", base.mu, lo=0.0, lo_open=True),
+        v_cruise=t.num("v_cruise", base.v_cruise, lo=0.0, lo_open=True),
+        va_max=t.num("va_max", base.va_max, lo=0.0, lo_open=True),
+        i_band=t.num("i_band", base.i_band, lo=0.0),
+        i_max=t.num("i_max", base.i_max, lo=0.0),
+        a_plan=t.num("a_plan", base.a_plan, lo=0.0, lo_open=True),
+        k_coord=t.num("k_coord", base.k_coord, lo=0.0),
+        vc_max=t.num("vc_max", base.vc_max, lo=0.0, lo_open=True),
+        turn_margin=t.num("turn_margin", base.turn_margin, lo=0.0, lo_open=True, hi=1.0),
+        k_psi=t.num("k_psi", base.k_psi, lo=0.0),
+        lvf_v0=t.num("lvf_v0", base.lvf_v0, lo=0.0, lo_open=True),
+        lvf_k=t.num("lvf_k", base.lvf_k, lo=0.0),
+        lvf_c=t.num("lvf_c", base.lvf_c, lo=0.0, lo_open=True),
+        lvf_k_psi=t.num("lvf_k_psi", base.lvf_k_psi, lo=0.0, lo_open=True),
+        limits=limits,
+    )
+    t.close()
+    return g
+
+
+def _manoeuvre(t: _Table) -> Manoeuvre:
+    speed = t.raw("speed")
+    m = Manoeuvre(
+        at=t.num("at", lo=0.0),
+        label=t.str_("label", ""),
+        speed=None if speed is None else t.num("speed", lo=0.0, hi=8.0),
+        accel=t.num("accel", 0.5, lo=0.0, lo_open=True, hi=10.0),
+        turn_deg=t.num("turn_deg", 0.0),
+        yaw_rate_deg=t.num("yaw_rate_deg", 5.0, lo=0.0, lo_open=True, hi=10.0),
+    )
+    t.close()
+    return m
+
+
+def parse_scenario(text: str, source: str = "<string>") -> Scenario:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(source, "(syntax)", str(exc)) from None
+    top = _Table(source, "", data)
+    version = top.int_("version")
+    if version != CONFIG_VERSION:
+        raise top.err("version", f"unsupported config version {version}; this software reads version {CONFIG_VERSION}")
+    name = top.str_("name")
+    description = top.str_("description", "")
+
+    run = top.sub("run")
+    duration = run.num("duration", lo=0.0, lo_open=True)
+    dt = run.num("dt", 0.05, lo=0.0, lo_open=True, hi=1.0)
+    seed = run.int_("seed", 0, lo=0)
+    run.close()
+
+    limits = _limits(top.sub("airframe"), Limits())
+    gtab = top.sub("guidance")
+    guidance = _guidance(gtab, GuidanceParams(), limits)
+
+    dtab = top.sub("decision")
+    decision = DecisionParams(
+        t_pub=dtab.num("t_pub", DecisionParams.t_pub, lo=0.0, lo_open=True),
+        dt_sync=dtab.num("dt_sync", DecisionParams.dt_sync, lo=0.0, lo_open=True),
+        obs_timeout=dtab.num("obs_timeout", DecisionParams.obs_timeout, lo=0.0, lo_open=True),
+        peer_timeout=dtab.num("peer_timeout", DecisionParams.peer_timeout, lo=0.0, lo_open=True),
+    )
+    dtab.close()
+    if decision.t_pub < dt:
+        raise dtab.err("t_pub", f"must be >= run.dt ({decision.t_pub} < {dt})")
+
+    stab = top.sub("sensor")
+    sensor = SensorParams(
+        rate_hz=stab.num("rate_hz", 10.0, lo=0.0, lo_open=True, hi=1.0 / dt),
+        sigma_pos=stab.num("sigma_pos", 0.0, lo=0.0),
+        sigma_speed=stab.num("sigma_speed", 0.0, lo=0.0),
+        sigma_heading=stab.num("sigma_heading", 0.0, lo=0.0),
+    )
+    stab.close()
+
+    uavs = []
+    for ut in top.array("uav"):
+        uid = ut.int_("id", lo=1)
+        x, y = ut.vec2("position")
+        speed = ut.num("speed", 15.0)
+        if not limits.v_min <= speed <= limits.v_max:
+            raise ut.err("speed", f"must be within airframe.v_min..v_max ({limits.v_min}..{limits.v_max}), got {speed}")
+        law = ut.str_("law", guidance.law, choices=LAWS)
+        uavs.append(UavSpec(
+            id=uid, x=x, y=y,
+            heading=math.radians(ut.num("heading_deg", 0.0)),
+            speed=speed,
+            guidance=guidance.with_law(law),
+            limits=limits,
+            sensor=replace(sensor, dropouts=ut.windows("dropouts")),
+        ))
+        ut.close()
+    if not uavs:
+        raise top.err("uav", "at least one [[uav]] entry is required")
+    ids = [u.id for u in uavs]
+    if sorted(ids) != list(range(1, len(ids) + 1)):
+        raise top.err("uav", f"ids must be 1..n without gaps or repeats, got {ids}")
+    uavs.sort(key=lambda u: u.id)
+
+    tt = top.sub("target")
+    tx, ty = tt.vec2("position", (0.0, 0.0))
+    manoeuvres = tuple(sorted((_manoeuvre(m) for m in tt.array("manoeuvre")), key=lambda m: m.at))
+    target = TargetProfile(
+        x0=tx, y0=ty,
+        heading0_deg=tt.num("heading_deg", 0.0),
+        speed0=tt.num("speed", 0.0, lo=0.0, hi=8.0),
+        manoeuvres=manoeuvres,
+    )
+    tt.close()
+
+    obstacles = []
+    for ot in top.array("obstacle"):
+        obstacles.append(Obstacle(center=ot.vec2("center"), radius=ot.num("radius", lo=0.0, lo_open=True),
+                                  height=None if ot.raw("height") is None else ot.num("height", lo=0.0, lo_open=True)))
+        ot.close()
+
+    mt = top.sub("metrics")
+    metrics = MetricsParams(
+        band=mt.num("band", 2.0, lo=0.0, lo_open=True),
+        window_before=mt.num("window_before", 0.0, lo=0.0),
+        window_after=mt.num("window_after", 50.0, lo=0.0, lo_open=True),
+        phase_fraction=mt.num("phase_fraction", 0.05, lo=0.0, lo_open=True, hi=1.0),
+    )
+    mt.close()
+    paper = top.raw("paper", {})
+    if not isinstance(paper, dict):
+        raise top.err("paper", "expected a table of the paper's reported figures")
+    top.close()
+    return Scenario(
+        name=name, source=source, description=description, duration=duration, dt=dt, seed=seed,
+        decision=decision, uavs=tuple(uavs), target=target, obstacles=tuple(obstacles),
+        metrics=metrics, paper=paper, text=text,
+    )
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file; a missing or unreadable file is a ConfigError too."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(str(p), "(file)", "no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(str(p), "(file)", f"cannot read: {exc}") from None
+    return parse_scenario(text, str(p))
+

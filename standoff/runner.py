@@ -1,0 +1,65 @@
+"""In-process runner: world and agents in one loop, messages passed as objects.
+
+Tick semantics (shared with the distributed lockstep runtime):
+  1. the world publishes pose and sensor of tick k (time t_k);
+  2. each agent handles the peer messages due at tick k, then its pose and sensor, and
+     answers with its command and outgoing messages;
+  3. messages sent on tick k are due at tick k + 1 on an ideal link;
+  4. the world integrates every vehicle over [t_k, t_k+1] with the commands of tick k.
+"""
+from __future__ import annotations
+
+from collections import defaultdict
+from typing import Callable
+
+from agents.agent import Agent, AgentConfig
+from protocol.messages import Command, PeerMessage, Status
+from simworld.world import World
+from standoff.config import Scenario
+from standoff.trace import Trace, TraceBuilder
+
+
+def build_world(sc: Scenario) -> World:
+    return World(
+        uav_ids=sc.uav_ids,
+        initial={u.id: (u.x, u.y, u.heading, u.speed) for u in sc.uavs},
+        limits={u.id: u.limits for u in sc.uavs},
+        sensors={u.id: u.sensor for u in sc.uavs},
+        target=sc.target,
+        obstacles=sc.obstacles,
+        dt=sc.dt,
+        seed=sc.seed,
+    )
+
+
+def agent_config(sc: Scenario, uav_id: int) -> AgentConfig:
+    spec = next(u for u in sc.uavs if u.id == uav_id)
+    return AgentConfig(uav_id=uav_id, uav_ids=sc.uav_ids, guidance=spec.guidance, decision=sc.decision, dt=sc.dt)
+
+
+def run_scenario(sc: Scenario, progress: Callable[[int, int], None] | None = None) -> Trace:
+    """Run `sc` in-process and return its trace."""
+    world = build_world(sc)
+    agents = {i: Agent(agent_config(sc, i)) for i in sc.uav_ids}
+    due: dict[int, list[tuple[int, PeerMessage]]] = defaultdict(list)  # tick -> (recipient, msg)
+    builder = TraceBuilder(sc.uav_ids, sc.ticks)
+    for k in range(sc.ticks):
+        poses, readings, truth = world.observe(k)
+        t = world.time(k)
+        commands: dict[int, Command | None] = {}
+        statuses: dict[int, Status | None] = {}
+        inbox = defaultdict(list)
+        for rcpt, msg in due.pop(k, []):
+            inbox[rcpt].append(msg)
+        for i, agent in agents.items():
+            out = agent.step(k, t, poses[i], readings[i], inbox[i])
+            commands[i], statuses[i] = out.command, out.status
+            for msg in out.outbox:
+                for j in sc.uav_ids:
+                    if j != i:
+                        due[k + 1].append((j, msg))
+        builder.add(truth, commands, statuses)
+        world.advance(k, commands)
+        if progress is not None:
+            progress(k + 1, sc.ticks)
+    return builder.build()

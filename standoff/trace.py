@@ -1,0 +1,101 @@
+"""A run as arrays: what the runner (or a recording) yields and what the metrics read.
+
+Row k holds the world at t_k (before integrating tick k) and what each agent decided on
+tick k. Per-UAV arrays have shape (n, K), in the order of `uav_ids`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from protocol.messages import (
+    MODE_DUAL,
+    MODE_NONE,
+    MODE_SINGLE,
+    ROLE_MASTER,
+    ROLE_NONE,
+    ROLE_SLAVE,
+    SOURCE_NONE,
+    SOURCE_OWN,
+    SOURCE_PREDICTED,
+    SOURCE_SHARED,
+    Command,
+    Status,
+    Truth,
+)
+
+ROLE_CODES = {ROLE_NONE: 0, ROLE_MASTER: 1, ROLE_SLAVE: 2}
+MODE_CODES = {MODE_NONE: 0, MODE_SINGLE: 1, MODE_DUAL: 2}
+SOURCE_CODES = {SOURCE_NONE: 0, SOURCE_OWN: 1, SOURCE_SHARED: 2, SOURCE_PREDICTED: 3}
+
+
+@dataclass
+class Trace:
+    uav_ids: tuple[int, ...]
+    t: np.ndarray  # (K,) [s]
+    target: np.ndarray  # (K, 4) x [m], y [m], heading [rad], speed [m/s]
+    pos: np.ndarray  # (n, K, 2) [m]
+    heading: np.ndarray  # (n, K) [rad]
+    speed: np.ndarray  # (n, K) [m/s]
+    yaw_rate: np.ndarray  # (n, K) [rad/s] applied on the tick before
+    visible: np.ndarray  # (n, K) bool, LOS clear
+    cmd_speed: np.ndarray  # (n, K) [m/s]
+    cmd_yaw_rate: np.ndarray  # (n, K) [rad/s]
+    master: np.ndarray  # (n, K) int, Master each UAV holds (0 none)
+    role: np.ndarray  # (n, K) ROLE_CODES
+    mode: np.ndarray  # (n, K) MODE_CODES
+    decision: np.ndarray  # (n, K) last D
+    s_now: np.ndarray  # (n, K)
+    source: np.ndarray  # (n, K) SOURCE_CODES
+    target_age: np.ndarray  # (n, K) [s]
+    counters: dict[int, dict[str, int]] = field(default_factory=dict)  # final counters per UAV
+
+
+class TraceBuilder:
+    """Collects per-tick truth, commands and statuses into preallocated arrays."""
+
+    def __init__(self, uav_ids: tuple[int, ...], ticks: int) -> None:
+        n, K = len(uav_ids), ticks
+        self.ids = uav_ids
+        self.index = {u: i for i, u in enumerate(uav_ids)}
+        self.k = 0
+        f = lambda: np.full((n, K), np.nan)  # noqa: E731
+        z = lambda: np.zeros((n, K), dtype=np.int64)  # noqa: E731
+        self.tr = Trace(
+            uav_ids=uav_ids, t=np.zeros(K), target=np.zeros((K, 4)), pos=np.zeros((n, K, 2)),
+            heading=f(), speed=f(), yaw_rate=f(), visible=np.zeros((n, K), dtype=bool),
+            cmd_speed=f(), cmd_yaw_rate=f(), master=z(), role=z(), mode=z(), decision=z(),
+            s_now=z(), source=z(), target_age=np.full((n, K), np.inf),
+        )
+
+    def add(self, truth: Truth, commands: dict[int, Command | None], statuses: dict[int, Status | None]) -> None:
+        tr, k = self.tr, self.k
+        tr.t[k] = truth.t
+        tr.target[k] = (truth.target_x, truth.target_y, truth.target_heading, truth.target_speed)
+        for u in truth.uavs:
+            i = self.index[u.uav]
+            tr.pos[i, k] = (u.x, u.y)
+            tr.heading[i, k], tr.speed[i, k], tr.yaw_rate[i, k], tr.visible[i, k] = u.heading, u.speed, u.yaw_rate, u.visible
+            c = commands.get(u.uav)
+            if c is not None:
+                tr.cmd_speed[i, k], tr.cmd_yaw_rate[i, k] = c.speed, c.yaw_rate
+            s = statuses.get(u.uav)
+            if s is not None:
+                tr.master[i, k] = s.master
+                tr.role[i, k] = ROLE_CODES[s.role]
+                tr.mode[i, k] = MODE_CODES[s.mode]
+                tr.decision[i, k] = s.decision
+                tr.s_now[i, k] = s.s_now
+                tr.source[i, k] = SOURCE_CODES[s.target_source]
+                tr.target_age[i, k] = s.target_age
+                tr.counters[u.uav] = {
+                    "tuples_received": s.tuples_received,
+                    "tuples_discarded": s.tuples_discarded,
+                    "decisions_invalid": s.decisions_invalid,
+                    "role_changes": s.role_changes,
+                }
+        self.k += 1
+
+    def build(self) -> Trace:
+        return self.tr
