@@ -55,6 +55,20 @@ def phase_errors(theta: Array, theta_peers: Array, adj: Array, delta: Array) -> 
     return np.where(deg > 0, np.sum(adj * err, axis=-1) / np.maximum(deg, 1e-12), 0.0)
 
 
+def holdable_circling_speed(target_speed: Array, p: GuidanceParams) -> Array:
+    """Largest relative circling speed u [m/s] whose ground path the yaw limit can fly.
+
+    Circling at u relative to a target moving at w, the ground heading turns fastest where
+    the UAV flies against the target: rate u^2 / (R (u - w)). Setting that to
+    A / R with A = turn_margin * omega_max * R gives u^2 - A u + A w = 0, larger root
+    u = (A + sqrt(A^2 - 4 A w)) / 2 (A at w = 0). Past w = A / 4 no speed can hold the
+    circle; u = A / 2 then minimises the excess and the error degrades gracefully.
+    """
+    A = p.turn_margin * p.limits.omega_max * p.radius
+    w = np.asarray(target_speed, dtype=float)
+    return 0.5 * (A + np.sqrt(np.maximum(A * A - 4.0 * A * w, 0.0)))
+
+
 def vvf_velocity(
     rel: Array,
     vel_t: Array,
@@ -75,6 +89,11 @@ def vvf_velocity(
       v_max, d = sqrt(r^2 - R^2) the tangent length. This is what the Dubins-like bound path
       does (head for the tangent, use the speed range, arrive tangentially at v_cruise); at
       r = R its components are exactly (0, v_cruise), so it joins the circling term smoothly.
+    * v_e: lambda * min(v_cruise, u_hold(|v_t|)): the circling speed relative to the target is
+      lowered to what the yaw limit can hold around a moving target (see
+      holdable_circling_speed); otherwise the vehicle saturates on the side where it flies
+      against the target's motion, a different side for each UAV, which shows up as a
+      periodic phase error the consensus has to fight.
     * v_c: k_coord * lambda * omega_c * r, saturated smoothly at vc_max; its sign follows the
       circling direction so the phase error is driven to 0 for CW and CCW alike.
     """
@@ -82,16 +101,17 @@ def vvf_velocity(
     e = r - p.radius
     lam = smoothing_lambda(e, p.mu)
     v_pi = p.va_max * np.tanh((p.kp * e + p.ki * integral) / p.va_max)
+    v_circ = np.minimum(p.v_cruise, holdable_circling_speed(np.hypot(vel_t[..., 0], vel_t[..., 1]), p))
 
     outside = e > 0.0
     d = np.sqrt(np.maximum(r * r - p.radius * p.radius, 0.0))
-    s = np.minimum(p.limits.v_max, np.sqrt(p.v_cruise**2 + 2.0 * p.a_plan * d))
+    s = np.minimum(p.limits.v_max, np.sqrt(v_circ**2 + 2.0 * p.a_plan * d))
     r_safe = np.maximum(r, 1e-9)
     tan_a = s * d / r_safe
     tan_e = s * p.radius / r_safe
 
     v_a = np.where(outside, lam * v_pi + (1.0 - lam) * tan_a, v_pi)
-    v_e = np.where(outside, lam * p.v_cruise + (1.0 - lam) * tan_e, lam * p.v_cruise)
+    v_e = np.where(outside, lam * v_circ + (1.0 - lam) * tan_e, lam * v_circ)
 
     w_c = consensus_omega(theta, theta_peers, adj, delta)
     v_c_raw = p.direction * p.k_coord * lam * w_c * r

@@ -33,7 +33,7 @@ class GuidanceParams:
     i_band: float = 1.0  # [m] the integral runs only while |e| < i_band (wider bands wind up on arrival)
     i_max: float = 2.0  # [m/s] clamp of Ki * integral
     a_plan: float = 1.5  # [m/s^2] deceleration the approach speed schedule plans with (< a_max)
-    k_coord: float = 0.1  # [-] gain on the consensus term (paper: 1, unflyable at r = 200 m)
+    k_coord: float = 0.2  # [-] gain on the consensus term (paper: 1, unflyable at r = 200 m)
     vc_max: float = 6.0  # [m/s] smooth saturation of the coordination speed
     turn_margin: float = 0.95  # [-] fraction of omega_max the field may ask for
     k_psi: float = 0.8  # [1/s] heading loop gain (VVF: with feed-forward; LVF: alone)
