@@ -56,17 +56,26 @@ def phase_errors(theta: Array, theta_peers: Array, adj: Array, delta: Array) -> 
 
 
 def holdable_circling_speed(target_speed: Array, p: GuidanceParams) -> Array:
-    """Largest relative circling speed u [m/s] whose ground path the yaw limit can fly.
+    """Relative circling speed u [m/s] to fly around a target moving at w [m/s].
 
-    Circling at u relative to a target moving at w, the ground heading turns fastest where
-    the UAV flies against the target: rate u^2 / (R (u - w)). Setting that to
-    A / R with A = turn_margin * omega_max * R gives u^2 - A u + A w = 0, larger root
-    u = (A + sqrt(A^2 - 4 A w)) / 2 (A at w = 0). Past w = A / 4 no speed can hold the
-    circle; u = A / 2 then minimises the excess and the error degrades gracefully.
+    Circling at u relative to the target, the ground heading turns fastest where the UAV
+    flies against the target: rate u^2 / (R (u - w)), with ground speed u - w there.
+    * Holdable: with A = turn_margin * omega_max * R, rate <= A / R for u up to the larger
+      root of u^2 - A u + A w = 0, u_hi = (A + sqrt(A^2 - 4 A w)) / 2, provided the ground
+      speed there, u - w, is at least v_min. Then u = u_hi (A at w = 0).
+    * Not holdable (w large): keep the ground speed flyable, u in [w + v_min, v_max - w], and
+      take the u that minimises the turn-rate excess there (u = 2 w, clipped). The error
+      then grows smoothly with w instead of the UAV stalling against the target.
+    The two branches meet where u_hi = w + v_min, so the speed is continuous in w.
     """
-    A = p.turn_margin * p.limits.omega_max * p.radius
+    lim = p.limits
+    A = p.turn_margin * lim.omega_max * p.radius
     w = np.asarray(target_speed, dtype=float)
-    return 0.5 * (A + np.sqrt(np.maximum(A * A - 4.0 * A * w, 0.0)))
+    disc = A * A - 4.0 * A * w
+    u_hi = 0.5 * (A + np.sqrt(np.maximum(disc, 0.0)))
+    lo = w + lim.v_min
+    hi = np.maximum(lim.v_max - w, lo)
+    return np.where((disc >= 0.0) & (u_hi >= lo), u_hi, np.clip(2.0 * w, lo, hi))
 
 
 def vvf_velocity(

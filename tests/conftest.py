@@ -1,0 +1,33 @@
+"""Shared fixtures: scenario runs are cached per session (each full run costs seconds)."""
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from standoff.config import Scenario, load_scenario
+from standoff.metrics import summarize
+from standoff.runner import run_scenario
+from standoff.trace import Trace
+
+CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+
+
+@functools.lru_cache(maxsize=None)
+def scenario(name: str, law: str | None = None) -> Scenario:
+    sc = load_scenario(CONFIGS / f"{name}.toml")
+    return sc.with_law(law) if law else sc
+
+
+@functools.lru_cache(maxsize=None)
+def run(name: str, law: str | None = None) -> tuple[Trace, dict[str, Any]]:
+    sc = scenario(name, law)
+    tr = run_scenario(sc)
+    return tr, summarize(sc, tr)
+
+
+@pytest.fixture
+def configs_dir() -> Path:
+    return CONFIGS

@@ -1,0 +1,58 @@
+"""Every bad value names the file, the key and the problem."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from standoff.config import ConfigError, load_scenario, parse_scenario
+
+GOOD = (Path(__file__).resolve().parent.parent / "configs" / "s3_occlusion.toml").read_text()
+
+
+def bad(old: str, new: str) -> ConfigError:
+    assert old in GOOD, old
+    with pytest.raises(ConfigError) as exc:
+        parse_scenario(GOOD.replace(old, new, 1), "s3.toml")
+    return exc.value
+
+
+@pytest.mark.parametrize(
+    "old,new,key,words",
+    [
+        ("radius = 200.0", "radius = -5.0", "guidance.radius", "must be >"),
+        ("v_min = 7.0", "v_min = 30.0", "airframe.v_min", "must not exceed v_max"),
+        ("kp = 0.8", "kp = 0.8\nkpp = 1", "guidance.kpp", "unknown key"),
+        ("kp = 0.8", 'kp = "fast"', "guidance.kp", "expected a number"),
+        ("radius = 34.7", "radius = -34.7", "obstacle[0].radius", "must be >"),
+        ('direction = "ccw"', 'direction = "up"', "guidance.direction", "must be one of"),
+        ('law = "vvf"', 'law = "magic"', "guidance.law", "must be one of"),
+        ("version = 1", "version = 7", "version", "unsupported config version"),
+        ("duration = 800.0", "duration = nan", "run.duration", "finite"),
+        ("position = [460.0, 0.0]", "position = [460.0]", "target.position", "[x, y]"),
+        ("speed = 2.0\n", "speed = 12.0\n", "target.speed", "must be <= 8"),
+        ("t_pub = 0.1", "t_pub = 0.01", "decision.t_pub", "run.dt"),
+    ],
+)
+def test_bad_values_name_the_key(old: str, new: str, key: str, words: str) -> None:
+    e = bad(old, new)
+    assert e.key == key and words in str(e) and str(e).startswith("s3.toml: ")
+
+
+def test_missing_file_and_syntax_error() -> None:
+    with pytest.raises(ConfigError, match="no such file"):
+        load_scenario("configs/does_not_exist.toml")
+    with pytest.raises(ConfigError, match="syntax"):
+        parse_scenario("version = = 1", "x.toml")
+
+
+def test_duplicate_uav_ids_rejected() -> None:
+    e = bad("id = 2", "id = 1")
+    assert e.key == "uav" and "1..n" in e.problem
+
+
+def test_every_shipped_config_loads(configs_dir: Path) -> None:
+    names = sorted(p.stem for p in configs_dir.glob("*.toml"))
+    assert names == ["s1_stationary", "s2_fast", "s2_manoeuvring", "s3_occlusion", "s4_noisy"]
+    for p in configs_dir.glob("*.toml"):
+        assert load_scenario(p).ticks > 0

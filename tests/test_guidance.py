@@ -1,0 +1,118 @@
+"""Guidance laws flown in closed loop with the vehicle, batched over random starts."""
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from agents.guidance import GuidanceInput, GuidanceParams, guidance_step
+from agents.guidance.fields import holdable_circling_speed, lvf_velocity
+from simworld.vehicle import VehicleState, step_vehicle
+
+DT = 0.05
+
+
+def fly(p: GuidanceParams, pos: np.ndarray, psi: np.ndarray, v: np.ndarray, seconds: float, pairs: bool = False):
+    """Fly a batch of UAVs around a still target at the origin; return range and LOS histories.
+
+    With pairs=True, UAVs (2k, 2k+1) are a coordinated pair (each the other's peer).
+    """
+    n = len(psi)
+    s = VehicleState(pos, psi, v, np.zeros(n))
+    integral = np.zeros(n)
+    zeros = np.zeros((n, 2))
+    ranges, thetas, speeds, rates = [], [], [], []
+    partner = np.arange(n) ^ 1
+    for _ in range(int(seconds / DT)):
+        theta = np.arctan2(-s.position[:, 1], -s.position[:, 0])
+        if pairs:
+            peer_theta, adj = theta[partner][:, None], np.ones((n, 1))
+            offset = np.where(np.arange(n) % 2 == 0, -math.pi, math.pi)[:, None]
+        else:
+            peer_theta = adj = offset = np.zeros((n, 0))
+        g = GuidanceInput(s.position, s.heading, s.speed, zeros, zeros, peer_theta, adj, offset, integral)
+        o = guidance_step(g, p, DT)
+        integral = o.integral
+        s = step_vehicle(s, o.speed_cmd, o.yaw_rate_cmd, p.limits, DT)
+        ranges.append(np.hypot(s.position[:, 0], s.position[:, 1]))
+        thetas.append(np.arctan2(-s.position[:, 1], -s.position[:, 0]))
+        speeds.append(s.speed)
+        rates.append(s.yaw_rate)
+    return np.array(ranges), np.array(thetas), np.array(speeds), np.array(rates)
+
+
+@pytest.mark.parametrize("direction", [1, -1])
+def test_vvf_converges_from_random_starts(direction: int) -> None:
+    rng = np.random.default_rng(11 + direction)
+    n = 24
+    r0 = rng.uniform(20.0, 900.0, n)
+    a0 = rng.uniform(-math.pi, math.pi, n)
+    pos = np.stack([r0 * np.cos(a0), r0 * np.sin(a0)], axis=1)
+    psi = rng.uniform(-math.pi, math.pi, n)
+    v = rng.uniform(7.0, 23.0, n)
+    p = GuidanceParams(direction=direction)
+    r, theta, speed, rate = fly(p, pos, psi, v, 240.0)
+    last = r[-int(40 / DT):]  # the last 40 s
+    assert np.all(np.abs(last - 200.0) < 1.0), np.max(np.abs(last - 200.0), axis=0)
+    # circling in the configured direction: theta increases for CCW, decreases for CW
+    dtheta = np.angle(np.exp(1j * (theta[-1] - theta[-2])))
+    assert np.all(np.sign(dtheta) == direction)
+    assert np.all(speed <= 23.0 + 1e-9) and np.all(np.abs(rate) <= math.radians(5.0) + 1e-12)
+
+
+@pytest.mark.parametrize("law", ["vvf", "lvf"])
+@pytest.mark.parametrize("direction", [1, -1])
+def test_phase_converges_for_random_initial_phases(law: str, direction: int) -> None:
+    rng = np.random.default_rng(5 if direction > 0 else 6)
+    pairs = 8
+    a0 = rng.uniform(-math.pi, math.pi, 2 * pairs)
+    pos = 200.0 * np.stack([np.cos(a0), np.sin(a0)], axis=1)
+    tangent = a0 + direction * math.pi / 2
+    p = GuidanceParams(law=law, direction=direction)
+    r, theta, _, _ = fly(p, pos, tangent, np.full(2 * pairs, 15.0), 400.0, pairs=True)
+    err = np.angle(np.exp(1j * (theta[:, 0::2] - theta[:, 1::2] - math.pi)))
+    assert np.all(np.abs(err[-1]) < math.radians(2.0)), np.degrees(err[-1])
+    assert np.all(np.abs(err[-int(20 / DT):]) < math.radians(5.0))
+
+
+def test_paper_literal_does_not_settle_from_s1_start() -> None:
+    p = GuidanceParams(law="paper_literal")
+    r, *_ = fly(p, np.array([[-479.2, 288.7]]), np.array([math.radians(-45)]), np.array([15.0]), 200.0)
+    # It dives at the target at full speed and ends in a loop bigger than the circle.
+    assert np.max(np.abs(r[-int(60 / DT):] - 200.0)) > 100.0
+
+
+@pytest.mark.parametrize("c", [0.3, 1.0, 2.0, 4.0])
+def test_lvf_c_field_has_speed_v0_everywhere(c: float) -> None:
+    rng = np.random.default_rng(1)
+    rel = rng.uniform(-1000, 1000, (200, 2))
+    u = lvf_velocity(rel, np.zeros((200, 2)), np.full(200, 15.0), c, GuidanceParams())
+    assert np.allclose(np.hypot(u[:, 0], u[:, 1]), 15.0)
+
+
+def test_holdable_circling_speed_matches_the_yaw_limit() -> None:
+    p = GuidanceParams()
+    for w in [0.0, 1.0, 2.0, 2.5, 3.5]:  # holdable: the worst turn is exactly the allowed one
+        u = float(holdable_circling_speed(np.array(w), p))
+        worst_rate = u * u / (p.radius * (u - w))  # flying against the target
+        assert worst_rate == pytest.approx(p.turn_margin * p.limits.omega_max, rel=1e-9)
+        assert u - w >= p.limits.v_min
+    assert float(holdable_circling_speed(np.array(0.0), p)) == pytest.approx(0.95 * math.radians(5) * 200)
+    ws = np.linspace(0.0, 8.0, 801)
+    us = holdable_circling_speed(ws, p)
+    assert np.all(us - ws >= p.limits.v_min - 1e-9)  # ground speed stays flyable against the target
+    assert np.max(np.abs(np.diff(us))) < 0.1  # continuous in w
+
+
+def test_guidance_is_pure_and_broadcasts() -> None:
+    p = replace(GuidanceParams(), law="vvf")
+    pos = np.array([[300.0, 0.0], [0.0, -500.0]])
+    g = GuidanceInput(pos, np.zeros(2), np.full(2, 15.0), np.zeros((2, 2)), np.zeros((2, 2)),
+                      np.zeros((2, 0)), np.zeros((2, 0)), np.zeros((2, 0)), np.zeros(2))
+    a, b = guidance_step(g, p, DT), guidance_step(g, p, DT)
+    assert np.array_equal(a.speed_cmd, b.speed_cmd) and a.speed_cmd.shape == (2,)
+    single = GuidanceInput(pos[1], np.array(0.0), np.array(15.0), np.zeros(2), np.zeros(2),
+                           np.zeros(0), np.zeros(0), np.zeros(0), np.array(0.0))
+    assert float(guidance_step(single, p, DT).yaw_rate_cmd) == pytest.approx(float(a.yaw_rate_cmd[1]))
