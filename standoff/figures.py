@@ -1,0 +1,139 @@
+"""PNG figures like the paper's, drawn from traces (in-process runs or, later, recordings)."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from standoff.config import Scenario  # noqa: E402
+from standoff.metrics import phase_error  # noqa: E402
+from standoff.trace import Trace  # noqa: E402
+
+COLORS = ["tab:blue", "tab:orange", "tab:green", "tab:purple"]
+LAW_STYLE = {"vvf": "-", "lvf": "--", "lvf_c": "-.", "paper_literal": ":"}
+
+
+def ranges(tr: Trace) -> np.ndarray:
+    return np.linalg.norm(tr.target[None, :, :2] - tr.pos, axis=-1)
+
+
+def thetas(tr: Trace) -> np.ndarray:
+    return np.arctan2(tr.target[None, :, 1] - tr.pos[..., 1], tr.target[None, :, 0] - tr.pos[..., 0])
+
+
+def _save(fig: plt.Figure, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def trajectories(sc: Scenario, tr: Trace, path: Path, title: str) -> Path:
+    """Map: target path, UAV paths (occluded stretches bold red), obstacles."""
+    fig, ax = plt.subplots(figsize=(7, 6))
+    ax.plot(tr.target[:, 0], tr.target[:, 1], "k-", lw=1.5, label="target")
+    for i, uid in enumerate(tr.uav_ids):
+        ax.plot(tr.pos[i, :, 0], tr.pos[i, :, 1], color=COLORS[i], lw=0.7, label=f"UAV {uid}")
+        occ = ~tr.visible[i]
+        if occ.any():
+            xs = np.where(occ, tr.pos[i, :, 0], np.nan)
+            ys = np.where(occ, tr.pos[i, :, 1], np.nan)
+            ax.plot(xs, ys, color="red", lw=3.0, alpha=0.8)
+        ax.plot(*tr.pos[i, 0], "o", color=COLORS[i])
+    for n, o in enumerate(sc.obstacles):
+        ax.add_patch(plt.Circle(o.center, o.radius, color="0.3", alpha=0.7, label="obstacle" if n == 0 else None))
+    if any((~tr.visible).ravel()):
+        ax.plot([], [], color="red", lw=3, label="LOS occluded")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x east [m]")
+    ax.set_ylabel("y north [m]")
+    ax.set_title(title)
+    ax.legend(loc="best", fontsize=8)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def distance_errors(runs: Sequence[tuple[str, Trace]], radius: float, path: Path, title: str, ylim: float | None = None) -> Path:
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for law, tr in runs:
+        r = ranges(tr)
+        for i, uid in enumerate(tr.uav_ids):
+            ax.plot(tr.t, r[i] - radius, LAW_STYLE.get(law, "-"), color=COLORS[i], lw=0.9, label=f"UAV {uid} {law}")
+    ax.axhline(0, color="k", lw=0.5)
+    if ylim:
+        ax.set_ylim(-ylim, ylim)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("r - R [m]")
+    ax.set_title(title)
+    ax.legend(fontsize=8, ncol=2)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def phase_errors(runs: Sequence[tuple[str, Trace]], path: Path, title: str) -> Path:
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    for law, tr in runs:
+        th = thetas(tr)
+        ax.plot(tr.t, np.degrees(phase_error(th[0], th[1])), LAW_STYLE.get(law, "-"), lw=1.0, label=law)
+    ax.axhline(0, color="k", lw=0.5)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("wrap(theta1 - theta2 - pi) [deg]")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def speeds_and_rates(runs: Sequence[tuple[str, Trace]], path: Path, title: str) -> Path:
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    for law, tr in runs:
+        for i, uid in enumerate(tr.uav_ids):
+            a1.plot(tr.t, tr.speed[i], LAW_STYLE.get(law, "-"), color=COLORS[i], lw=0.8, label=f"UAV {uid} {law}")
+            a2.plot(tr.t, np.degrees(tr.yaw_rate[i]), LAW_STYLE.get(law, "-"), color=COLORS[i], lw=0.6)
+    a1.set_ylabel("speed [m/s]")
+    a2.set_ylabel("yaw rate [deg/s]")
+    a2.set_xlabel("t [s]")
+    a1.set_title(title)
+    a1.legend(fontsize=7, ncol=2)
+    for a in (a1, a2):
+        a.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def roles(tr: Trace, path: Path, title: str) -> Path:
+    """Master held by each UAV, and each UAV's LOS, over time."""
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 4), sharex=True)
+    for i, uid in enumerate(tr.uav_ids):
+        a1.step(tr.t, tr.master[i] + 0.04 * i, where="post", color=COLORS[i], lw=1.0, label=f"Master as held by UAV {uid}")
+        a2.step(tr.t, tr.visible[i].astype(float) + 0.04 * i, where="post", color=COLORS[i], lw=1.0, label=f"UAV {uid} sees target")
+    a1.set_yticks(list(tr.uav_ids))
+    a1.set_ylabel("Master id")
+    a2.set_yticks([0, 1])
+    a2.set_yticklabels(["occluded", "visible"])
+    a2.set_xlabel("t [s]")
+    a1.set_title(title)
+    a1.legend(fontsize=7)
+    a2.legend(fontsize=7)
+    return _save(fig, path)
+
+
+def speed_sweep(rows: Sequence[dict], path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for law in sorted({r["law"] for r in rows}):
+        sel = [r for r in rows if r["law"] == law]
+        w = [r["target_speed"] for r in sel]
+        ax.plot(w, [r["mean_error_m"] for r in sel], "o" + LAW_STYLE.get(law, "-"), label=f"{law} mean |r-R|")
+        ax.plot(w, [r["max_error_m"] for r in sel], "s" + LAW_STYLE.get(law, "-"), alpha=0.6, label=f"{law} max |r-R|")
+    ax.set_yscale("symlog", linthresh=1.0)
+    ax.set_xlabel("target speed [m/s]")
+    ax.set_ylabel("range error after 150 s [m]")
+    ax.set_title("Graceful degradation: error vs target speed (5 deg/s yaw limit, R = 200 m)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
