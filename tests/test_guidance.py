@@ -116,3 +116,26 @@ def test_guidance_is_pure_and_broadcasts() -> None:
     single = GuidanceInput(pos[1], np.array(0.0), np.array(15.0), np.zeros(2), np.zeros(2),
                            np.zeros(0), np.zeros(0), np.zeros(0), np.array(0.0))
     assert float(guidance_step(single, p, DT).yaw_rate_cmd) == pytest.approx(float(a.yaw_rate_cmd[1]))
+
+
+@pytest.mark.parametrize("n", [3, 4])
+def test_n_uavs_spread_to_2pi_over_n(n: int) -> None:
+    """Complete graph, Delta_ij = (i - j) 2 pi / n: the phases spread evenly around the target."""
+    rng = np.random.default_rng(n)
+    a0 = rng.uniform(-math.pi, math.pi, n)
+    s = VehicleState(200.0 * np.stack([np.cos(a0), np.sin(a0)], 1), a0 + math.pi / 2, np.full(n, 15.0), np.zeros(n))
+    p = GuidanceParams()
+    ids = np.arange(1, n + 1)
+    others = np.array([[j for j in range(n) if j != i] for i in range(n)])  # (n, n-1)
+    delta = (ids[:, None] - ids[others]) * 2 * math.pi / n
+    integral, zeros = np.zeros(n), np.zeros((n, 2))
+    for _ in range(int(500 / DT)):
+        theta = np.arctan2(-s.position[:, 1], -s.position[:, 0])
+        g = GuidanceInput(s.position, s.heading, s.speed, zeros, zeros, theta[others], np.ones((n, n - 1)), delta, integral)
+        o = guidance_step(g, p, DT)
+        integral = o.integral
+        s = step_vehicle(s, o.speed_cmd, o.yaw_rate_cmd, p.limits, DT)
+    theta = np.arctan2(-s.position[:, 1], -s.position[:, 0])
+    err = np.angle(np.exp(1j * (theta[:, None] - theta[others] - delta)))
+    assert np.all(np.abs(err) < math.radians(3.0)), np.degrees(err)
+    assert np.all(np.abs(np.hypot(s.position[:, 0], s.position[:, 1]) - 200.0) < 1.0)
