@@ -26,6 +26,9 @@ from protocol.messages import (
 )
 
 
+NEVER = 1e9  # [s] target age reported when no target state was ever received (finite on the wire)
+
+
 @dataclass(frozen=True)
 class AgentConfig:
     uav_id: int
@@ -89,7 +92,7 @@ class Agent:
         g = self.cfg.guidance
         if est is None:
             # Nothing known about the target yet: loiter on a circle of radius R where we are.
-            v_cmd, w_cmd, e, theta = g.v_cruise, g.direction * g.v_cruise / g.radius, math.nan, math.nan
+            v_cmd, w_cmd, e, theta = g.v_cruise, g.direction * g.v_cruise / g.radius, 0.0, 0.0
         else:
             peer_theta, peer_a = self._peer_phase(t, est.x, est.y)
             gi = GuidanceInput(
@@ -121,7 +124,7 @@ class Agent:
             s_now=dec.s_now,
             s_prev=dec.s_prev,
             target_source=source,
-            target_age=age,
+            target_age=min(age, NEVER),
             range_error=e,
             theta=theta,
             tuples_received=c.tuples_received,
@@ -131,6 +134,10 @@ class Agent:
             peer_alive=dec.peer_alive(t),
         )
         return AgentOutput(cmd, tuple(outbox), status)
+
+    def peer_lost(self) -> None:
+        """The transport saw the peer's process die: treat it as silent from now on."""
+        self.decision.peer_tuple_rx_time = -math.inf
 
     def _peer_phase(self, t: float, xt: float, yt: float) -> tuple[np.ndarray, np.ndarray]:
         """Peers' LOS angles theta_j on *our* target estimate, from their last valid tuple.

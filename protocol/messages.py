@@ -82,6 +82,20 @@ class Command:
     t: float  # [s]
     speed: float  # [m/s]
     yaw_rate: float  # [rad/s]
+    peer_sent: int = 0  # peer messages (tuples + shares) the agent published on this tick (lockstep barrier)
+
+
+@dataclass(frozen=True)
+class Clock:
+    """world/clock: tick k is open (lockstep barrier), or the run is over (done)."""
+
+    tick: int
+    t: float  # [s] simulated time of the tick
+    epoch: float  # [s] wall time (time.time()) of tick 0, for real-time clocks
+    sensors: tuple[int, ...]  # UAVs that get a sensor reading on this tick
+    peer_sent: tuple[int, ...]  # per UAV (uav_ids order): peer messages sent on the previous tick
+    live: tuple[int, ...]  # agents the world still waits for
+    done: bool = False
 
 
 @dataclass(frozen=True)
@@ -98,14 +112,17 @@ class Status:
     s_now: int
     s_prev: int
     target_source: str
-    target_age: float  # [s] age of the target state guidance steers on (inf if none)
-    range_error: float  # [m] r - R on the estimate
-    theta: float  # [rad] own LOS angle on the estimate
+    target_age: float  # [s] age of the target state guidance steers on (1e9 if none yet)
+    range_error: float  # [m] r - R on the estimate (0 if none yet)
+    theta: float  # [rad] own LOS angle on the estimate (0 if none yet)
     tuples_received: int
     tuples_discarded: int  # failed the dt_sync check
     decisions_invalid: int  # D = -1 (or undecidable: peer silent)
     role_changes: int
     peer_alive: bool
+    link_dropped: int = 0  # peer messages lost by the emulated links into this UAV
+    link_delayed: int = 0  # peer messages the emulated links delayed
+    rejected_payloads: int = 0  # payloads this process dropped as malformed / invalid
 
 
 PeerMessage = StateTuple | TargetShare

@@ -36,10 +36,17 @@ class World:
         self.limits = dict(limits)
         self.obstacles = obstacles
         self.target = Target(target)
-        self.vehicles = {
-            i: VehicleState(np.array(initial[i][:2], dtype=float), np.array(initial[i][2]), np.array(initial[i][3]), np.array(0.0))
-            for i in uav_ids
-        }
+        # All vehicles in one state of arrays (index = position in uav_ids): one numpy call per tick.
+        self.vehicles = VehicleState(
+            np.array([initial[i][:2] for i in uav_ids], dtype=float),
+            np.array([initial[i][2] for i in uav_ids], dtype=float),
+            np.array([initial[i][3] for i in uav_ids], dtype=float),
+            np.zeros(len(uav_ids)),
+        )
+        lims = {self.limits[i] for i in uav_ids}
+        if len(lims) != 1:
+            raise ValueError("every UAV of a world must share one airframe (per-UAV limits are not supported yet)")
+        self.common_limits = lims.pop()
         self.sensors = {i: Sensor(i, sensors[i], stream(seed, STREAM_SENSOR, i), dt) for i in uav_ids}
 
     def time(self, tick: int) -> float:
@@ -52,21 +59,23 @@ class World:
         poses: dict[int, Pose] = {}
         readings: dict[int, SensorReading | None] = {}
         uavs = []
-        for i in self.ids:
-            v = self.vehicles[i]
-            visible = bool(line_of_sight(v.position, p_t, self.obstacles))
-            x, y = float(v.position[0]), float(v.position[1])
-            poses[i] = Pose(i, tick, t, x, y, float(v.heading), float(v.speed))
+        v = self.vehicles
+        visible_all = line_of_sight(v.position, p_t, self.obstacles)
+        for n, i in enumerate(self.ids):
+            visible = bool(visible_all[n])
+            x, y = float(v.position[n, 0]), float(v.position[n, 1])
+            heading, speed = float(v.heading[n]), float(v.speed[n])
+            poses[i] = Pose(i, tick, t, x, y, heading, speed)
             meas = self.sensors[i].measure(tick, t, ts.x, ts.y, ts.speed, ts.heading, visible)
             readings[i] = SensorReading(i, tick, meas) if meas is not None else None
-            uavs.append(UavTruth(i, x, y, float(v.heading), float(v.speed), float(v.yaw_rate), visible))
+            uavs.append(UavTruth(i, x, y, heading, speed, float(v.yaw_rate[n]), visible))
         return poses, readings, Truth(tick, t, ts.x, ts.y, ts.heading, ts.speed, tuple(uavs))
 
     def advance(self, tick: int, commands: Mapping[int, Command | None]) -> None:
         """Integrate to tick + 1. A UAV without a command holds its speed and flies straight."""
-        for i in self.ids:
-            v = self.vehicles[i]
-            c = commands.get(i)
-            v_cmd, w_cmd = (c.speed, c.yaw_rate) if c is not None else (float(v.speed), 0.0)
-            self.vehicles[i] = step_vehicle(v, np.array(v_cmd), np.array(w_cmd), self.limits[i], self.dt)
+        v = self.vehicles
+        cmds = [commands.get(i) for i in self.ids]
+        v_cmd = np.array([c.speed if c is not None else v.speed[n] for n, c in enumerate(cmds)])
+        w_cmd = np.array([c.yaw_rate if c is not None else 0.0 for c in cmds])
+        self.vehicles = step_vehicle(v, v_cmd, w_cmd, self.common_limits, self.dt)
         self.target.step(self.time(tick), self.dt)

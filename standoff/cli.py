@@ -48,6 +48,32 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_world(args: argparse.Namespace) -> int:
+    from simworld.node import main as world_main
+
+    return world_main(load_scenario(args.config), args)
+
+
+def cmd_agent(args: argparse.Namespace) -> int:
+    from agents.node import main as agent_main
+
+    return agent_main(load_scenario(args.config), args.id, args)
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from standoff.recorder import main as record_main
+
+    return record_main(load_scenario(args.config), Path(args.output), args)
+
+
+def cmd_launch(args: argparse.Namespace) -> int:
+    from standoff.launch import main as launch_main
+
+    return launch_main(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="standoff", description="Cooperative standoff tracking of a ground target by UAVs")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-v info, -vv debug)")
@@ -58,6 +84,40 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--guidance", choices=LAWS, help="fly every UAV with this law instead of the configured one")
     s.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     s.set_defaults(func=cmd_sim)
+
+    from standoff.transport import add_transport_args
+
+    w = sub.add_parser("world", help="run the world process (target, sensors, vehicles) on Zenoh")
+    w.add_argument("config")
+    w.add_argument("--realtime", action="store_true", help="fixed-rate real time instead of lockstep")
+    w.add_argument("--wait-for", default="agents", help="processes to wait for before tick 0: agents, agent:<i>, record (comma list)")
+    add_transport_args(w)
+    w.set_defaults(func=cmd_world)
+
+    a = sub.add_parser("agent", help="run one UAV's decision + guidance as a process on Zenoh")
+    a.add_argument("config")
+    a.add_argument("--id", type=int, required=True, help="UAV id (1..n)")
+    a.add_argument("--realtime", action="store_true", help="step on each pose at this process's own clock")
+    add_transport_args(a)
+    a.set_defaults(func=cmd_agent)
+
+    rec = sub.add_parser("record", help="record standoff/<run>/** to an MCAP file")
+    rec.add_argument("config")
+    rec.add_argument("-o", "--output", required=True, help="MCAP file to write")
+    rec.add_argument("--realtime", action="store_true", help="(metadata only) the run is in real time")
+    add_transport_args(rec)
+    rec.set_defaults(func=cmd_record)
+
+    la = sub.add_parser("launch", help="start world, agents and recorder as processes; print metrics from the recording")
+    la.add_argument("config")
+    la.add_argument("--realtime", action="store_true", help="real time instead of lockstep")
+    la.add_argument("-o", "--output", help="MCAP file (default recordings/<run>.mcap)")
+    la.add_argument("--only", help="start only these: world, agent:<i>, record (comma list; for several machines)")
+    la.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
+    la.add_argument("--peer-listen", action="append", default=[], metavar="ENDPOINT",
+                    help="listen endpoint for the non-world processes (default tcp/127.0.0.1:0)")
+    add_transport_args(la)
+    la.set_defaults(func=cmd_launch)
 
     r = sub.add_parser("reproduce", help="run S1-S4 with every law; write docs/REPRODUCTION.md and docs/figures/")
     r.add_argument("--configs", default="configs", help="folder with the scenario files")
@@ -79,6 +139,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except ConfigError as exc:
         print(f"standoff: config error: {exc}", file=sys.stderr)
+        return 2
+    except ValueError as exc:  # bad argument values (ids, --only, --wait-for, run names)
+        print(f"standoff: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("standoff: interrupted", file=sys.stderr)

@@ -14,6 +14,7 @@ from typing import Any
 
 from agents.decision.roles import DecisionParams
 from agents.guidance.params import LAWS, GuidanceParams, Limits
+from simworld.links import LinkParams
 from simworld.obstacles import Obstacle
 from simworld.sensor import SensorParams
 from simworld.target import Manoeuvre, TargetProfile
@@ -39,6 +40,7 @@ class UavSpec:
     guidance: GuidanceParams
     limits: Limits
     sensor: SensorParams
+    clock_offset: float = 0.0  # [s] added to this agent's clock in real-time runs (exercises dt_sync)
 
 
 @dataclass(frozen=True)
@@ -62,6 +64,7 @@ class Scenario:
     target: TargetProfile
     obstacles: tuple[Obstacle, ...]
     metrics: MetricsParams
+    links: dict[tuple[int, int], LinkParams] = field(default_factory=dict)  # (from, to) -> params; absent: ideal
     paper: dict[str, Any] = field(default_factory=dict)  # the paper's figures, for reports
     text: str = ""  # the file's text, kept for recordings and reports
 
@@ -280,6 +283,7 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
             guidance=guidance.with_law(law),
             limits=limits,
             sensor=replace(sensor, dropouts=ut.windows("dropouts")),
+            clock_offset=ut.num("clock_offset", 0.0),
         ))
         ut.close()
     if not uavs:
@@ -306,6 +310,27 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
                                   height=None if ot.raw("height") is None else ot.num("height", lo=0.0, lo_open=True)))
         ot.close()
 
+    links: dict[tuple[int, int], LinkParams] = {}
+    for lt in top.array("link"):
+        src, dst = lt.int_("from", lo=1), lt.int_("to", lo=1)
+        for k, v in (("from", src), ("to", dst)):
+            if v not in ids:
+                raise lt.err(k, f"no [[uav]] with id {v}")
+        if src == dst or (src, dst) in links:
+            raise lt.err("to", f"link {src} -> {dst} is a self-link or given twice")
+        bt = lt.sub("burst")
+        links[(src, dst)] = LinkParams(
+            delay=lt.num("delay", 0.0, lo=0.0, hi=60.0),
+            jitter=lt.num("jitter", 0.0, lo=0.0, hi=60.0),
+            drop=lt.num("drop", 0.0, lo=0.0, hi=1.0),
+            burst_p_enter=bt.num("p_enter", 0.0, lo=0.0, hi=1.0),
+            burst_p_exit=bt.num("p_exit", 1.0, lo=0.0, hi=1.0),
+            burst_drop=bt.num("drop", 1.0, lo=0.0, hi=1.0),
+            partitions=lt.windows("partitions"),
+        )
+        bt.close()
+        lt.close()
+
     mt = top.sub("metrics")
     metrics = MetricsParams(
         band=mt.num("band", 2.0, lo=0.0, lo_open=True),
@@ -321,7 +346,7 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
     return Scenario(
         name=name, source=source, description=description, duration=duration, dt=dt, seed=seed,
         decision=decision, uavs=tuple(uavs), target=target, obstacles=tuple(obstacles),
-        metrics=metrics, paper=paper, text=text,
+        metrics=metrics, links=links, paper=paper, text=text,
     )
 
 

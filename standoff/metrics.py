@@ -160,5 +160,7 @@ def summarize(sc: Scenario, tr: Trace) -> dict[str, Any]:
             "tuples_received": int(sum(c.get("tuples_received", 0) for c in tr.counters.values())),
             "tuples_discarded": int(sum(c.get("tuples_discarded", 0) for c in tr.counters.values())),
             "decisions_invalid": int(sum(c.get("decisions_invalid", 0) for c in tr.counters.values())),
+            "tuples_dropped_by_link": int(sum(c.get("link_dropped", 0) for c in tr.counters.values())),
+            "messages_delayed_by_link": int(sum(c.get("link_delayed", 0) for c in tr.counters.values())),
         })
     return out

@@ -4,16 +4,19 @@ Tick semantics (shared with the distributed lockstep runtime):
   1. the world publishes pose and sensor of tick k (time t_k);
   2. each agent handles the peer messages due at tick k, then its pose and sensor, and
      answers with its command and outgoing messages;
-  3. messages sent on tick k are due at tick k + 1 on an ideal link;
+  3. messages sent on tick k are due at tick k + 1 on an ideal link, later or never through
+     the link emulator (simworld/links.py, one per directed link, drawn in send order);
   4. the world integrates every vehicle over [t_k, t_k+1] with the commands of tick k.
 """
 from __future__ import annotations
 
 from collections import defaultdict
+from dataclasses import replace
 from typing import Callable
 
 from agents.agent import Agent, AgentConfig
 from protocol.messages import Command, PeerMessage, Status
+from simworld.links import LinkEmulator, LinkParams
 from simworld.world import World
 from standoff.config import Scenario
 from standoff.trace import Trace, TraceBuilder
@@ -37,11 +40,23 @@ def agent_config(sc: Scenario, uav_id: int) -> AgentConfig:
     return AgentConfig(uav_id=uav_id, uav_ids=sc.uav_ids, guidance=spec.guidance, decision=sc.decision, dt=sc.dt)
 
 
+def link_emulators(sc: Scenario, dst: int) -> dict[int, LinkEmulator]:
+    """The emulators of every link into `dst`, keyed by sender (the receiver applies them)."""
+    return {src: LinkEmulator(src, dst, sc.links.get((src, dst), LinkParams()), sc.seed) for src in sc.uav_ids if src != dst}
+
+
+def with_link_counters(status: Status, links_in: dict[int, LinkEmulator]) -> Status:
+    """The status with the counters of the links into that UAV (the transport, not the agent, knows them)."""
+    return replace(status, link_dropped=sum(e.counters.dropped for e in links_in.values()),
+                   link_delayed=sum(e.counters.delayed for e in links_in.values()))
+
+
 def run_scenario(sc: Scenario, progress: Callable[[int, int], None] | None = None) -> Trace:
     """Run `sc` in-process and return its trace."""
     world = build_world(sc)
     agents = {i: Agent(agent_config(sc, i)) for i in sc.uav_ids}
     due: dict[int, list[tuple[int, PeerMessage]]] = defaultdict(list)  # tick -> (recipient, msg)
+    links = {j: link_emulators(sc, j) for j in sc.uav_ids}
     builder = TraceBuilder(sc.uav_ids, sc.ticks)
     for k in range(sc.ticks):
         poses, readings, truth = world.observe(k)
@@ -53,11 +68,14 @@ def run_scenario(sc: Scenario, progress: Callable[[int, int], None] | None = Non
             inbox[rcpt].append(msg)
         for i, agent in agents.items():
             out = agent.step(k, t, poses[i], readings[i], inbox[i])
-            commands[i], statuses[i] = out.command, out.status
-            for msg in out.outbox:
-                for j in sc.uav_ids:
-                    if j != i:
-                        due[k + 1].append((j, msg))
+            commands[i], statuses[i] = out.command, with_link_counters(out.status, links[i])
+            for j in sc.uav_ids:
+                if j == i:
+                    continue
+                for msg in out.outbox:
+                    when = links[j][i].schedule_tick(k, t, sc.dt)
+                    if when is not None:
+                        due[when].append((j, msg))
         builder.add(truth, commands, statuses)
         world.advance(k, commands)
         if progress is not None:

@@ -94,6 +94,8 @@ class TraceBuilder:
                     "tuples_discarded": s.tuples_discarded,
                     "decisions_invalid": s.decisions_invalid,
                     "role_changes": s.role_changes,
+                    "link_dropped": s.link_dropped,
+                    "link_delayed": s.link_delayed,
                 }
         self.k += 1
 

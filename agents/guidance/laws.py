@@ -70,19 +70,22 @@ def guidance_step(g: GuidanceInput, p: GuidanceParams, dt: float) -> GuidanceOut
     rel = g.position - g.target_position
     r, theta, _, _ = fields.los_frame(rel, p.direction)
     e = r - p.radius
-    V = _velocity_field(rel, g, p, theta)
+    if p.law == "vvf":
+        # Field turn rate seen by the UAV moving with its actual velocity relative to the target,
+        # by a central difference on the field (a one-sided step leaves the circle to second order,
+        # where the field already points back in, and over-states the turn rate: a ~omega dt / 2
+        # inward bias). The three points are evaluated in one vectorised call.
+        own_vel = g.speed[..., None] * np.stack([np.cos(g.heading), np.sin(g.heading)], axis=-1)
+        step = 0.5 * dt * (own_vel - g.target_velocity)
+        V3 = _velocity_field(np.stack([rel, rel + step, rel - step]), g, p, theta)
+        V, V_fwd, V_bwd = V3[0], V3[1], V3[2]
+    else:
+        V = _velocity_field(rel, g, p, theta)
     psi_d = np.arctan2(V[..., 1], V[..., 0])
     v_des = np.hypot(V[..., 0], V[..., 1])
     heading_err = wrap(psi_d - g.heading)
 
     if p.law == "vvf":
-        # Field turn rate seen by the UAV moving with its actual velocity relative to the target.
-        own_vel = g.speed[..., None] * np.stack([np.cos(g.heading), np.sin(g.heading)], axis=-1)
-        u_rel = own_vel - g.target_velocity
-        # Central difference: a one-sided step leaves the circle to second order, where the
-        # field already points back in, and over-states the turn rate (a ~omega dt / 2 bias).
-        V_fwd = _velocity_field(rel + 0.5 * dt * u_rel, g, p, theta)
-        V_bwd = _velocity_field(rel - 0.5 * dt * u_rel, g, p, theta)
         omega_ff = wrap(np.arctan2(V_fwd[..., 1], V_fwd[..., 0]) - np.arctan2(V_bwd[..., 1], V_bwd[..., 0])) / dt
         curvature = np.abs(omega_ff) / np.maximum(g.speed, 1.0)  # [1/m] of the path the field asks for
         v_turn = p.turn_margin * lim.omega_max / np.maximum(curvature, 1e-9)

@@ -1,0 +1,214 @@
+"""`standoff agent --id I`: one UAV as a process on Zenoh (the only module of `agents` that does I/O).
+
+It knows only what arrives on its keys: its pose, its sensor, its peers' tuples and
+target shares, the clock. Each tick it runs `Agent.step` (the same function the
+in-process runner calls) and publishes its peer messages, status and command.
+
+Lockstep: tick k is processed once the clock of k, the pose of k, the sensor reading of
+k (if the clock announces one) and every peer message sent on tick k-1 (the clock carries
+their count) have arrived. Peer messages then pass the emulated link into this UAV in
+send order, exactly as in the in-process runner, so the run is reproducible bit for bit.
+Real time: every pose triggers a step at the agent's own clock (wall time since the
+world's epoch plus the configured offset); link delays are applied in that time.
+"""
+from __future__ import annotations
+
+import argparse
+import heapq
+import logging
+import time
+from collections import defaultdict
+from dataclasses import replace
+from typing import Any
+
+import zenoh
+
+from agents.agent import Agent
+from protocol.codec import encode
+from protocol.keys import Keys
+from protocol.messages import Clock, PeerMessage, Pose, SensorReading, StateTuple, TargetShare
+from standoff.config import Scenario
+from standoff.inbox import Inbox, Received
+from standoff.lifecycle import stop_event
+from standoff.runner import agent_config, link_emulators, with_link_counters
+from standoff.transport import open_session
+
+log = logging.getLogger("standoff.agent")
+BARRIER_TIMEOUT = 5.0  # [s] wall time to wait for a tick's inputs before going on without the missing ones
+IDLE_TIMEOUT = 30.0  # [s] no clock for this long: the world is gone, keep waiting but say so
+
+
+class AgentNode:
+    def __init__(self, sc: Scenario, uav_id: int, args: argparse.Namespace) -> None:
+        self.sc, self.i, self.args = sc, uav_id, args
+        self.keys = Keys(args.run or sc.name)
+        self.agent = Agent(agent_config(sc, uav_id))
+        self.links = link_emulators(sc, uav_id)
+        self.inbox = Inbox(self.keys, f"agent {uav_id}")
+        self.offset = next(u.clock_offset for u in sc.uavs if u.id == uav_id)
+        self.poses: dict[int, Pose] = {}
+        self.sensors: dict[int, SensorReading] = {}
+        self.clocks: dict[int, Clock] = {}
+        self.peer_raw: dict[tuple[int, int], dict[int, PeerMessage]] = defaultdict(dict)  # (send tick, sender) -> index -> msg
+        self.due: dict[int, list[PeerMessage]] = defaultdict(list)
+        self.rt_due: list[tuple[float, int, PeerMessage]] = []  # real time: (deliver at, order, msg)
+        self.rt_order = 0
+        self.done = False
+        self.barrier_timeouts = 0
+        self.timing = {"wait_world_s": 0.0, "wait_inputs_s": 0.0, "compute_s": 0.0}  # where lockstep wall time goes
+
+    # ---- inputs
+    def handle(self, r: Received) -> None:
+        if r.kind == "alive":
+            role = r.key.rsplit("/alive/", 1)[-1]
+            if not r.alive and role.startswith("agent/") and role != f"agent/{self.i}":
+                log.warning("agent %d: peer %s is gone (liveliness); treating it as silent", self.i, role)
+                self.agent.peer_lost()
+            return
+        assert r.env is not None  # only liveliness samples carry no envelope
+        b, tick = r.env.body, r.env.tick
+        if r.kind == "clock":
+            self.clocks[b.tick] = b
+            self.done |= b.done
+        elif r.kind == "pose" and r.uav == self.i:
+            self.poses[b.tick] = b
+        elif r.kind == "sensor" and r.uav == self.i:
+            self.sensors[b.tick] = b
+        elif r.kind in ("tuple", "target") and r.uav is not None and r.uav != self.i:
+            if self.args.realtime:
+                now = self.now()
+                when = self.links[r.uav].schedule_time(now)
+                if when is not None:
+                    heapq.heappush(self.rt_due, (when, self.rt_order, b))
+                    self.rt_order += 1
+            else:
+                self.peer_raw[(tick, r.uav)][r.env.index] = b
+
+    def now(self) -> float:
+        """This agent's clock [s]: wall time since the world's epoch, plus the injected offset."""
+        epoch = next(iter(self.clocks.values())).epoch if self.clocks else time.time()
+        return time.time() - epoch + self.offset
+
+    # ---- lockstep
+    def ready(self, k: int) -> bool:
+        c = self.clocks.get(k)
+        if c is None or k not in self.poses:
+            return False
+        if self.i in c.sensors and k not in self.sensors:
+            return False
+        for j, n in zip(self.sc.uav_ids, c.peer_sent):
+            if j != self.i and n and len(self.peer_raw.get((k - 1, j), {})) < n:
+                return False
+        return True
+
+    def schedule_peer_messages(self, send_tick: int) -> None:
+        """Pass tick `send_tick`'s peer messages through the links, in the runner's order."""
+        t_send = send_tick * self.sc.dt
+        for j in sorted(self.links):
+            for idx, msg in sorted(self.peer_raw.pop((send_tick, j), {}).items()):
+                when = self.links[j].schedule_tick(send_tick, t_send, self.sc.dt)
+                if when is not None:
+                    self.due[when].append(msg)
+
+    def run(self) -> int:
+        stop = stop_event()
+        args = self.args
+        with open_session(args) as session:
+            k = self.keys
+            subs = [session.declare_subscriber(key, self.inbox.on_sample) for key in (
+                k.clock, k.uav(self.i, "pose"), k.uav(self.i, "sensor"), k.uav_any("tuple"), k.uav_any("target"))]
+            subs.append(session.liveliness().declare_subscriber(k.alive_any, self.inbox.on_liveliness, history=False))
+            opts: dict[str, Any] = dict(congestion_control=zenoh.CongestionControl.BLOCK, express=True)
+            pubs = {kind: session.declare_publisher(k.uav(self.i, kind), **opts) for kind in ("cmd", "tuple", "target", "status")}
+            token = session.liveliness().declare_token(k.alive(f"agent/{self.i}"))
+            log.info("agent %d up on %s (%s)", self.i, k.prefix, "real time" if args.realtime else "lockstep")
+            try:
+                return self._loop_realtime(pubs, stop) if args.realtime else self._loop_lockstep(pubs, stop)
+            finally:
+                if self.inbox.rejected:
+                    log.warning("agent %d rejected payloads: %s", self.i, dict(self.inbox.rejected))
+                del token, subs
+
+    def _publish(self, pubs: dict[str, Any], tick: int, out: Any) -> None:
+        for n, msg in enumerate(out.outbox):
+            pubs["tuple" if isinstance(msg, StateTuple) else "target"].put(encode(msg, tick, n))
+        status = with_link_counters(out.status, self.links)
+        pubs["status"].put(encode(replace(status, rejected_payloads=self.inbox.rejected_total), tick))
+        pubs["cmd"].put(encode(replace(out.command, peer_sent=len(out.outbox)), tick))
+
+    def _drain(self, block: float) -> None:
+        r = self.inbox.get(block)
+        while r is not None:
+            self.handle(r)
+            r = self.inbox.get(0.0)
+
+    def _loop_lockstep(self, pubs: dict[str, Any], stop: Any) -> int:
+        tick: int | None = None  # next tick to process; the first clock seen sets it
+        since = mark = time.monotonic()
+        while not stop.is_set():
+            self._drain(0.2)
+            if tick is None:
+                if not self.clocks:
+                    continue
+                tick = min(self.clocks)
+            c = self.clocks.get(tick)
+            if c is None:
+                self.timing["wait_world_s"] += time.monotonic() - mark
+                mark = time.monotonic()
+                if time.monotonic() - since > IDLE_TIMEOUT:
+                    log.warning("agent %d: no tick %d from the world for %.0f s; still waiting", self.i, tick, IDLE_TIMEOUT)
+                    since = time.monotonic()
+                continue
+            if c.done:
+                log.info("agent %d: run over at tick %d; wall time: %s", self.i, tick,
+                         ", ".join(f"{k} {v:.2f}" for k, v in self.timing.items()))
+                return 0
+            self.timing["wait_inputs_s"] += time.monotonic() - mark
+            mark = time.monotonic()
+            if not self.ready(tick):
+                if tick not in self.poses or time.monotonic() - since < BARRIER_TIMEOUT:
+                    continue
+                self.barrier_timeouts += 1
+                log.warning("agent %d: tick %d inputs incomplete after %.0f s; going on without them", self.i, tick, BARRIER_TIMEOUT)
+            self.schedule_peer_messages(tick - 1)
+            out = self.agent.step(tick, c.t, self.poses.pop(tick), self.sensors.pop(tick, None), self.due.pop(tick, []))
+            self._publish(pubs, tick, out)
+            del self.clocks[tick]
+            tick += 1
+            since = time.monotonic()
+            self.timing["compute_s"] += since - mark
+            mark = since
+        return 130
+
+    def _loop_realtime(self, pubs: dict[str, Any], stop: Any) -> int:
+        last = -1
+        while not stop.is_set():
+            self._drain(0.01)
+            if self.done:
+                return 0
+            if not self.poses or max(self.poses) == last:
+                continue
+            k = max(self.poses)
+            pose = self.poses.pop(k)
+            self.poses.clear()
+            sensor = self.sensors.pop(k, None)
+            self.sensors = {t: s for t, s in self.sensors.items() if t > k}
+            now = self.now()
+            inbox: list[PeerMessage] = []
+            while self.rt_due and self.rt_due[0][0] <= now:
+                inbox.append(heapq.heappop(self.rt_due)[2])
+            if sensor is not None:  # the measurement is time-stamped by the world's clock; re-stamp on ours
+                sensor = replace(sensor, target=replace(sensor.target, t=now))
+            out = self.agent.step(k, now, pose, sensor, inbox)
+            self._publish(pubs, k, out)
+            last = k
+        return 130
+
+
+def main(sc: Scenario, uav_id: int, args: argparse.Namespace) -> int:
+    if uav_id not in sc.uav_ids:
+        raise ValueError(f"--id {uav_id}: the scenario has UAVs {list(sc.uav_ids)}")
+    return AgentNode(sc, uav_id, args).run()
+
+
+__all__ = ["main", "AgentNode", "TargetShare"]

@@ -1,0 +1,209 @@
+"""MessagePack wire format: a versioned envelope around a typed message, validated on receipt.
+
+Envelope (a msgpack map):
+    v     protocol version (int)              k     message kind (str, see KINDS)
+    tick  sender's tick the message belongs to   i  index within the sender's outbox for that tick
+    b     body: the message dataclass as a map (nested dataclasses as maps, tuples as arrays)
+
+`decode` never raises anything but DecodeError, whose `reason` is one short, countable
+name: malformed, unknown_version, unknown_kind, bad_field, non_finite, out_of_range,
+sender_mismatch. Nothing a peer sends can crash the receiver.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any
+
+import msgpack
+
+from protocol.messages import (
+    Clock,
+    Command,
+    Pose,
+    SensorReading,
+    StateTuple,
+    Status,
+    TargetShare,
+    TargetState,
+    Truth,
+    UavTruth,
+)
+
+VERSION = 1
+KINDS: dict[str, type] = {
+    "clock": Clock,
+    "truth": Truth,
+    "pose": Pose,
+    "sensor": SensorReading,
+    "cmd": Command,
+    "tuple": StateTuple,
+    "target": TargetShare,
+    "status": Status,
+}
+KIND_OF = {cls: k for k, cls in KINDS.items()}
+REASONS = ("malformed", "unknown_version", "unknown_kind", "bad_field", "non_finite", "out_of_range", "sender_mismatch")
+
+# Plausibility limits [SI units]: anything outside is a corrupt or hostile payload.
+MAX_ABS_COORD = 1e7  # [m]
+MAX_SPEED = 200.0  # [m/s]
+MAX_ANGLE = 10.0  # [rad] (headings are wrapped; allow some slack)
+MAX_TICK = 2**40
+MAX_UAV = 64
+MAX_PAYLOAD = 1 << 20  # [bytes]
+
+
+class DecodeError(ValueError):
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(f"{reason}: {detail}")
+        self.reason, self.detail = reason, detail
+
+
+@dataclass(frozen=True)
+class Envelope:
+    kind: str
+    tick: int
+    index: int
+    body: Any
+
+
+_SCALARS = (int, float, str, bool, type(None))
+
+
+def to_plain(obj: Any) -> Any:
+    """Dataclass -> plain maps/lists/scalars (what msgpack and JSON carry). On the hot path of every put."""
+    if isinstance(obj, _SCALARS):
+        return obj
+    if isinstance(obj, (list, tuple)):
+        return [to_plain(x) for x in obj]
+    return {k: (v if isinstance(v, _SCALARS) else to_plain(v)) for k, v in vars(obj).items()}
+
+
+def encode(msg: Any, tick: int, index: int = 0) -> bytes:
+    return msgpack.packb({"v": VERSION, "k": KIND_OF[type(msg)], "tick": tick, "i": index, "b": to_plain(msg)}, use_bin_type=True)
+
+
+@lru_cache(maxsize=None)
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+_RANGES: dict[str, tuple[float, float]] = {
+    "x": (-MAX_ABS_COORD, MAX_ABS_COORD), "y": (-MAX_ABS_COORD, MAX_ABS_COORD),
+    "target_x": (-MAX_ABS_COORD, MAX_ABS_COORD), "target_y": (-MAX_ABS_COORD, MAX_ABS_COORD),
+    "speed": (0.0, MAX_SPEED), "target_speed": (0.0, MAX_SPEED),
+    "heading": (-MAX_ANGLE, MAX_ANGLE), "target_heading": (-MAX_ANGLE, MAX_ANGLE), "theta": (-MAX_ANGLE, MAX_ANGLE),
+    "yaw_rate": (-MAX_ANGLE, MAX_ANGLE),
+    "uav": (1, MAX_UAV), "source": (1, MAX_UAV), "master": (0, MAX_UAV),
+    "tick": (0, MAX_TICK), "seq": (0, 2**62), "s_now": (0, 1), "s_prev": (0, 1), "decision": (-1, 2),
+    "peer_sent": (0, 10_000), "t": (-1e9, 1e12), "t_send": (-1e9, 1e12), "epoch": (0.0, 1e12),
+    "target_age": (0.0, 1e10), "range_error": (-MAX_ABS_COORD, MAX_ABS_COORD),
+}
+
+
+def _check_number(name: str, v: float) -> None:
+    if isinstance(v, float) and not math.isfinite(v):
+        raise DecodeError("non_finite", f"{name} = {v}")
+    lo_hi = _RANGES.get(name)
+    if lo_hi is not None and not lo_hi[0] <= v <= lo_hi[1]:
+        raise DecodeError("out_of_range", f"{name} = {v} outside {lo_hi}")
+
+
+def _build(cls: type, data: Any, path: str) -> Any:
+    if not isinstance(data, dict):
+        raise DecodeError("bad_field", f"{path} must be a map")
+    hints = _hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    required = {f.name for f in dataclasses.fields(cls)
+                if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING}  # type: ignore[misc]
+    extra = set(data) - set(names)
+    if extra:
+        raise DecodeError("bad_field", f"{path}: unknown field(s) {sorted(map(str, extra))}")
+    missing = required - set(data)
+    if missing:
+        raise DecodeError("bad_field", f"{path}: missing field(s) {sorted(missing)}")
+    kwargs = {n: _value(hints[n], data[n], f"{path}.{n}", n) for n in names if n in data}
+    return cls(**kwargs)
+
+
+def _value(tp: Any, v: Any, path: str, name: str) -> Any:
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        return _build(tp, v, path)
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(v, (list, tuple)) or len(v) > 4096:
+            raise DecodeError("bad_field", f"{path} must be an array")
+        return tuple(_value(args[0], x, f"{path}[]", name) for x in v)
+    if tp is bool:
+        if not isinstance(v, bool):
+            raise DecodeError("bad_field", f"{path} must be a bool")
+        return v
+    if tp is int:
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise DecodeError("bad_field", f"{path} must be an integer")
+        _check_number(name, v)
+        return v
+    if tp is float:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise DecodeError("bad_field", f"{path} must be a number")
+        v = float(v)
+        _check_number(name, v)
+        return v
+    if tp is str:
+        if not isinstance(v, str) or len(v) > 64:
+            raise DecodeError("bad_field", f"{path} must be a short string")
+        return v
+    raise DecodeError("bad_field", f"{path}: unsupported type {tp}")
+
+
+def decode(data: bytes, expect_kind: str | None = None, expect_uav: int | None = None) -> Envelope:
+    """Validate and decode one payload; `expect_*` come from the key it arrived on."""
+    if len(data) > MAX_PAYLOAD:
+        raise DecodeError("malformed", f"{len(data)} bytes, more than {MAX_PAYLOAD}")
+    try:
+        raw = msgpack.unpackb(data, raw=False, strict_map_key=True)
+    except Exception as exc:  # msgpack raises many types on corrupt input; all mean the same here
+        raise DecodeError("malformed", f"not MessagePack ({type(exc).__name__})") from None
+    if not isinstance(raw, dict) or set(raw) != {"v", "k", "tick", "i", "b"}:
+        raise DecodeError("malformed", "not a standoff envelope")
+    if raw["v"] != VERSION or isinstance(raw["v"], bool):
+        raise DecodeError("unknown_version", f"version {raw['v']!r}, this software speaks {VERSION}")
+    kind = raw["k"]
+    if not isinstance(kind, str) or kind not in KINDS:
+        raise DecodeError("unknown_kind", f"kind {kind!r}")
+    if expect_kind is not None and kind != expect_kind:
+        raise DecodeError("unknown_kind", f"kind {kind!r} on a {expect_kind!r} key")
+    for n in ("tick", "i"):
+        if isinstance(raw[n], bool) or not isinstance(raw[n], int) or not 0 <= raw[n] <= MAX_TICK:
+            raise DecodeError("bad_field", f"envelope {n} = {raw[n]!r}")
+    body = _build(KINDS[kind], raw["b"], kind)
+    if expect_uav is not None and getattr(body, "uav", expect_uav) != expect_uav:
+        raise DecodeError("sender_mismatch", f"{kind} from uav {body.uav} on the key of uav {expect_uav}")
+    return Envelope(kind, raw["tick"], raw["i"], body)
+
+
+def json_schema(kind: str) -> dict[str, Any]:
+    """JSON Schema of the body of `kind` (for the MCAP recorder)."""
+
+    def schema(tp: Any) -> dict[str, Any]:
+        if dataclasses.is_dataclass(tp):
+            hints = _hints(tp)
+            return {"type": "object", "title": tp.__name__,
+                    "properties": {f.name: schema(hints[f.name]) for f in dataclasses.fields(tp)},
+                    "required": [f.name for f in dataclasses.fields(tp)]}
+        if typing.get_origin(tp) is tuple:
+            return {"type": "array", "items": schema(typing.get_args(tp)[0])}
+        return {"type": {bool: "boolean", int: "integer", float: "number", str: "string"}[tp]}
+
+    s = schema(KINDS[kind])
+    s["$schema"] = "https://json-schema.org/draft/2020-12/schema"
+    s["title"] = f"standoff.{kind}.v{VERSION}"
+    return s
+
+
+__all__ = ["VERSION", "KINDS", "REASONS", "DecodeError", "Envelope", "encode", "decode", "json_schema", "to_plain",
+           "TargetState", "UavTruth"]

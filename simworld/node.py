@@ -1,0 +1,136 @@
+"""`standoff world`: the world as a process on Zenoh.
+
+Publishes per tick the ground truth, each UAV's pose and (when the LOS is clear and a
+sample is due) its sensor reading, then the clock; integrates the vehicles with the
+commands it gets back. Lockstep: tick k+1 starts only when every live agent has
+answered tick k. Real time: a fixed-rate loop that uses each agent's latest command.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+
+import zenoh
+
+from protocol.codec import encode
+from protocol.keys import Keys
+from protocol.messages import Clock, Command
+from standoff.config import Scenario
+from standoff.inbox import Inbox
+from standoff.lifecycle import stop_event
+from standoff.runner import build_world
+from standoff.transport import open_session
+
+log = logging.getLogger("standoff.world")
+BARRIER_TIMEOUT = 10.0  # [s] wall time to wait for one agent's command before declaring it lost
+STARTUP_TIMEOUT = 60.0  # [s] wall time to wait for the processes in --wait-for
+
+
+def parse_wait_for(text: str, sc: Scenario) -> set[str]:
+    roles = set()
+    for item in filter(None, (x.strip() for x in text.split(","))):
+        if item == "agents":
+            roles |= {f"agent/{i}" for i in sc.uav_ids}
+        elif item in ("record", "recorder"):
+            roles.add("record")
+        elif item.startswith("agent:") and item[6:].isdigit() and int(item[6:]) in sc.uav_ids:
+            roles.add(f"agent/{int(item[6:])}")
+        else:
+            raise ValueError(f"--wait-for: {item!r} is not 'agents', 'record' or agent:<id> of this scenario")
+    return roles
+
+
+def main(sc: Scenario, args: argparse.Namespace) -> int:
+    keys = Keys(args.run or sc.name)
+    stop = stop_event()
+    inbox = Inbox(keys, "world")
+    world = build_world(sc)
+    wait_for = parse_wait_for(args.wait_for, sc)
+    with open_session(args, is_world=True) as session:
+        opts = dict(congestion_control=zenoh.CongestionControl.BLOCK, express=True)
+        subs = [session.declare_subscriber(keys.uav_any("cmd"), inbox.on_sample),
+                session.liveliness().declare_subscriber(keys.alive_any, inbox.on_liveliness, history=True)]
+        p_clock = session.declare_publisher(keys.clock, **opts)
+        p_truth = session.declare_publisher(keys.truth, **opts)
+        p_pose = {i: session.declare_publisher(keys.uav(i, "pose"), **opts) for i in sc.uav_ids}
+        p_sensor = {i: session.declare_publisher(keys.uav(i, "sensor"), **opts) for i in sc.uav_ids}
+        token = session.liveliness().declare_token(keys.alive("world"))
+        alive: set[str] = set()
+        cmds: dict[int, dict[int, Command]] = {}  # tick -> uav -> command
+
+        def pump(timeout: float) -> None:
+            r = inbox.get(timeout)
+            if r is None:
+                return
+            if r.kind == "alive":
+                role = r.key[len(keys.prefix) + len("/alive/"):]
+                (alive.add if r.alive else alive.discard)(role)
+                if not r.alive:
+                    log.warning("%s is gone", role)
+            elif r.kind == "cmd" and r.env is not None:
+                c: Command = r.env.body
+                cmds.setdefault(c.tick, {})[c.uav] = c
+
+        deadline = time.monotonic() + STARTUP_TIMEOUT
+        while not wait_for <= alive and not stop.is_set():
+            if time.monotonic() > deadline:
+                log.error("start-up: still waiting for %s after %.0f s", sorted(wait_for - alive), STARTUP_TIMEOUT)
+                return 3
+            pump(0.05)
+        log.info("start: %s (%s), %d ticks of %.3f s, %s", keys.run, "real time" if args.realtime else "lockstep",
+                 sc.ticks, sc.dt, "everyone up" if wait_for else "not waiting for anyone")
+        epoch = time.time()
+        t_next = t_start = time.monotonic()
+        prev_sent = tuple(0 for _ in sc.uav_ids)
+        live = {i for i in sc.uav_ids if f"agent/{i}" in alive} if not args.realtime else set()
+        rc = 0
+        for k in range(sc.ticks):
+            if stop.is_set():
+                rc = 130
+                break
+            poses, readings, truth = world.observe(k)
+            p_truth.put(encode(truth, k))
+            for i in sc.uav_ids:
+                p_pose[i].put(encode(poses[i], k))
+                if readings[i] is not None:
+                    p_sensor[i].put(encode(readings[i], k))
+            live = {i for i in live if f"agent/{i}" in alive}
+            sensors = tuple(i for i in sc.uav_ids if readings[i] is not None)
+            p_clock.put(encode(Clock(k, world.time(k), epoch, sensors, prev_sent, tuple(sorted(live))), k))
+            if args.realtime:
+                t_next += sc.dt
+                while True:
+                    pump(max(0.0, min(0.005, t_next - time.monotonic())))
+                    if time.monotonic() >= t_next:
+                        break
+                latest = {}
+                for tick in sorted(cmds):
+                    latest.update(cmds[tick])
+                cmds = {k: latest} if latest else {}
+                tick_cmds = latest
+            else:
+                waited = time.monotonic()
+                while not live <= set(cmds.get(k, {})) and not stop.is_set():
+                    pump(0.5)
+                    live = {i for i in live if f"agent/{i}" in alive}
+                    if time.monotonic() - waited > BARRIER_TIMEOUT:
+                        missing = live - set(cmds.get(k, {}))
+                        log.error("tick %d: no command from %s for %.0f s; flying them straight from now on",
+                                  k, sorted(missing), BARRIER_TIMEOUT)
+                        live -= missing
+                tick_cmds = cmds.pop(k, {})
+                for old in [t for t in cmds if t < k]:
+                    del cmds[old]
+            prev_sent = tuple(tick_cmds[i].peer_sent if i in tick_cmds else 0 for i in sc.uav_ids)
+            world.advance(k, tick_cmds)
+        k_end = sc.ticks
+        wall = time.monotonic() - t_start
+        log.info("ran %d ticks (%.1f s simulated) in %.2f s wall: %.1f x real time", k_end, k_end * sc.dt, wall,
+                 k_end * sc.dt / max(wall, 1e-9))
+        p_clock.put(encode(Clock(k_end, world.time(k_end), epoch, (), prev_sent, (), done=True), k_end))
+        if inbox.rejected:
+            log.warning("rejected payloads: %s", dict(inbox.rejected))
+        time.sleep(0.2)  # let the done clock leave before the session closes
+        del token, subs
+    return rc

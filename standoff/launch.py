@@ -1,0 +1,184 @@
+"""`standoff launch`: start world, agents and recorder as separate processes, watch, stop, report.
+
+Every child runs in its own process group (so a stop reaches everything it started) with
+its log in `<recording>.logs/<name>.log`. The launcher stops them all — SIGINT, then
+SIGKILL after a grace period — on completion, on Ctrl-C and when one of them dies, and
+exits non-zero with the reason if anything failed. The metrics it prints are computed
+from the recording, with the same metrics module as `standoff sim`.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+from protocol.codec import DecodeError, decode
+from protocol.keys import Keys
+from standoff.config import Scenario, load_scenario
+from standoff.metrics import summarize
+from standoff.recording import load_recording
+from standoff.tables import Progress
+from standoff.transport import free_tcp_port, open_session
+
+log = logging.getLogger("standoff.launch")
+GRACE = 5.0  # [s] between SIGINT and SIGKILL when stopping a child
+FINISH_TIMEOUT = 20.0  # [s] for agents and recorder to finish after the world is done
+
+
+@dataclass
+class Child:
+    name: str
+    proc: subprocess.Popen[bytes]
+    log_path: Path
+    log_file: IO[bytes]
+
+    def tail(self, n: int = 8) -> str:
+        try:
+            return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-n:])
+        except OSError:
+            return ""
+
+
+def parse_only(text: str | None, sc: Scenario) -> list[str]:
+    """Names of the processes to start: world, agent:<i>..., record."""
+    every = ["record", *(f"agent:{i}" for i in sc.uav_ids), "world"]
+    if not text:
+        return every
+    want = [x.strip() for x in text.split(",") if x.strip()]
+    bad = [w for w in want if w not in every]
+    if bad:
+        raise ValueError(f"--only: unknown process(es) {bad}; choose from {', '.join(every)}")
+    return [p for p in every if p in want]
+
+
+def start(name: str, argv: list[str], logdir: Path) -> Child:
+    logdir.mkdir(parents=True, exist_ok=True)
+    path = logdir / f"{name.replace(':', '')}.log"
+    f = open(path, "wb")
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True, env=env)
+    log.info("started %s (pid %d): %s", name, proc.pid, " ".join(argv))
+    return Child(name, proc, path, f)
+
+
+def stop_all(children: list[Child]) -> None:
+    for c in children:
+        if c.proc.poll() is None:
+            try:
+                os.killpg(c.proc.pid, signal.SIGINT)
+            except ProcessLookupError:
+                pass
+    deadline = time.monotonic() + GRACE
+    for c in children:
+        try:
+            c.proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            log.warning("%s did not stop within %.0f s: SIGKILL", c.name, GRACE)
+            try:
+                os.killpg(c.proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            c.proc.wait()
+        c.log_file.close()
+
+
+def main(args: argparse.Namespace) -> int:
+    sc = load_scenario(args.config)
+    only = parse_only(args.only, sc)
+    run = args.run or sc.name
+    out = Path(args.output or f"recordings/{run}.mcap")
+    logdir = out.with_suffix(".logs")
+    world_ep = args.listen[0] if args.listen else f"tcp/127.0.0.1:{free_tcp_port()}"
+    connect = args.connect or [world_ep]
+    base = [sys.executable, "-m", "standoff.cli"]
+    common = ["--run", run, "--mode", args.mode] + (["--realtime"] if args.realtime else [])
+    if args.verbose:
+        base.append("-" + "v" * args.verbose)
+    peer_net = [a for ep in connect for a in ("--connect", ep)] + [a for ep in args.peer_listen for a in ("--listen", ep)]
+    argv: dict[str, list[str]] = {}
+    for name in only:
+        if name == "record":
+            argv[name] = base + ["record", args.config, "-o", str(out)] + common + peer_net
+        elif name.startswith("agent:"):
+            argv[name] = base + ["agent", args.config, "--id", name[6:]] + common + peer_net
+        else:
+            waits = ",".join(n for n in only if n != "world")
+            argv[name] = base + ["world", args.config, "--listen", world_ep, "--wait-for", waits or ""] + common
+    children: list[Child] = []
+    reason = ""
+    progress = Progress(f"{run} ({'real time' if args.realtime else 'lockstep'})")
+    watcher = None
+    try:
+        for name in only:
+            children.append(start(name, argv[name], logdir))
+        watch_args = argparse.Namespace(connect=connect, listen=["tcp/127.0.0.1:0"] if not args.peer_listen else args.peer_listen,
+                                        mode=args.mode, run=run)
+        watcher = open_session(watch_args)
+        latest = {"tick": 0, "done": False}
+
+        def on_clock(s: Any) -> None:
+            try:
+                c = decode(s.payload.to_bytes()).body
+            except DecodeError:
+                return
+            latest["tick"], latest["done"] = c.tick, latest["done"] or c.done
+
+        clock_sub = watcher.declare_subscriber(Keys(run).clock, on_clock)
+        by_name = {c.name: c for c in children}
+        world = by_name.get("world")
+        finish_deadline = None
+        while True:
+            time.sleep(0.1)
+            progress(min(latest["tick"], sc.ticks), sc.ticks)
+            for c in children:
+                rc = c.proc.poll()
+                if rc is not None and rc != 0:
+                    reason = f"{c.name} exited with code {rc}; last log lines:\n{c.tail()}"
+                    break
+                if (rc == 0 and c is not world and world is not None and world.proc.poll() is None
+                        and c.name != "record" and not latest["done"]):
+                    reason = f"{c.name} exited before the run was over; last log lines:\n{c.tail()}"
+                    break
+            if reason:
+                break
+            if all(c.proc.poll() is not None for c in children):
+                break
+            if world is not None and world.proc.poll() == 0:
+                finish_deadline = finish_deadline or time.monotonic() + FINISH_TIMEOUT
+                if time.monotonic() > finish_deadline:
+                    late = [c.name for c in children if c.proc.poll() is None]
+                    log.warning("%s still running %.0f s after the world finished; stopping them", late, FINISH_TIMEOUT)
+                    break
+        del clock_sub
+    except KeyboardInterrupt:
+        reason = "interrupted (Ctrl-C)"
+    finally:
+        stop_all(children)
+        if watcher is not None:
+            watcher.close()
+    if reason:
+        print(f"standoff launch: {reason}", file=sys.stderr)
+        print(f"logs: {logdir}", file=sys.stderr)
+        return 130 if reason.startswith("interrupted") else 1
+    if "record" not in only:
+        print(f"done ({', '.join(only)}); no recorder was started here, so no metrics")
+        return 0
+    rsc, tr = load_recording(out)
+    summary = summarize(rsc, tr)
+    summary["recording"] = str(out)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        from standoff.cli import metrics_table
+
+        print(metrics_table(summary))
+        print(f"\nrecording: {out}  (logs: {logdir})")
+    return 0

@@ -1,0 +1,60 @@
+"""Zenoh sessions for every process: one helper adds --connect/--listen/--mode/--run.
+
+Default topology: peer mode on loopback, multicast scouting off, gossip on. The world
+listens on a known endpoint; every other process listens on a free port and connects to
+the world, and gossip introduces the peers to each other (agents talk directly).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import socket
+import sys
+from typing import Sequence
+
+import zenoh
+
+log = logging.getLogger(__name__)
+
+DEFAULT_WORLD_ENDPOINT = "tcp/127.0.0.1:7447"
+LEASE_MS = 1000  # a hung peer is declared dead within about a second
+
+
+def add_transport_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                   help=f"Zenoh endpoint to connect to (repeatable; default for non-world processes: {DEFAULT_WORLD_ENDPOINT})")
+    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                   help="Zenoh endpoint to listen on (repeatable; world default: " + DEFAULT_WORLD_ENDPOINT + ", others: tcp/127.0.0.1:0)")
+    p.add_argument("--mode", choices=("peer", "client", "router"), default="peer", help="Zenoh session mode (default peer)")
+    p.add_argument("--run", help="run name: the key chunk after standoff/ (default: the config's name)")
+
+
+def zenoh_config(mode: str, listen: Sequence[str], connect: Sequence[str]) -> zenoh.Config:
+    c = zenoh.Config()
+    c.insert_json5("mode", json.dumps(mode))
+    if listen:
+        c.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if connect:
+        c.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    c.insert_json5("scouting/multicast/enabled", "false")
+    c.insert_json5("scouting/gossip/enabled", "true")
+    c.insert_json5("transport/link/tx/lease", str(LEASE_MS))
+    return c
+
+
+def open_session(args: argparse.Namespace, *, is_world: bool = False) -> zenoh.Session:
+    # Zenoh hands samples to Python on its own threads; with the default 5 ms GIL switch
+    # interval a callback can wait that long behind the main loop's computation.
+    sys.setswitchinterval(1e-4)
+    listen = args.listen or ([DEFAULT_WORLD_ENDPOINT] if is_world else ["tcp/127.0.0.1:0"])
+    connect = args.connect or ([] if is_world else [DEFAULT_WORLD_ENDPOINT])
+    log.info("zenoh %s session: listen %s, connect %s", args.mode, listen, connect)
+    return zenoh.open(zenoh_config(args.mode, listen, connect))
+
+
+def free_tcp_port(host: str = "127.0.0.1") -> int:
+    """A port that was free a moment ago (for the launcher's world endpoint)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
