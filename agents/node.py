@@ -30,11 +30,13 @@ from protocol.messages import Clock, PeerMessage, Pose, SensorReading, StateTupl
 from standoff.config import Scenario
 from standoff.inbox import Inbox, Received
 from standoff.lifecycle import stop_event
+from standoff.roster import Roster, roles_from
 from standoff.runner import agent_config, link_emulators, with_link_counters
 from standoff.transport import open_session
 
 log = logging.getLogger("standoff.agent")
 BARRIER_TIMEOUT = 5.0  # [s] wall time to wait for a tick's inputs before going on without the missing ones
+STARTUP_TIMEOUT = 60.0  # [s] to see every expected process
 IDLE_TIMEOUT = 30.0  # [s] no clock for this long: the world is gone, keep waiting but say so
 
 
@@ -120,14 +122,16 @@ class AgentNode:
             subs.append(session.liveliness().declare_subscriber(k.alive_any, self.inbox.on_liveliness, history=False))
             opts: dict[str, Any] = dict(congestion_control=zenoh.CongestionControl.BLOCK, express=True)
             pubs = {kind: session.declare_publisher(k.uav(self.i, kind), **opts) for kind in ("cmd", "tuple", "target", "status")}
-            token = session.liveliness().declare_token(k.alive(f"agent/{self.i}"))
+            roster = Roster(k)
+            roster_sub = roster.subscribe(session)
+            tokens = roster.start_up(session, f"agent/{self.i}", roles_from(args.expect, self.sc.uav_ids), STARTUP_TIMEOUT, stop)
             log.info("agent %d up on %s (%s)", self.i, k.prefix, "real time" if args.realtime else "lockstep")
             try:
                 return self._loop_realtime(pubs, stop) if args.realtime else self._loop_lockstep(pubs, stop)
             finally:
                 if self.inbox.rejected:
                     log.warning("agent %d rejected payloads: %s", self.i, dict(self.inbox.rejected))
-                del token, subs
+                del tokens, subs, roster_sub
 
     def _publish(self, pubs: dict[str, Any], tick: int, out: Any) -> None:
         for n, msg in enumerate(out.outbox):

@@ -120,6 +120,7 @@ class Status:
     decisions_invalid: int  # D = -1 (or undecidable: peer silent)
     role_changes: int
     peer_alive: bool
+    link_offered: int = 0  # peer messages offered to the emulated links into this UAV
     link_dropped: int = 0  # peer messages lost by the emulated links into this UAV
     link_delayed: int = 0  # peer messages the emulated links delayed
     rejected_payloads: int = 0  # payloads this process dropped as malformed / invalid

@@ -19,6 +19,7 @@ from protocol.messages import Clock, Command
 from standoff.config import Scenario
 from standoff.inbox import Inbox
 from standoff.lifecycle import stop_event
+from standoff.roster import Roster, roles_from
 from standoff.runner import build_world
 from standoff.transport import open_session
 
@@ -27,26 +28,13 @@ BARRIER_TIMEOUT = 10.0  # [s] wall time to wait for one agent's command before d
 STARTUP_TIMEOUT = 60.0  # [s] wall time to wait for the processes in --wait-for
 
 
-def parse_wait_for(text: str, sc: Scenario) -> set[str]:
-    roles = set()
-    for item in filter(None, (x.strip() for x in text.split(","))):
-        if item == "agents":
-            roles |= {f"agent/{i}" for i in sc.uav_ids}
-        elif item in ("record", "recorder"):
-            roles.add("record")
-        elif item.startswith("agent:") and item[6:].isdigit() and int(item[6:]) in sc.uav_ids:
-            roles.add(f"agent/{int(item[6:])}")
-        else:
-            raise ValueError(f"--wait-for: {item!r} is not 'agents', 'record' or agent:<id> of this scenario")
-    return roles
-
-
 def main(sc: Scenario, args: argparse.Namespace) -> int:
     keys = Keys(args.run or sc.name)
     stop = stop_event()
     inbox = Inbox(keys, "world")
     world = build_world(sc)
-    wait_for = parse_wait_for(args.wait_for, sc)
+    wait_for = roles_from(args.wait_for, sc.uav_ids) - {"world"}
+    roster = Roster(keys)
     with open_session(args, is_world=True) as session:
         opts = dict(congestion_control=zenoh.CongestionControl.BLOCK, express=True)
         subs = [session.declare_subscriber(keys.uav_any("cmd"), inbox.on_sample),
@@ -55,6 +43,7 @@ def main(sc: Scenario, args: argparse.Namespace) -> int:
         p_truth = session.declare_publisher(keys.truth, **opts)
         p_pose = {i: session.declare_publisher(keys.uav(i, "pose"), **opts) for i in sc.uav_ids}
         p_sensor = {i: session.declare_publisher(keys.uav(i, "sensor"), **opts) for i in sc.uav_ids}
+        roster_sub = roster.subscribe(session)
         token = session.liveliness().declare_token(keys.alive("world"))
         alive: set[str] = set()
         cmds: dict[int, dict[int, Command]] = {}  # tick -> uav -> command
@@ -72,12 +61,12 @@ def main(sc: Scenario, args: argparse.Namespace) -> int:
                 c: Command = r.env.body
                 cmds.setdefault(c.tick, {})[c.uav] = c
 
-        deadline = time.monotonic() + STARTUP_TIMEOUT
-        while not wait_for <= alive and not stop.is_set():
-            if time.monotonic() > deadline:
-                log.error("start-up: still waiting for %s after %.0f s", sorted(wait_for - alive), STARTUP_TIMEOUT)
-                return 3
-            pump(0.05)
+        missing = roster.wait("ready", wait_for, STARTUP_TIMEOUT, stop)
+        if missing and not stop.is_set():
+            log.error("start-up: still waiting for %s to be ready after %.0f s", sorted(missing), STARTUP_TIMEOUT)
+            return 3
+        while not {r for r in wait_for if r.startswith("agent/")} <= alive and not stop.is_set():
+            pump(0.05)  # the same tokens, as the tick loop's own bookkeeping sees them
         log.info("start: %s (%s), %d ticks of %.3f s, %s", keys.run, "real time" if args.realtime else "lockstep",
                  sc.ticks, sc.dt, "everyone up" if wait_for else "not waiting for anyone")
         epoch = time.time()
@@ -132,5 +121,5 @@ def main(sc: Scenario, args: argparse.Namespace) -> int:
         if inbox.rejected:
             log.warning("rejected payloads: %s", dict(inbox.rejected))
         time.sleep(0.2)  # let the done clock leave before the session closes
-        del token, subs
+        del token, subs, roster_sub
     return rc

@@ -99,7 +99,8 @@ def main(args: argparse.Namespace) -> int:
     world_ep = args.listen[0] if args.listen else f"tcp/127.0.0.1:{free_tcp_port()}"
     connect = args.connect or [world_ep]
     base = [sys.executable, "-m", "standoff.cli"]
-    common = ["--run", run, "--mode", args.mode] + (["--realtime"] if args.realtime else [])
+    expect = args.expect if args.expect != "world,agents" or args.only else "world,agents,record"
+    common = ["--run", run, "--mode", args.mode, "--expect", expect] + (["--realtime"] if args.realtime else [])
     if args.verbose:
         base.append("-" + "v" * args.verbose)
     peer_net = [a for ep in connect for a in ("--connect", ep)] + [a for ep in args.peer_listen for a in ("--listen", ep)]

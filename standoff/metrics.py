@@ -91,17 +91,21 @@ def role_changes(tr: Trace, decision_every: int) -> list[RoleChange]:
         return []
     ticks = np.arange(0, len(tr.t), decision_every)
     s = tr.s_now
-    ideal, changes = 0, []
+    ideal, valid, changes = 0, False, []
     prev = (0, 0)
     for k in ticks:
         cur = (int(s[0, k]), int(s[1, k]))
         d = decide((cur[0], prev[0], cur[1], prev[1]))
         prev = cur
         if d in (1, 2):
-            m = tr.uav_ids[d - 1]
-            if ideal != 0 and m != ideal:
-                changes.append((int(k), m))
-            ideal = m
+            m, valid = tr.uav_ids[d - 1], True
+        elif not valid and any(cur):
+            m = tr.uav_ids[0] if cur[0] else tr.uav_ids[1]  # the agents' bootstrap: lowest id that sees
+        else:
+            continue
+        if ideal != 0 and m != ideal:
+            changes.append((int(k), m))
+        ideal = m
     out = []
     for n, (k0, m) in enumerate(changes):
         k_end = changes[n + 1][0] if n + 1 < len(changes) else len(tr.t)
@@ -160,7 +164,8 @@ def summarize(sc: Scenario, tr: Trace) -> dict[str, Any]:
             "tuples_received": int(sum(c.get("tuples_received", 0) for c in tr.counters.values())),
             "tuples_discarded": int(sum(c.get("tuples_discarded", 0) for c in tr.counters.values())),
             "decisions_invalid": int(sum(c.get("decisions_invalid", 0) for c in tr.counters.values())),
-            "tuples_dropped_by_link": int(sum(c.get("link_dropped", 0) for c in tr.counters.values())),
+            "messages_offered_to_link": int(sum(c.get("link_offered", 0) for c in tr.counters.values())),
+            "messages_dropped_by_link": int(sum(c.get("link_dropped", 0) for c in tr.counters.values())),
             "messages_delayed_by_link": int(sum(c.get("link_delayed", 0) for c in tr.counters.values())),
         })
     return out

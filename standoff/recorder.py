@@ -24,6 +24,7 @@ from protocol.keys import Keys
 from standoff import __version__
 from standoff.config import Scenario
 from standoff.lifecycle import stop_event
+from standoff.roster import Roster, roles_from
 from standoff.transport import open_session
 
 log = logging.getLogger("standoff.record")
@@ -96,7 +97,9 @@ def main(sc: Scenario, out: Path, args: argparse.Namespace) -> int:
     try:
         with open_session(args) as session:
             sub = session.declare_subscriber(keys.all, lambda s: q.put((str(s.key_expr), s.payload.to_bytes(), time.time_ns())))
-            token = session.liveliness().declare_token(keys.alive("record"))
+            roster = Roster(keys)
+            roster_sub = roster.subscribe(session)
+            tokens = roster.start_up(session, "record", roles_from(args.expect, sc.uav_ids), 60.0, stop)
             log.info("recording %s to %s", keys.all, out)
             while not stop.is_set():
                 if done_at is not None and time.monotonic() - done_at > DRAIN_AFTER_DONE:
@@ -112,7 +115,7 @@ def main(sc: Scenario, out: Path, args: argparse.Namespace) -> int:
                             done_at = time.monotonic()
                     except DecodeError:
                         pass
-            del token, sub
+            del tokens, sub, roster_sub
         while not q.empty():  # what arrived before the session closed
             sink.write(*q.get_nowait())
     finally:

@@ -47,7 +47,8 @@ def link_emulators(sc: Scenario, dst: int) -> dict[int, LinkEmulator]:
 
 def with_link_counters(status: Status, links_in: dict[int, LinkEmulator]) -> Status:
     """The status with the counters of the links into that UAV (the transport, not the agent, knows them)."""
-    return replace(status, link_dropped=sum(e.counters.dropped for e in links_in.values()),
+    return replace(status, link_offered=sum(e.counters.sent for e in links_in.values()),
+                   link_dropped=sum(e.counters.dropped for e in links_in.values()),
                    link_delayed=sum(e.counters.delayed for e in links_in.values()))
 
 

@@ -94,6 +94,7 @@ class TraceBuilder:
                     "tuples_discarded": s.tuples_discarded,
                     "decisions_invalid": s.decisions_invalid,
                     "role_changes": s.role_changes,
+                    "link_offered": s.link_offered,
                     "link_dropped": s.link_dropped,
                     "link_delayed": s.link_delayed,
                 }

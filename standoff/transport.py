@@ -28,6 +28,8 @@ def add_transport_args(p: argparse.ArgumentParser) -> None:
                    help="Zenoh endpoint to listen on (repeatable; world default: " + DEFAULT_WORLD_ENDPOINT + ", others: tcp/127.0.0.1:0)")
     p.add_argument("--mode", choices=("peer", "client", "router"), default="peer", help="Zenoh session mode (default peer)")
     p.add_argument("--run", help="run name: the key chunk after standoff/ (default: the config's name)")
+    p.add_argument("--expect", default="world,agents",
+                   help="processes to see before declaring ready: world, agents, agent:<i>, record (comma list)")
 
 
 def zenoh_config(mode: str, listen: Sequence[str], connect: Sequence[str]) -> zenoh.Config:

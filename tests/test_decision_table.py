@@ -74,3 +74,26 @@ def test_silent_peer_is_undecidable_and_keeps_the_role() -> None:
     assert not d.peer_alive(5.0)
     assert d.last_decision == -1 and d.master == master
     assert d.should_share(5.0)  # a UAV that sees shares even when its peer is silent
+
+
+@pytest.mark.parametrize("lag_ticks", [1, 2, 3])
+def test_two_uavs_agree_on_the_master_despite_tuple_latency(lag_ticks: int) -> None:
+    """Both acquire together; tuples arrive `lag_ticks` decision ticks late. Phi is time-aligned,
+    so both evaluate the same Phi and never hold different Masters for longer than the lag."""
+    params = DecisionParams(t_pub=0.1, dt_sync=0.45, obs_timeout=0.5, peer_timeout=1.0)  # lags stay under dt_sync
+    a, b = DecisionLayer(1, 2, params), DecisionLayer(2, 1, params)
+    sent: list[tuple[int, StateTuple, StateTuple]] = []
+    disagree_run = worst = 0
+    for n in range(60):
+        t = round(0.1 * n, 3)
+        for d, visible in ((a, not 2.0 <= t < 3.0), (b, True)):  # UAV 1 loses sight 2-3 s
+            if visible:
+                d.note_observation(t)
+        for _, ta, tb in [x for x in sent if x[0] == n]:
+            assert a.receive_tuple(tb, t) and b.receive_tuple(ta, t)
+        ta, tb = a.decision_tick(t, 0, 0, 0, 15), b.decision_tick(t, 0, 0, 0, 15)
+        sent.append((n + lag_ticks, ta, tb))
+        disagree_run = disagree_run + 1 if a.master != b.master else 0
+        worst = max(worst, disagree_run)
+    assert worst <= lag_ticks + 1
+    assert a.master == b.master == 2  # UAV 1 lost sight, UAV 2 took over and keeps it (D = 0 after)

@@ -10,10 +10,17 @@ Choices where SPEC is silent (documented in docs/DESIGN.md):
   target from the start would sit at D = 0 ("keep") with nothing to keep.
 * A peer is *silent* when no tuple passed the dt_sync check for `peer_timeout`; Phi cannot
   be formed, which counts as undecidable (-1): the last valid decision is kept.
+* Phi is time-aligned: the peer's tuple is paired with *our own* tuple of the decision tick
+  it was sent on (the newest own tuple not after its send time), not with our current one.
+  Both UAVs then evaluate D on the same Phi, one link latency apart. Pairing a stale peer
+  tuple with a fresh own one makes two UAVs that acquire the target together each compute
+  themselves Master ((1,1,1,0) -> 1 on one side, (1,0,1,1) -> 2 on the other), and D = 0
+  ("keep") then preserves the split.
 """
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 from agents.decision.table import INVALID, KEEP, decide
@@ -60,6 +67,7 @@ class DecisionLayer:
     peer_tuple: StateTuple | None = None
     peer_tuple_rx_time: float = -math.inf  # [s] own clock
     counters: DecisionCounters = field(default_factory=DecisionCounters)
+    history: deque[tuple[float, int, int]] = field(default_factory=lambda: deque(maxlen=64))  # own (t, s_now, s_prev)
 
     def note_observation(self, t_obs: float) -> None:
         """The own sensor delivered a target state measured at t_obs [s]."""
@@ -87,13 +95,14 @@ class DecisionLayer:
     def decision_tick(self, now: float, x: float, y: float, heading: float, speed: float) -> StateTuple:
         """Update s, evaluate D(Phi), and return the tuple to publish."""
         self.s_prev, self.s_now = self.s_now, self.observable(now)
+        self.history.append((now, self.s_now, self.s_prev))
         self.seq += 1
         out = StateTuple(self.uav_id, self.seq, now, self.s_now, self.s_prev, x, y, heading, speed)
 
         if self.peer_id is None:
             d = 1 if self.s_now else KEEP  # alone: nothing to arbitrate
         elif self.peer_alive(now) and self.peer_tuple is not None:
-            mine = (self.s_now, self.s_prev)
+            mine = self._own_at(self.peer_tuple.t_send)
             theirs = (self.peer_tuple.s_now, self.peer_tuple.s_prev)
             phi = mine + theirs if self.uav_id < self.peer_id else theirs + mine
             d = decide(phi)  # table slots: UAV 1 = lower id, UAV 2 = higher id
@@ -114,6 +123,16 @@ class DecisionLayer:
         elif not self.valid_decision_made:
             self._set_master(self._bootstrap_master(now))
         return out
+
+    def _own_at(self, t: float) -> tuple[int, int]:
+        """Own (s(t), s(t-1)) of the newest decision tick not after t (the oldest kept if none)."""
+        best = self.history[0]
+        for h in self.history:
+            if h[0] <= t + 1e-9:
+                best = h
+            else:
+                break
+        return best[1], best[2]
 
     def _bootstrap_master(self, now: float) -> int:
         seers = [self.uav_id] if self.s_now else []

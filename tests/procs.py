@@ -1,0 +1,77 @@
+"""Helpers for tests that start real processes: own process group, timeouts, always cleaned up."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+CLI = [sys.executable, "-m", "standoff.cli"]
+
+
+class Procs:
+    """Children started by one test; `close()` stops every process group they made."""
+
+    def __init__(self, logdir: Path) -> None:
+        self.logdir = logdir
+        self.children: list[tuple[str, subprocess.Popen[bytes]]] = []
+
+    def start(self, name: str, args: list[str], prefix: list[str] | None = None) -> subprocess.Popen[bytes]:
+        self.logdir.mkdir(parents=True, exist_ok=True)
+        log = open(self.logdir / f"{name}.log", "wb")
+        p = subprocess.Popen((prefix or []) + CLI + args, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
+                             stdin=subprocess.DEVNULL, start_new_session=True)
+        self.children.append((name, p))
+        return p
+
+    def log(self, name: str) -> str:
+        return (self.logdir / f"{name}.log").read_text(errors="replace")
+
+    def wait(self, p: subprocess.Popen[bytes], timeout: float) -> int:
+        return p.wait(timeout=timeout)
+
+    def close(self) -> None:
+        for _, p in self.children:
+            if p.poll() is None:
+                try:
+                    os.killpg(p.pid, signal.SIGINT)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + 5
+        for _, p in self.children:
+            try:
+                p.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                try:
+                    os.killpg(p.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                p.wait()
+
+
+def launch(config: Path | str, out: Path, *extra: str, timeout: float = 300) -> dict[str, Any]:
+    """`standoff launch --json`; its own process group is killed if it overruns."""
+    p = subprocess.Popen(CLI + ["launch", str(config), "-o", str(out), "--json", *extra], cwd=ROOT,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    try:
+        stdout, stderr = p.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(p.pid, signal.SIGKILL)
+        p.communicate()
+        raise
+    assert p.returncode == 0, stderr.decode(errors="replace")[-3000:]
+    return json.loads(stdout)
+
+
+def with_text(src: Path, dst: Path, replacements: dict[str, str], append: str = "") -> Path:
+    text = src.read_text()
+    for a, b in replacements.items():
+        assert a in text, a
+        text = text.replace(a, b)
+    dst.write_text(text + append)
+    return dst

@@ -1,0 +1,165 @@
+"""Real processes, real Zenoh sessions, real MCAP files (issue 3)."""
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import msgpack
+import numpy as np
+import pytest
+
+from procs import ROOT, Procs, launch, with_text
+from standoff.config import load_scenario
+from standoff.metrics import summarize
+from standoff.recording import iter_messages, load_recording
+from standoff.runner import run_scenario
+
+ROLES = ROOT / "tests" / "data" / "roles.toml"
+
+
+@pytest.fixture
+def procs(tmp_path: Path):
+    p = Procs(tmp_path / "logs")
+    yield p
+    p.close()
+
+
+def payloads(path: Path) -> dict[str, list[dict]]:
+    """Recorded documents per channel, wall-clock fields removed."""
+    out: dict[str, list[dict]] = defaultdict(list)
+    for topic, _schema, doc, _ns in iter_messages(path):
+        doc.pop("epoch", None)
+        out[topic].append(doc)
+    return out
+
+
+def test_lockstep_is_deterministic_and_equals_the_inprocess_runner(tmp_path: Path) -> None:
+    a = launch(ROLES, tmp_path / "a.mcap")
+    b = launch(ROLES, tmp_path / "b.mcap")
+    pa, pb = payloads(tmp_path / "a.mcap"), payloads(tmp_path / "b.mcap")
+    assert set(pa) == set(pb) and len(pa) >= 14  # clock, truth, 2 x (pose, sensor, cmd, tuple, target, status)
+    for topic in pa:
+        assert pa[topic] == pb[topic], topic
+    sc, tr = load_recording(tmp_path / "a.mcap")
+    ref = run_scenario(load_scenario(ROLES))
+    assert tr.t.shape == ref.t.shape
+    assert np.max(np.abs(tr.pos - ref.pos)) <= 1e-9
+    assert np.array_equal(tr.master, ref.master)
+    inproc = summarize(sc, ref)
+    for key in ("phase_convergence_time_s", "role_change_times_s", "tau_decision_s"):
+        assert a[key] == inproc[key] == b[key], key
+    assert a["role_changes"] == 4
+
+
+def test_tau_bound_holds_with_delay_below_dt_sync(tmp_path: Path) -> None:
+    # In lockstep a message already takes one tick (0.05 s); 0.08-0.10 s more gives an age of
+    # 0.15 s at the receiver, below dt_sync = 0.2 s.
+    links = "\n[[link]]\nfrom = 1\nto = 2\ndelay = 0.08\njitter = 0.02\n\n[[link]]\nfrom = 2\nto = 1\ndelay = 0.08\njitter = 0.02\n"
+    cfg = with_text(ROLES, tmp_path / "delay.toml", {}, links)
+    s = launch(cfg, tmp_path / "d.mcap")
+    assert s["role_changes"] == 4
+    assert s["tau_within_bound"], s["tau_decision_s"]
+    assert all(0.15 <= t < s["tau_bound_s"] for t in s["tau_decision_s"])  # the delay shows, the bound holds
+    assert s["tuples_discarded"] == 0 and s["messages_delayed_by_link"] > 0
+
+
+def test_recorded_drop_counts_match_the_configured_rate(tmp_path: Path) -> None:
+    links = "\n[[link]]\nfrom = 1\nto = 2\ndrop = 0.3\n\n[[link]]\nfrom = 2\nto = 1\ndrop = 0.3\n"
+    cfg = with_text(ROLES, tmp_path / "drop.toml", {}, links)
+    s = launch(cfg, tmp_path / "drop.mcap")
+    offered, dropped = s["messages_offered_to_link"], s["messages_dropped_by_link"]
+    assert offered > 3000  # tuples (10 Hz) and target shares (10 Hz) in both directions over 100 s
+    sigma = math.sqrt(0.3 * 0.7 / offered)
+    assert abs(dropped / offered - 0.3) < 5 * sigma, (dropped, offered)
+    # what was not dropped arrived: the decision layers received the surviving tuples
+    assert s["tuples_received"] < 0.8 * offered / 2 + 5 * math.sqrt(offered)
+
+
+def test_delay_above_dt_sync_discards_tuples_and_keeps_the_last_valid_role(tmp_path: Path) -> None:
+    links = "\n[[link]]\nfrom = 1\nto = 2\ndelay = 0.3\n\n[[link]]\nfrom = 2\nto = 1\ndelay = 0.3\n"
+    cfg = with_text(ROLES, tmp_path / "late.toml", {}, links)
+    s = launch(cfg, tmp_path / "late.mcap")
+    for m in s["uav"].values():
+        c = m["counters"]
+        assert c["tuples_received"] > 900 and c["tuples_discarded"] == c["tuples_received"]
+        assert c["decisions_invalid"] >= 999  # every decision tick: the peer is never heard in time
+        assert c["role_changes"] == 0  # D = -1 throughout: each keeps its bootstrap decision
+    assert s["tuples_discarded"] == s["tuples_received"]
+
+
+def test_sigkill_of_one_agent_leaves_the_others_running_and_tracking(tmp_path: Path, procs: Procs) -> None:
+    cfg = with_text(ROLES, tmp_path / "kill.toml", {"duration = 100.0": "duration = 160.0"})
+    port = 20000 + os.getpid() % 20000
+    ep = f"tcp/127.0.0.1:{port}"
+    net = ["--run", "killtest", "--connect", ep]
+    rec = procs.start("record", ["record", str(cfg), "-o", str(tmp_path / "k.mcap"), *net])
+    a1 = procs.start("agent1", ["agent", str(cfg), "--id", "1", *net])
+    a2 = procs.start("agent2", ["agent", str(cfg), "--id", "2", *net])
+    world = procs.start("world", ["-v", "world", str(cfg), "--run", "killtest", "--listen", ep, "--wait-for", "agents,record"])
+    deadline = time.monotonic() + 60
+    while "start:" not in procs.log("world") and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(3.0)  # well into the run
+    a2.kill()  # SIGKILL
+    assert procs.wait(world, 240) == 0, procs.log("world")[-2000:]
+    assert procs.wait(a1, 30) == 0, procs.log("agent1")[-2000:]
+    assert procs.wait(rec, 30) == 0
+    assert a2.wait(timeout=10) == -9
+    assert "is gone" in procs.log("agent1")
+    sc, tr = load_recording(tmp_path / "k.mcap")
+    k_dead = int(np.max(np.nonzero(~np.isnan(tr.cmd_speed[1]))[0]))  # last command from agent 2
+    assert k_dead < len(tr.t) - 200
+    r1 = np.linalg.norm(tr.target[:, :2] - tr.pos[0], axis=-1)
+    assert np.all(np.isnan(tr.cmd_speed[1, k_dead + 1:]))
+    assert np.max(np.abs(r1[-400:] - 200.0)) < 5.0  # the survivor keeps tracking on its own
+
+
+BAD_PAYLOADS = [
+    b"", b"\xc1", b"garbage" * 10, msgpack.packb([1, 2, 3]), msgpack.packb({"v": 1, "k": "pose"})[:-2],
+    msgpack.packb({"v": 99, "k": "pose", "tick": 0, "i": 0, "b": {}}),
+    msgpack.packb({"v": 1, "k": "nope", "tick": 0, "i": 0, "b": {}}),
+    msgpack.packb({"v": 1, "k": "pose", "tick": 0, "i": 0, "b": {"uav": 1, "tick": 0, "t": 0.0, "x": float("nan"), "y": 0.0, "heading": 0.0, "speed": 15.0}}),
+    msgpack.packb({"v": 1, "k": "pose", "tick": 0, "i": 0, "b": {"uav": 1, "tick": 0, "t": 0.0, "x": 1e300, "y": 0.0, "heading": 0.0, "speed": 15.0}}),
+    msgpack.packb({"v": 1, "k": "cmd", "tick": 0, "i": 0, "b": {"uav": 2, "tick": 0, "t": 0.0, "speed": "fast", "yaw_rate": 0.0}}),
+]
+
+
+def test_malformed_payloads_on_every_key_change_nothing_but_the_counters(tmp_path: Path, procs: Procs) -> None:
+    import zenoh
+
+    from protocol.keys import UAV_KINDS, Keys
+    from standoff.transport import zenoh_config
+
+    port = 20000 + (os.getpid() + 7) % 20000
+    ep = f"tcp/127.0.0.1:{port}"
+    net = ["--run", "fuzz", "--connect", ep]
+    rec = procs.start("record", ["record", str(ROLES), "-o", str(tmp_path / "f.mcap"), *net])
+    a1 = procs.start("agent1", ["agent", str(ROLES), "--id", "1", *net])
+    a2 = procs.start("agent2", ["agent", str(ROLES), "--id", "2", *net])
+    world = procs.start("world", ["-v", "world", str(ROLES), "--run", "fuzz", "--listen", ep, "--wait-for", "agents,record"])
+    keys = Keys("fuzz")
+    targets = [keys.clock, keys.truth] + [keys.uav(i, k) for i in (1, 2) for k in UAV_KINDS]
+    sent = 0
+    with zenoh.open(zenoh_config("peer", ["tcp/127.0.0.1:0"], [ep])) as session:
+        pubs = [session.declare_publisher(k) for k in targets]
+        while world.poll() is None and sent < 20000:
+            for pub in pubs:
+                for bad in BAD_PAYLOADS:
+                    pub.put(bad)
+                    sent += 1
+            time.sleep(0.05)
+    assert procs.wait(world, 240) == 0
+    assert procs.wait(a1, 30) == 0 and procs.wait(a2, 30) == 0 and procs.wait(rec, 30) == 0
+    assert sent > 1000
+    sc, tr = load_recording(tmp_path / "f.mcap")
+    ref = run_scenario(load_scenario(ROLES))
+    assert np.max(np.abs(tr.pos - ref.pos)) <= 1e-9  # the run is unchanged
+    assert np.array_equal(tr.master, ref.master)
+    rejected = [doc for topic, _s, doc, _n in iter_messages(tmp_path / "f.mcap") if topic.endswith("/_rejected")]
+    assert len(rejected) > 100 and {d["reason"] for d in rejected} >= {"malformed", "unknown_version", "unknown_kind", "non_finite", "out_of_range", "bad_field"}
+    statuses = [doc for topic, _s, doc, _n in iter_messages(tmp_path / "f.mcap") if topic.endswith("/status")]
+    assert max(d["rejected_payloads"] for d in statuses) > 0  # the agents counted them
+    assert "sender_mismatch" in procs.log("world") or "bad_field" in procs.log("world")
