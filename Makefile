@@ -17,7 +17,7 @@ $(STAMP): requirements.lock pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/standoff sim configs/s3_occlusion.toml
+	$(BIN)/standoff launch configs/s3_occlusion.toml --check-sim
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -57,19 +57,15 @@ class Agent:
     """Decision + guidance for UAV `cfg.uav_id`. Identical code on every UAV."""
 
     def __init__(self, cfg: AgentConfig) -> None:
-        peers = cfg.peers()
-        if len(peers) > 1:
-            # D(Phi) is defined for two UAVs; role arbitration for n > 2 is a later issue.
-            raise ValueError(f"the decision layer handles one peer at most, got uav_ids={cfg.uav_ids}")
         self.cfg = cfg
-        self.peer_id: int | None = peers[0] if peers else None  # None: a lone UAV
-        self.decision = DecisionLayer(cfg.uav_id, self.peer_id, cfg.decision)
+        self.peers = cfg.peers()
+        self.decision = DecisionLayer(cfg.uav_id, self.peers, cfg.decision)
         self.targets = TargetStore()
         self.integral = np.array(0.0)  # [m s] PI state of the guidance law
         self.pub_every = max(1, round(cfg.decision.t_pub / cfg.dt))
         self.share_seq = 0
         n = len(cfg.uav_ids)
-        self.offset = (cfg.uav_id - (self.peer_id or cfg.uav_id)) * 2.0 * math.pi / n  # Delta_ij [rad]
+        self.offsets = {j: (cfg.uav_id - j) * 2.0 * math.pi / n for j in self.peers}  # Delta_ij [rad]
 
     def step(self, tick: int, t: float, pose: Pose, sensor: SensorReading | None, inbox: Iterable[PeerMessage]) -> AgentOutput:
         dec = self.decision
@@ -94,7 +90,7 @@ class Agent:
             # Nothing known about the target yet: loiter on a circle of radius R where we are.
             v_cmd, w_cmd, e, theta = g.v_cruise, g.direction * g.v_cruise / g.radius, 0.0, 0.0
         else:
-            peer_theta, peer_a = self._peer_phase(t, est.x, est.y)
+            peer_theta, peer_a, peer_offset = self._peer_phase(t, est.x, est.y)
             gi = GuidanceInput(
                 position=np.array([pose.x, pose.y]),
                 heading=np.array(pose.heading),
@@ -103,7 +99,7 @@ class Agent:
                 target_velocity=np.array([est.speed * math.cos(est.heading), est.speed * math.sin(est.heading)]),
                 peer_theta=peer_theta,
                 peer_adjacency=peer_a,
-                peer_offset=np.full(peer_theta.shape, self.offset),
+                peer_offset=peer_offset,
                 integral=self.integral,
             )
             out = guidance_step(gi, g, self.cfg.dt)
@@ -135,20 +131,23 @@ class Agent:
         )
         return AgentOutput(cmd, tuple(outbox), status)
 
-    def peer_lost(self) -> None:
-        """The transport saw the peer's process die: treat it as silent from now on."""
-        self.decision.peer_tuple_rx_time = -math.inf
+    def peer_lost(self, j: int) -> None:
+        """The transport saw peer j's process die: treat it as silent from now on."""
+        self.decision.peer_lost(j)
 
-    def _peer_phase(self, t: float, xt: float, yt: float) -> tuple[np.ndarray, np.ndarray]:
-        """Peers' LOS angles theta_j on *our* target estimate, from their last valid tuple.
+    def _peer_phase(self, t: float, xt: float, yt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Peers' LOS angles theta_j on *our* target estimate, from their last valid tuples.
 
-        The peer's position is predicted forward by the tuple's age along its heading.
+        Each peer's position is predicted forward by its tuple's age along its heading.
         A silent peer drops out of the consensus (a_ij = 0).
         """
-        tup = self.decision.peer_tuple
-        if tup is None or self.peer_id is None or not self.decision.peer_alive(t):
-            return np.zeros(0), np.zeros(0)
-        age = t - tup.t_send
-        xj = tup.x + tup.speed * math.cos(tup.heading) * age
-        yj = tup.y + tup.speed * math.sin(tup.heading) * age
-        return np.array([math.atan2(yt - yj, xt - xj)]), np.array([self.cfg.a(self.peer_id)])
+        theta, adj, off = [], [], []
+        for j in self.decision.alive_peers(t):
+            tup = self.decision.peer_tuples[j]
+            age = t - tup.t_send
+            xj = tup.x + tup.speed * math.cos(tup.heading) * age
+            yj = tup.y + tup.speed * math.sin(tup.heading) * age
+            theta.append(math.atan2(yt - yj, xt - xj))
+            adj.append(self.cfg.a(j))
+            off.append(self.offsets[j])
+        return np.array(theta), np.array(adj), np.array(off)

@@ -32,7 +32,7 @@ from standoff.inbox import Inbox, Received
 from standoff.lifecycle import stop_event
 from standoff.roster import Roster, roles_from
 from standoff.runner import agent_config, link_emulators, with_link_counters
-from standoff.transport import open_session
+from standoff.transport import DEFAULT_EXPECT, open_session
 
 log = logging.getLogger("standoff.agent")
 BARRIER_TIMEOUT = 5.0  # [s] wall time to wait for a tick's inputs before going on without the missing ones
@@ -63,9 +63,9 @@ class AgentNode:
     def handle(self, r: Received) -> None:
         if r.kind == "alive":
             role = r.key.rsplit("/alive/", 1)[-1]
-            if not r.alive and role.startswith("agent/") and role != f"agent/{self.i}":
+            if not r.alive and role.startswith("agent/") and role != f"agent/{self.i}" and role[6:].isdigit():
                 log.warning("agent %d: peer %s is gone (liveliness); treating it as silent", self.i, role)
-                self.agent.peer_lost()
+                self.agent.peer_lost(int(role[6:]))
             return
         assert r.env is not None  # only liveliness samples carry no envelope
         b, tick = r.env.body, r.env.tick
@@ -117,14 +117,15 @@ class AgentNode:
         args = self.args
         with open_session(args) as session:
             k = self.keys
+            peer_keys = [k.uav(j, kind) for j in self.sc.uav_ids if j != self.i for kind in ("tuple", "target")]
             subs = [session.declare_subscriber(key, self.inbox.on_sample) for key in (
-                k.clock, k.uav(self.i, "pose"), k.uav(self.i, "sensor"), k.uav_any("tuple"), k.uav_any("target"))]
+                k.clock, k.uav(self.i, "pose"), k.uav(self.i, "sensor"), *peer_keys)]
             subs.append(session.liveliness().declare_subscriber(k.alive_any, self.inbox.on_liveliness, history=False))
             opts: dict[str, Any] = dict(congestion_control=zenoh.CongestionControl.BLOCK, express=True)
             pubs = {kind: session.declare_publisher(k.uav(self.i, kind), **opts) for kind in ("cmd", "tuple", "target", "status")}
             roster = Roster(k)
             roster_sub = roster.subscribe(session)
-            tokens = roster.start_up(session, f"agent/{self.i}", roles_from(args.expect, self.sc.uav_ids), STARTUP_TIMEOUT, stop)
+            tokens = roster.start_up(session, f"agent/{self.i}", roles_from(args.expect or DEFAULT_EXPECT, self.sc.uav_ids), STARTUP_TIMEOUT, stop)
             log.info("agent %d up on %s (%s)", self.i, k.prefix, "real time" if args.realtime else "lockstep")
             try:
                 return self._loop_realtime(pubs, stop) if args.realtime else self._loop_lockstep(pubs, stop)

@@ -65,12 +65,107 @@ def bench_batch(batch: int = 4096, steps: int = 200) -> float:
     return batch * steps / (time.perf_counter() - t0)
 
 
+def echo(endpoint: str, n: int) -> None:
+    """Child process of bench_latency: answer every ping on bench/ping with a pong."""
+    import queue
+
+    import zenoh
+
+    from standoff.transport import zenoh_config
+
+    q: queue.Queue[bytes] = queue.Queue()
+    with zenoh.open(zenoh_config("peer", ["tcp/127.0.0.1:0"], [endpoint])) as s:
+        sub = s.declare_subscriber("bench/ping", lambda smp: q.put(smp.payload.to_bytes()))
+        pub = s.declare_publisher("bench/pong", express=True, congestion_control=zenoh.CongestionControl.BLOCK)
+        tok = s.liveliness().declare_token("bench/echo")
+        for _ in range(n + 1):
+            pub.put(q.get(timeout=30))
+        del sub, tok
+
+
+def bench_latency(n: int = 2000) -> dict[str, float]:
+    """Round trip of a 100-byte message between two processes (Zenoh, loopback TCP, our callback->queue path)."""
+    import queue
+    import subprocess
+    import sys
+
+    import zenoh
+
+    from standoff.transport import free_tcp_port, zenoh_config
+
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    q: queue.Queue[bytes] = queue.Queue()
+    seen: queue.Queue[int] = queue.Queue()
+    with zenoh.open(zenoh_config("peer", [ep], [])) as s:
+        sub = s.declare_subscriber("bench/pong", lambda smp: q.put(smp.payload.to_bytes()))
+        live = s.liveliness().declare_subscriber("bench/echo", lambda smp: seen.put(1), history=True)
+        pub = s.declare_publisher("bench/ping", express=True, congestion_control=zenoh.CongestionControl.BLOCK)
+        child = subprocess.Popen([sys.executable, "-c", f"from standoff.bench import echo; echo({ep!r}, {n})"])
+        try:
+            seen.get(timeout=30)
+            time.sleep(0.3)  # let the child's subscription reach us
+            rtt = []
+            for _ in range(n + 1):
+                t0 = time.perf_counter()
+                pub.put(b"x" * 100)
+                q.get(timeout=10)
+                rtt.append(time.perf_counter() - t0)
+        finally:
+            child.wait(timeout=30)
+        del sub, live
+    r = np.sort(np.array(rtt[1:])) * 1e6
+    return {"latency_p50_us": float(np.percentile(r, 50)) / 2, "latency_p99_us": float(np.percentile(r, 99)) / 2,
+            "rtt_p50_us": float(np.percentile(r, 50)), "rtt_p99_us": float(np.percentile(r, 99))}
+
+
+def bench_lockstep(n_uavs: int = 2, seconds: float = 200.0) -> dict[str, float]:
+    """Distributed lockstep run (world + n agents, no recorder): simulated s per wall s."""
+    import re
+    import subprocess
+    import sys
+    import tempfile
+
+    from standoff.formations import with_n_uavs
+
+    sc = load_scenario(CONFIGS / "s3_occlusion.toml")
+    text = sc.text.replace("duration = 800.0", f"duration = {seconds}")
+    with tempfile.TemporaryDirectory() as d:
+        cfg = Path(d) / "bench.toml"
+        if n_uavs != 2:
+            text = _n_uav_text(with_n_uavs(sc, n_uavs), text)
+        cfg.write_text(text)
+        out = subprocess.run([sys.executable, "-m", "standoff.cli", "-v", "launch", str(cfg), "--only",
+                              ",".join(["world"] + [f"agent:{i}" for i in range(1, n_uavs + 1)]), "--run", f"bench{n_uavs}",
+                              "-o", str(Path(d) / "b.mcap")], capture_output=True, text=True, timeout=1200)
+        log = (Path(d) / "b.logs" / "world.log").read_text()
+    m = re.search(r"in ([0-9.]+) s wall: ([0-9.]+) x real time", log)
+    if out.returncode != 0 or m is None:
+        raise RuntimeError(f"lockstep bench failed: {out.stderr[-2000:]}")
+    return {"wall_s": float(m.group(1)), "speed_factor": float(m.group(2)), "tick_ms": 1000 * float(m.group(1)) / (seconds / sc.dt)}
+
+
+def _n_uav_text(sc: Any, text: str) -> str:
+    """Config text with the [[uav]] tables replaced by those of `sc` (obstacles, target, gains unchanged)."""
+    import re
+
+    body = re.sub(r"\[\[uav\]\].*?(?=\n\[(?!\[uav))", "", text, flags=re.S)
+    uavs = "".join(f"\n[[uav]]\nid = {u.id}\nposition = [{u.x!r}, {u.y!r}]\nheading_deg = 0.0\nspeed = 15.0\n" for u in sc.uavs)
+    return body.rstrip() + "\n" + uavs
+
+
 def main(args: argparse.Namespace) -> int:
     runner = bench_runner()
+    lat = bench_latency()
+    s3 = bench_lockstep(2, 200.0)
+    scaling = {n: bench_lockstep(n, 30.0) for n in (2, 4, 8)}
     res: dict[str, Any] = {
         **runner,
+        "lockstep_speed_factor": s3["speed_factor"],
+        "lockstep_tick_ms": s3["tick_ms"],
+        **lat,
         "agent_tick_us": bench_agent_tick(),
         "batch_uav_steps_per_s": bench_batch(),
+        "lockstep_scaling": {str(n): v for n, v in scaling.items()},
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}",
         "date": _dt.date.today().isoformat(),
     }
@@ -82,12 +177,19 @@ def main(args: argparse.Namespace) -> int:
         "# Benchmarks\n\n"
         f"Produced by `make bench` (`standoff bench -o {out}`) on {res['date']}, {res['machine']}.\n\n"
         "| measure | value |\n|---|---|\n"
+        f"| **lockstep, separate processes over Zenoh**, S3 (world + 2 agents, 20 Hz, 200 s simulated, no recorder) | "
+        f"{res['lockstep_speed_factor']:.1f} x real time ({res['lockstep_tick_ms']:.2f} ms per tick; goal 100 x) |\n"
+        f"| inter-process message latency, one way (half the round trip, 100 B, loopback TCP) | "
+        f"p50 {res['latency_p50_us']:.0f} us, p99 {res['latency_p99_us']:.0f} us |\n"
         f"| in-process runner, S3 (2 UAVs, 20 Hz), simulated s per wall s | {res['inprocess_speed_factor']:.1f} x real time "
         f"({res['simulated_s']:.0f} s in {res['inprocess_wall_s']:.2f} s) |\n"
         f"| one agent tick (decision + guidance, Agent.step) | {res['agent_tick_us']:.0f} us |\n"
         f"| batched guidance + vehicle (4096 UAVs per numpy call) | {res['batch_uav_steps_per_s']:.3g} UAV-steps/s |\n\n"
-        "The distributed (Zenoh, multi-process) figures — lockstep speed, message latency, scaling with\n"
-        "the number of agents — belong to the distributed runtime and are not measured yet.\n"
+        "\nLockstep tick cost with the number of agents (S3 obstacles and target, 30 s simulated, no recorder):\n\n"
+        "| agents | x real time | ms per tick |\n|---|---|---|\n"
+        + "".join(f"| {n} | {v['speed_factor']:.1f} | {v['tick_ms']:.2f} |\n" for n, v in res["lockstep_scaling"].items())
+        + "\nAll processes share the machine's 2 cores; each agent costs a Python process doing ~0.2 ms of\n"
+        "guidance per tick plus message encoding, and the world waits for the slowest agent every tick.\n"
     )
     if not args.json:
         print(out.read_text())

@@ -114,6 +114,8 @@ def build_parser() -> argparse.ArgumentParser:
     la.add_argument("-o", "--output", help="MCAP file (default recordings/<run>.mcap)")
     la.add_argument("--only", help="start only these: world, agent:<i>, record (comma list; for several machines)")
     la.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
+    la.add_argument("--check-sim", action="store_true",
+                    help="also run the config in-process and compare trajectories (lockstep: must match to 1e-9 m)")
     la.add_argument("--peer-listen", action="append", default=[], metavar="ENDPOINT",
                     help="listen endpoint for the non-world processes (default tcp/127.0.0.1:0)")
     add_transport_args(la)

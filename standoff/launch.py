@@ -99,7 +99,9 @@ def main(args: argparse.Namespace) -> int:
     world_ep = args.listen[0] if args.listen else f"tcp/127.0.0.1:{free_tcp_port()}"
     connect = args.connect or [world_ep]
     base = [sys.executable, "-m", "standoff.cli"]
-    expect = args.expect if args.expect != "world,agents" or args.only else "world,agents,record"
+    # Everyone waits for the world and all agents, wherever they run; and for the recorder when
+    # it runs here (or --expect names it, for a recorder on another machine).
+    expect = args.expect or ("world,agents,record" if "record" in only else "world,agents")
     common = ["--run", run, "--mode", args.mode, "--expect", expect] + (["--realtime"] if args.realtime else [])
     if args.verbose:
         base.append("-" + "v" * args.verbose)
@@ -111,8 +113,8 @@ def main(args: argparse.Namespace) -> int:
         elif name.startswith("agent:"):
             argv[name] = base + ["agent", args.config, "--id", name[6:]] + common + peer_net
         else:
-            waits = ",".join(n for n in only if n != "world")
-            argv[name] = base + ["world", args.config, "--listen", world_ep, "--wait-for", waits or ""] + common
+            waits = "agents,record" if "record" in expect.split(",") else "agents"
+            argv[name] = base + ["world", args.config, "--listen", world_ep, "--wait-for", waits] + common
     children: list[Child] = []
     reason = ""
     progress = Progress(f"{run} ({'real time' if args.realtime else 'lockstep'})")
@@ -175,6 +177,17 @@ def main(args: argparse.Namespace) -> int:
     rsc, tr = load_recording(out)
     summary = summarize(rsc, tr)
     summary["recording"] = str(out)
+    check_failed = False
+    if args.check_sim:
+        import numpy as np
+
+        from standoff.runner import run_scenario
+
+        ref = run_scenario(rsc)
+        same_shape = ref.pos.shape == tr.pos.shape
+        diff = float(np.max(np.abs(ref.pos - tr.pos))) if same_shape else float("inf")
+        summary["max_position_difference_vs_sim_m"] = diff
+        check_failed = not args.realtime and not diff <= 1e-9
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
@@ -182,4 +195,9 @@ def main(args: argparse.Namespace) -> int:
 
         print(metrics_table(summary))
         print(f"\nrecording: {out}  (logs: {logdir})")
-    return 0
+        if args.check_sim:
+            verdict = "identical" if summary["max_position_difference_vs_sim_m"] == 0 else (
+                "FAILED" if check_failed else "within 1e-9 m")
+            print(f"same config in-process (standoff sim): max position difference "
+                  f"{summary['max_position_difference_vs_sim_m']:.3g} m -> {verdict}")
+    return 1 if check_failed else 0

@@ -25,7 +25,7 @@ from standoff import __version__
 from standoff.config import Scenario
 from standoff.lifecycle import stop_event
 from standoff.roster import Roster, roles_from
-from standoff.transport import open_session
+from standoff.transport import DEFAULT_EXPECT, open_session
 
 log = logging.getLogger("standoff.record")
 REJECTED_SCHEMA = {"type": "object", "title": "standoff.rejected", "properties": {
@@ -99,7 +99,7 @@ def main(sc: Scenario, out: Path, args: argparse.Namespace) -> int:
             sub = session.declare_subscriber(keys.all, lambda s: q.put((str(s.key_expr), s.payload.to_bytes(), time.time_ns())))
             roster = Roster(keys)
             roster_sub = roster.subscribe(session)
-            tokens = roster.start_up(session, "record", roles_from(args.expect, sc.uav_ids), 60.0, stop)
+            tokens = roster.start_up(session, "record", roles_from(args.expect or DEFAULT_EXPECT, sc.uav_ids), 60.0, stop)
             log.info("recording %s to %s", keys.all, out)
             while not stop.is_set():
                 if done_at is not None and time.monotonic() - done_at > DRAIN_AFTER_DONE:

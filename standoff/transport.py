@@ -18,6 +18,7 @@ import zenoh
 log = logging.getLogger(__name__)
 
 DEFAULT_WORLD_ENDPOINT = "tcp/127.0.0.1:7447"
+DEFAULT_EXPECT = "world,agents"
 LEASE_MS = 1000  # a hung peer is declared dead within about a second
 
 
@@ -28,8 +29,9 @@ def add_transport_args(p: argparse.ArgumentParser) -> None:
                    help="Zenoh endpoint to listen on (repeatable; world default: " + DEFAULT_WORLD_ENDPOINT + ", others: tcp/127.0.0.1:0)")
     p.add_argument("--mode", choices=("peer", "client", "router"), default="peer", help="Zenoh session mode (default peer)")
     p.add_argument("--run", help="run name: the key chunk after standoff/ (default: the config's name)")
-    p.add_argument("--expect", default="world,agents",
-                   help="processes to see before declaring ready: world, agents, agent:<i>, record (comma list)")
+    p.add_argument("--expect", default=None,
+                   help="processes to see before declaring ready: world, agents, agent:<i>, record "
+                        "(comma list; default world,agents)")
 
 
 def zenoh_config(mode: str, listen: Sequence[str], connect: Sequence[str]) -> zenoh.Config:

@@ -32,7 +32,7 @@ def tup(uav: int, seq: int, t: float, s_now: int, s_prev: int) -> StateTuple:
 
 
 def layer(uid: int = 1, peer: int = 2) -> DecisionLayer:
-    return DecisionLayer(uid, peer, DecisionParams(t_pub=0.1, dt_sync=0.2, obs_timeout=0.5, peer_timeout=1.0))
+    return DecisionLayer(uid, (peer,), DecisionParams(t_pub=0.1, dt_sync=0.2, obs_timeout=0.5, peer_timeout=1.0))
 
 
 def test_dt_sync_discards_old_tuples_and_counts_them() -> None:
@@ -81,7 +81,7 @@ def test_two_uavs_agree_on_the_master_despite_tuple_latency(lag_ticks: int) -> N
     """Both acquire together; tuples arrive `lag_ticks` decision ticks late. Phi is time-aligned,
     so both evaluate the same Phi and never hold different Masters for longer than the lag."""
     params = DecisionParams(t_pub=0.1, dt_sync=0.45, obs_timeout=0.5, peer_timeout=1.0)  # lags stay under dt_sync
-    a, b = DecisionLayer(1, 2, params), DecisionLayer(2, 1, params)
+    a, b = DecisionLayer(1, (2,), params), DecisionLayer(2, (1,), params)
     sent: list[tuple[int, StateTuple, StateTuple]] = []
     disagree_run = worst = 0
     for n in range(60):

@@ -163,3 +163,15 @@ def test_malformed_payloads_on_every_key_change_nothing_but_the_counters(tmp_pat
     statuses = [doc for topic, _s, doc, _n in iter_messages(tmp_path / "f.mcap") if topic.endswith("/status")]
     assert max(d["rejected_payloads"] for d in statuses) > 0  # the agents counted them
     assert "sender_mismatch" in procs.log("world") or "bad_field" in procs.log("world")
+
+
+def test_realtime_run_and_clock_offset_exercises_dt_sync(tmp_path: Path) -> None:
+    short = {"duration = 100.0": "duration = 12.0"}
+    base = with_text(ROLES, tmp_path / "rt.toml", short)
+    s0 = launch(base, tmp_path / "rt.mcap", "--realtime")
+    assert s0["tuples_received"] > 150 and s0["tuples_discarded"] == 0  # clocks agree: nothing discarded
+    skew = with_text(ROLES, tmp_path / "skew.toml", {**short, "position = [463.4, 438.0]": "position = [463.4, 438.0]\nclock_offset = 0.5"})
+    s1 = launch(skew, tmp_path / "skew.mcap", "--realtime")
+    assert s1["tuples_received"] > 150
+    assert s1["tuples_discarded"] >= 0.95 * s1["tuples_received"]  # 0.5 s offset > dt_sync = 0.2 s
+    assert all(m["counters"]["decisions_invalid"] > 50 for m in s1["uav"].values())

@@ -55,7 +55,7 @@ class DecisionCounters:
 @dataclass
 class DecisionLayer:
     uav_id: int
-    peer_id: int | None  # None: a lone UAV, Master of itself whenever it sees the target
+    peer_ids: tuple[int, ...]  # empty: a lone UAV, Master of itself whenever it sees the target
     params: DecisionParams
     s_now: int = 0
     s_prev: int = 0
@@ -64,8 +64,8 @@ class DecisionLayer:
     last_decision: int = KEEP
     last_obs_time: float = -math.inf  # [s] own clock
     seq: int = 0
-    peer_tuple: StateTuple | None = None
-    peer_tuple_rx_time: float = -math.inf  # [s] own clock
+    peer_tuples: dict[int, StateTuple] = field(default_factory=dict)  # newest valid tuple per peer
+    peer_rx_time: dict[int, float] = field(default_factory=dict)  # [s] own clock, when it arrived
     counters: DecisionCounters = field(default_factory=DecisionCounters)
     history: deque[tuple[float, int, int]] = field(default_factory=lambda: deque(maxlen=64))  # own (t, s_now, s_prev)
 
@@ -74,55 +74,86 @@ class DecisionLayer:
         self.last_obs_time = max(self.last_obs_time, t_obs)
 
     def receive_tuple(self, tup: StateTuple, now: float) -> bool:
-        """Apply the dt_sync check (sender vs receiver clock); keep the newest valid tuple."""
+        """Apply the dt_sync check (sender vs receiver clock); keep the newest valid tuple per peer."""
         self.counters.tuples_received += 1
+        if tup.uav not in self.peer_ids:
+            return False
         if not abs(now - tup.t_send) < self.params.dt_sync:
             self.counters.tuples_discarded += 1
             return False
-        if self.peer_tuple is not None and tup.seq <= self.peer_tuple.seq:
+        cur = self.peer_tuples.get(tup.uav)
+        if cur is not None and tup.seq <= cur.seq:
             self.counters.tuples_out_of_order += 1
             return False
-        self.peer_tuple = tup
-        self.peer_tuple_rx_time = now
+        self.peer_tuples[tup.uav] = tup
+        self.peer_rx_time[tup.uav] = now
         return True
 
+    def alive_peers(self, now: float) -> list[int]:
+        return [j for j in self.peer_ids if j in self.peer_tuples
+                and now - self.peer_rx_time.get(j, -math.inf) <= self.params.peer_timeout]
+
     def peer_alive(self, now: float) -> bool:
-        return self.peer_id is not None and self.peer_tuple is not None and now - self.peer_tuple_rx_time <= self.params.peer_timeout
+        """Every peer is heard (for two UAVs: the peer is)."""
+        return bool(self.peer_ids) and len(self.alive_peers(now)) == len(self.peer_ids)
+
+    def peer_lost(self, j: int) -> None:
+        """The transport saw peer j's process die: silent from now on."""
+        self.peer_rx_time[j] = -math.inf
 
     def observable(self, now: float) -> int:
         return int(now - self.last_obs_time <= self.params.obs_timeout)
 
     def decision_tick(self, now: float, x: float, y: float, heading: float, speed: float) -> StateTuple:
-        """Update s, evaluate D(Phi), and return the tuple to publish."""
+        """Update s, evaluate the role decision, and return the tuple to publish."""
         self.s_prev, self.s_now = self.s_now, self.observable(now)
         self.history.append((now, self.s_now, self.s_prev))
         self.seq += 1
         out = StateTuple(self.uav_id, self.seq, now, self.s_now, self.s_prev, x, y, heading, speed)
-
-        if self.peer_id is None:
+        if not self.peer_ids:
             d = 1 if self.s_now else KEEP  # alone: nothing to arbitrate
-        elif self.peer_alive(now) and self.peer_tuple is not None:
-            mine = self._own_at(self.peer_tuple.t_send)
-            theirs = (self.peer_tuple.s_now, self.peer_tuple.s_prev)
-            phi = mine + theirs if self.uav_id < self.peer_id else theirs + mine
-            d = decide(phi)  # table slots: UAV 1 = lower id, UAV 2 = higher id
+            new_master = self.uav_id if d == 1 else 0
+        elif len(self.peer_ids) == 1:
+            d, new_master = self._decide_pair(now)
         else:
-            d = INVALID
+            d, new_master = self._decide_priority(now)
         self.last_decision = d
         if d == INVALID:
             self.counters.decisions_invalid += 1
-
-        if self.peer_id is None:
-            if d == 1:
-                self.valid_decision_made = True
-                self._set_master(self.uav_id)
-        elif d in (1, 2):
-            new_master = min(self.uav_id, self.peer_id) if d == 1 else max(self.uav_id, self.peer_id)
+        if new_master:
+            self._set_master(new_master)  # replacing a bootstrap Master is a real role change
             self.valid_decision_made = True
-            self._set_master(new_master)
         elif not self.valid_decision_made:
-            self._set_master(self._bootstrap_master(now))
+            self._set_master(self._bootstrap_master(now), count=False)  # bootstrap corrections are not role changes
         return out
+
+    def _decide_pair(self, now: float) -> tuple[int, int]:
+        """D(Phi) of SPEC sect. 3 on the time-aligned Phi; (D, new Master or 0)."""
+        (j,) = self.peer_ids
+        tup = self.peer_tuples.get(j)
+        if tup is None or j not in self.alive_peers(now):
+            return INVALID, 0
+        mine = self._own_at(tup.t_send)
+        theirs = (tup.s_now, tup.s_prev)
+        phi = mine + theirs if self.uav_id < j else theirs + mine  # table slots: lower id first
+        d = decide(phi)
+        if d in (1, 2):
+            return d, (min(self.uav_id, j) if d == 1 else max(self.uav_id, j))
+        return d, 0
+
+    def _decide_priority(self, now: float) -> tuple[int, int]:
+        """n > 2, interim rule (a later issue generalises D): among UAVs heard on this tick, the lowest
+        id with continuous observation (s(t) = s(t-1) = 1) is Master. A Master that still sees keeps the
+        role (like D's "keep"); nobody continuously observing, or a silent peer: undecidable (-1)."""
+        alive = self.alive_peers(now)
+        if len(alive) < len(self.peer_ids):
+            return INVALID, 0
+        states = {self.uav_id: self._own_at(min(self.peer_tuples[j].t_send for j in alive))}
+        states.update({j: (self.peer_tuples[j].s_now, self.peer_tuples[j].s_prev) for j in alive})
+        if self.master in states and states[self.master][0] == 1:
+            return KEEP, 0
+        steady = sorted(u for u, s in states.items() if s == (1, 1))
+        return (1, steady[0]) if steady else (INVALID, 0)
 
     def _own_at(self, t: float) -> tuple[int, int]:
         """Own (s(t), s(t-1)) of the newest decision tick not after t (the oldest kept if none)."""
@@ -136,12 +167,11 @@ class DecisionLayer:
 
     def _bootstrap_master(self, now: float) -> int:
         seers = [self.uav_id] if self.s_now else []
-        if self.peer_id is not None and self.peer_alive(now) and self.peer_tuple is not None and self.peer_tuple.s_now:
-            seers.append(self.peer_id)
+        seers += [j for j in self.alive_peers(now) if self.peer_tuples[j].s_now]
         return min(seers) if seers else self.master
 
-    def _set_master(self, m: int) -> None:
-        if m != self.master and self.master != 0 and m != 0:
+    def _set_master(self, m: int, count: bool = True) -> None:
+        if count and m != self.master and self.master != 0 and m != 0:
             self.counters.role_changes += 1
         self.master = m
 
@@ -151,9 +181,8 @@ class DecisionLayer:
         return ROLE_MASTER if self.master == self.uav_id else ROLE_SLAVE
 
     def mode(self, now: float) -> str:
-        peer_sees = bool(self.peer_alive(now) and self.peer_tuple is not None and self.peer_tuple.s_now)
-        count = int(self.s_now) + int(peer_sees)
-        return MODE_DUAL if count == 2 else MODE_SINGLE if count == 1 else MODE_NONE
+        seers = int(self.s_now) + sum(1 for j in self.alive_peers(now) if self.peer_tuples[j].s_now)
+        return MODE_DUAL if seers >= 2 else MODE_SINGLE if seers == 1 else MODE_NONE
 
     def should_share(self, now: float) -> bool:
         """Single-Observer: the Master sends; Dual-Observer: both send. Only what one sees is sent.
@@ -163,8 +192,4 @@ class DecisionLayer:
         """
         if not self.observable(now):
             return False
-        return (
-            self.role() != ROLE_SLAVE
-            or self.mode(now) == MODE_DUAL
-            or not self.peer_alive(now)
-        )
+        return self.role() != ROLE_SLAVE or self.mode(now) == MODE_DUAL or not self.peer_alive(now)
