@@ -1,0 +1,76 @@
+"""The wire format: every kind round-trips exactly; every kind of bad payload is rejected by name."""
+from __future__ import annotations
+
+import math
+
+import msgpack
+import pytest
+
+from protocol.codec import KINDS, DecodeError, decode, encode, json_schema
+from protocol.keys import Keys
+from protocol.messages import Clock, Command, Pose, SensorReading, StateTuple, Status, TargetShare, TargetState, Truth, UavTruth
+
+TS = TargetState(1.5, 10.0, -20.0, 2.0, 0.3, 1)
+SAMPLES = [
+    Clock(3, 0.15, 1.7e9, (1,), (2, 1), (1, 2)),
+    Truth(3, 0.15, 1.0, 2.0, 0.1, 2.0, (UavTruth(1, 5.0, 6.0, 0.2, 15.0, 0.01, True),)),
+    Pose(1, 3, 0.15, 5.0, 6.0, 0.2, 15.0),
+    SensorReading(1, 3, TS),
+    Command(1, 3, 0.15, 14.2, -0.05, 2),
+    StateTuple(1, 7, 0.1, 1, 0, 5.0, 6.0, 0.2, 15.0),
+    TargetShare(1, 4, 0.1, TS),
+    Status(1, 3, 0.15, "master", 1, "dual", 0, 1, 1, "own", 0.05, 0.2, -1.0, 10, 0, 1, 0, True),
+]
+
+
+@pytest.mark.parametrize("msg", SAMPLES, ids=lambda m: type(m).__name__)
+def test_round_trip_is_exact(msg) -> None:
+    env = decode(encode(msg, tick=3, index=1))
+    assert env.body == msg and env.tick == 3 and env.index == 1
+    assert json_schema(env.kind)["title"] == f"standoff.{env.kind}.v1"
+
+
+def envelope(kind: str, body: dict, v=1) -> bytes:
+    return msgpack.packb({"v": v, "k": kind, "tick": 0, "i": 0, "b": body})
+
+
+POSE = {"uav": 1, "tick": 0, "t": 0.0, "x": 1.0, "y": 2.0, "heading": 0.1, "speed": 15.0}
+
+
+@pytest.mark.parametrize("data,reason", [
+    (b"", "malformed"), (b"\xc1\xc1", "malformed"), (msgpack.packb([1, 2]), "malformed"),
+    (msgpack.packb({"v": 1}), "malformed"), (b"\x00" * (2 << 20), "malformed"),
+    (envelope("pose", POSE, v=2), "unknown_version"), (envelope("pose", POSE, v=True), "unknown_version"),
+    (envelope("teleport", POSE), "unknown_kind"),
+    (envelope("pose", {**POSE, "x": math.nan}), "non_finite"), (envelope("pose", {**POSE, "y": math.inf}), "non_finite"),
+    (envelope("pose", {**POSE, "x": 1e300}), "out_of_range"), (envelope("pose", {**POSE, "speed": -3.0}), "out_of_range"),
+    (envelope("pose", {**POSE, "uav": 0}), "out_of_range"),
+    (envelope("pose", {**POSE, "x": "east"}), "bad_field"), (envelope("pose", {**POSE, "extra": 1}), "bad_field"),
+    (envelope("pose", {k: v for k, v in POSE.items() if k != "x"}), "bad_field"),
+    (envelope("pose", {**POSE, "tick": True}), "bad_field"),
+])
+def test_bad_payloads_are_rejected_by_name(data: bytes, reason: str) -> None:
+    with pytest.raises(DecodeError) as exc:
+        decode(data)
+    assert exc.value.reason == reason
+
+
+def test_sender_and_key_must_agree() -> None:
+    with pytest.raises(DecodeError) as exc:
+        decode(encode(Pose(2, 0, 0.0, 1.0, 2.0, 0.1, 15.0), 0), expect_kind="pose", expect_uav=1)
+    assert exc.value.reason == "sender_mismatch"
+    with pytest.raises(DecodeError) as exc:
+        decode(encode(Pose(1, 0, 0.0, 1.0, 2.0, 0.1, 15.0), 0), expect_kind="cmd", expect_uav=1)
+    assert exc.value.reason == "unknown_kind"
+
+
+def test_keys_are_built_and_parsed_in_one_place() -> None:
+    k = Keys("demo")
+    assert k.uav(2, "tuple") == "standoff/demo/uav/2/tuple" and k.parse(k.uav(2, "tuple")) == ("tuple", 2)
+    assert k.parse(k.clock) == ("clock", None) and k.parse(k.truth) == ("truth", None)
+    for bad in ("standoff/other/uav/1/pose", "standoff/demo/uav/x/pose", "standoff/demo/uav/1/teleport"):
+        with pytest.raises(ValueError):
+            k.parse(bad)
+    with pytest.raises(ValueError):
+        Keys("bad/run")
+    assert set(KINDS) == {"clock", "truth", "pose", "sensor", "cmd", "tuple", "target", "status"}
