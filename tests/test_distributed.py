@@ -27,6 +27,19 @@ def procs(tmp_path: Path):
     p.close()
 
 
+def start_run(procs: Procs, cfg: Path, run: str, out: Path, port_salt: int) -> tuple[str, dict]:
+    """World, two agents and a recorder as separate processes on one loopback endpoint."""
+    ep = f"tcp/127.0.0.1:{20000 + (os.getpid() + port_salt) % 20000}"
+    net = ["--run", run, "--connect", ep]
+    started = {
+        "rec": procs.start("record", ["record", str(cfg), "-o", str(out), *net]),
+        "a1": procs.start("agent1", ["agent", str(cfg), "--id", "1", *net]),
+        "a2": procs.start("agent2", ["agent", str(cfg), "--id", "2", *net]),
+        "world": procs.start("world", ["-v", "world", str(cfg), "--run", run, "--listen", ep, "--wait-for", "agents,record"]),
+    }
+    return ep, started
+
+
 def payloads(path: Path) -> dict[str, list[dict]]:
     """Recorded documents per channel, wall-clock fields removed."""
     out: dict[str, list[dict]] = defaultdict(list)
@@ -92,13 +105,8 @@ def test_delay_above_dt_sync_discards_tuples_and_keeps_the_last_valid_role(tmp_p
 
 def test_sigkill_of_one_agent_leaves_the_others_running_and_tracking(tmp_path: Path, procs: Procs) -> None:
     cfg = with_text(ROLES, tmp_path / "kill.toml", {"duration = 100.0": "duration = 160.0"})
-    port = 20000 + os.getpid() % 20000
-    ep = f"tcp/127.0.0.1:{port}"
-    net = ["--run", "killtest", "--connect", ep]
-    rec = procs.start("record", ["record", str(cfg), "-o", str(tmp_path / "k.mcap"), *net])
-    a1 = procs.start("agent1", ["agent", str(cfg), "--id", "1", *net])
-    a2 = procs.start("agent2", ["agent", str(cfg), "--id", "2", *net])
-    world = procs.start("world", ["-v", "world", str(cfg), "--run", "killtest", "--listen", ep, "--wait-for", "agents,record"])
+    _, p = start_run(procs, cfg, "killtest", tmp_path / "k.mcap", 0)
+    rec, a1, a2, world = p["rec"], p["a1"], p["a2"], p["world"]
     deadline = time.monotonic() + 60
     while "start:" not in procs.log("world") and time.monotonic() < deadline:
         time.sleep(0.1)
@@ -133,13 +141,8 @@ def test_malformed_payloads_on_every_key_change_nothing_but_the_counters(tmp_pat
     from protocol.keys import UAV_KINDS, Keys
     from standoff.transport import zenoh_config
 
-    port = 20000 + (os.getpid() + 7) % 20000
-    ep = f"tcp/127.0.0.1:{port}"
-    net = ["--run", "fuzz", "--connect", ep]
-    rec = procs.start("record", ["record", str(ROLES), "-o", str(tmp_path / "f.mcap"), *net])
-    a1 = procs.start("agent1", ["agent", str(ROLES), "--id", "1", *net])
-    a2 = procs.start("agent2", ["agent", str(ROLES), "--id", "2", *net])
-    world = procs.start("world", ["-v", "world", str(ROLES), "--run", "fuzz", "--listen", ep, "--wait-for", "agents,record"])
+    ep, p = start_run(procs, ROLES, "fuzz", tmp_path / "f.mcap", 7)
+    rec, a1, a2, world = p["rec"], p["a1"], p["a2"], p["world"]
     keys = Keys("fuzz")
     targets = [keys.clock, keys.truth] + [keys.uav(i, k) for i in (1, 2) for k in UAV_KINDS]
     sent = 0
