@@ -26,7 +26,7 @@ import zenoh
 from agents.agent import Agent
 from protocol.codec import encode
 from protocol.keys import Keys
-from protocol.messages import Clock, PeerMessage, Pose, SensorReading, StateTuple, TargetShare
+from protocol.messages import Clock, PeerMessage, Pose, SensorReading, StateTuple
 from standoff.config import Scenario
 from standoff.inbox import Inbox, Received
 from standoff.lifecycle import stop_event
@@ -62,7 +62,7 @@ class AgentNode:
     # ---- inputs
     def handle(self, r: Received) -> None:
         if r.kind == "alive":
-            role = r.key.rsplit("/alive/", 1)[-1]
+            role = r.key
             if not r.alive and role.startswith("agent/") and role != f"agent/{self.i}" and role[6:].isdigit():
                 log.warning("agent %d: peer %s is gone (liveliness); treating it as silent", self.i, role)
                 self.agent.peer_lost(int(role[6:]))
@@ -120,10 +120,9 @@ class AgentNode:
             peer_keys = [k.uav(j, kind) for j in self.sc.uav_ids if j != self.i for kind in ("tuple", "target")]
             subs = [session.declare_subscriber(key, self.inbox.on_sample) for key in (
                 k.clock, k.uav(self.i, "pose"), k.uav(self.i, "sensor"), *peer_keys)]
-            subs.append(session.liveliness().declare_subscriber(k.alive_any, self.inbox.on_liveliness, history=False))
             opts: dict[str, Any] = dict(congestion_control=zenoh.CongestionControl.BLOCK, express=True)
             pubs = {kind: session.declare_publisher(k.uav(self.i, kind), **opts) for kind in ("cmd", "tuple", "target", "status")}
-            roster = Roster(k)
+            roster = Roster(k, on_change=self.inbox.on_presence)
             roster_sub = roster.subscribe(session)
             tokens = roster.start_up(session, f"agent/{self.i}", roles_from(args.expect or DEFAULT_EXPECT, self.sc.uav_ids), STARTUP_TIMEOUT, stop)
             log.info("agent %d up on %s (%s)", self.i, k.prefix, "real time" if args.realtime else "lockstep")
@@ -216,4 +215,4 @@ def main(sc: Scenario, uav_id: int, args: argparse.Namespace) -> int:
     return AgentNode(sc, uav_id, args).run()
 
 
-__all__ = ["main", "AgentNode", "TargetShare"]
+__all__ = ["main", "AgentNode"]

@@ -45,10 +45,6 @@ class Keys:
     def alive(self, role: str) -> str:
         return f"{self.prefix}/alive/{role}"
 
-    @property
-    def alive_any(self) -> str:
-        return f"{self.prefix}/alive/**"
-
     def parse(self, key: str) -> tuple[str, int | None]:
         """(kind, uav id or None) of a key under this run; ValueError if it is not one of ours."""
         if not key.startswith(self.prefix + "/"):

@@ -37,42 +37,37 @@ def main(sc: Scenario, args: argparse.Namespace) -> int:
     roster = Roster(keys)
     with open_session(args, is_world=True) as session:
         opts = dict(congestion_control=zenoh.CongestionControl.BLOCK, express=True)
-        subs = [session.declare_subscriber(keys.uav_any("cmd"), inbox.on_sample),
-                session.liveliness().declare_subscriber(keys.alive_any, inbox.on_liveliness, history=True)]
+        subs = [session.declare_subscriber(keys.uav_any("cmd"), inbox.on_sample)]
         p_clock = session.declare_publisher(keys.clock, **opts)
         p_truth = session.declare_publisher(keys.truth, **opts)
         p_pose = {i: session.declare_publisher(keys.uav(i, "pose"), **opts) for i in sc.uav_ids}
         p_sensor = {i: session.declare_publisher(keys.uav(i, "sensor"), **opts) for i in sc.uav_ids}
         roster_sub = roster.subscribe(session)
         token = session.liveliness().declare_token(keys.alive("world"))
-        alive: set[str] = set()
         cmds: dict[int, dict[int, Command]] = {}  # tick -> uav -> command
 
         def pump(timeout: float) -> None:
             r = inbox.get(timeout)
-            if r is None:
-                return
-            if r.kind == "alive":
-                role = r.key[len(keys.prefix) + len("/alive/"):]
-                (alive.add if r.alive else alive.discard)(role)
-                if not r.alive:
-                    log.warning("%s is gone", role)
-            elif r.kind == "cmd" and r.env is not None:
+            if r is not None and r.kind == "cmd" and r.env is not None:
                 c: Command = r.env.body
                 cmds.setdefault(c.tick, {})[c.uav] = c
+
+        def still_alive(ids: set[int]) -> set[int]:
+            gone = {i for i in ids if not roster.is_alive(f"agent/{i}")}
+            for i in sorted(gone):
+                log.warning("agent %d is gone; its UAV flies straight from now on", i)
+            return ids - gone
 
         missing = roster.wait("ready", wait_for, STARTUP_TIMEOUT, stop)
         if missing and not stop.is_set():
             log.error("start-up: still waiting for %s to be ready after %.0f s", sorted(missing), STARTUP_TIMEOUT)
             return 3
-        while not {r for r in wait_for if r.startswith("agent/")} <= alive and not stop.is_set():
-            pump(0.05)  # the same tokens, as the tick loop's own bookkeeping sees them
         log.info("start: %s (%s), %d ticks of %.3f s, %s", keys.run, "real time" if args.realtime else "lockstep",
                  sc.ticks, sc.dt, "everyone up" if wait_for else "not waiting for anyone")
         epoch = time.time()
         t_next = t_start = time.monotonic()
         prev_sent = tuple(0 for _ in sc.uav_ids)
-        live = {i for i in sc.uav_ids if f"agent/{i}" in alive} if not args.realtime else set()
+        live = still_alive(set(sc.uav_ids)) if not args.realtime else set()
         rc = 0
         for k in range(sc.ticks):
             if stop.is_set():
@@ -84,7 +79,7 @@ def main(sc: Scenario, args: argparse.Namespace) -> int:
                 p_pose[i].put(encode(poses[i], k))
                 if readings[i] is not None:
                     p_sensor[i].put(encode(readings[i], k))
-            live = {i for i in live if f"agent/{i}" in alive}
+            live = still_alive(live)
             sensors = tuple(i for i in sc.uav_ids if readings[i] is not None)
             p_clock.put(encode(Clock(k, world.time(k), epoch, sensors, prev_sent, tuple(sorted(live))), k))
             if args.realtime:
@@ -102,7 +97,7 @@ def main(sc: Scenario, args: argparse.Namespace) -> int:
                 waited = time.monotonic()
                 while not live <= set(cmds.get(k, {})) and not stop.is_set():
                     pump(0.5)
-                    live = {i for i in live if f"agent/{i}" in alive}
+                    live = still_alive(live)
                     if time.monotonic() - waited > BARRIER_TIMEOUT:
                         missing = live - set(cmds.get(k, {}))
                         log.error("tick %d: no command from %s for %.0f s; flying them straight from now on",

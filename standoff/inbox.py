@@ -23,7 +23,7 @@ class Received:
     kind: str  # message kind (or "alive" for liveliness changes)
     uav: int | None  # UAV id from the key (None for world keys)
     env: Envelope | None
-    key: str
+    key: str  # the key it arrived on (for liveliness changes: the role, e.g. "agent/2")
     alive: bool = True  # for liveliness: token appeared (True) or vanished (False)
 
 
@@ -47,11 +47,9 @@ class Inbox:
             return
         self.q.put(Received(kind, uav, env, key))
 
-    def on_liveliness(self, sample: Any) -> None:
-        import zenoh
-
-        key = str(sample.key_expr)
-        self.q.put(Received("alive", None, None, key, alive=sample.kind == zenoh.SampleKind.PUT))
+    def on_presence(self, role: str, present: bool) -> None:
+        """Roster callback: queue a liveliness change so the process loop sees it in order."""
+        self.q.put(Received("alive", None, None, role, alive=present))
 
     def _reject(self, reason: str, key: str, detail: str) -> None:
         with self._lock:

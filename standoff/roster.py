@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Any, Iterable
+from typing import Any, Callable, Iterable
 
 from protocol.keys import Keys
 
@@ -33,11 +33,14 @@ def roles_from(text: str, uav_ids: Iterable[int]) -> set[str]:
 
 
 class Roster:
-    def __init__(self, keys: Keys) -> None:
+    """The one place that tracks liveliness; `on_change(role, present)` is told of alive/ changes."""
+
+    def __init__(self, keys: Keys, on_change: Callable[[str, bool], None] | None = None) -> None:
         self.keys = keys
         self.alive: set[str] = set()
         self.ready: set[str] = set()
         self.cond = threading.Condition()
+        self.on_change = on_change
 
     def on_sample(self, sample: Any) -> None:
         import zenoh
@@ -47,9 +50,16 @@ class Roster:
         target = self.alive if kind == "alive" else self.ready if kind == "ready" else None
         if target is None:
             return
+        present = sample.kind == zenoh.SampleKind.PUT
         with self.cond:
-            (target.add if sample.kind == zenoh.SampleKind.PUT else target.discard)(role)
+            (target.add if present else target.discard)(role)
             self.cond.notify_all()
+        if kind == "alive" and self.on_change is not None:
+            self.on_change(role, present)
+
+    def is_alive(self, role: str) -> bool:
+        with self.cond:
+            return role in self.alive
 
     def subscribe(self, session: Any) -> Any:
         return session.liveliness().declare_subscriber(f"{self.keys.prefix}/*/**", self.on_sample, history=True)
