@@ -57,6 +57,7 @@ class AgentNode:
         self.rt_order = 0
         self.done = False
         self.barrier_timeouts = 0
+        self.rejoins = 0
         self.timing = {"wait_world_s": 0.0, "wait_inputs_s": 0.0, "compute_s": 0.0}  # where lockstep wall time goes
 
     # ---- inputs
@@ -155,6 +156,21 @@ class AgentNode:
                 if not self.clocks:
                     continue
                 tick = min(self.clocks)
+            if self.done:
+                log.info("agent %d: run over (final clock) while at tick %d", self.i, tick)
+                return 0
+            if tick not in self.clocks and self.clocks and max(self.clocks) > tick:
+                # The world moved on without us (we were frozen or cut off and declared gone):
+                # rejoin at the newest tick instead of waiting for ticks that will never come.
+                newest = max(self.clocks)
+                log.warning("agent %d: world is at tick %d, we were at %d; rejoining there", self.i, newest, tick)
+                self.rejoins += 1
+                self.clocks = {newest: self.clocks[newest]}
+                self.poses = {t: p for t, p in self.poses.items() if t >= newest}
+                self.sensors = {t: x for t, x in self.sensors.items() if t >= newest}
+                self.peer_raw.clear()
+                self.due.clear()
+                tick = newest
             c = self.clocks.get(tick)
             if c is None:
                 self.timing["wait_world_s"] += time.monotonic() - mark

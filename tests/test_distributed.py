@@ -178,3 +178,29 @@ def test_realtime_run_and_clock_offset_exercises_dt_sync(tmp_path: Path) -> None
     assert s1["tuples_received"] > 150
     assert s1["tuples_discarded"] >= 0.95 * s1["tuples_received"]  # 0.5 s offset > dt_sync = 0.2 s
     assert all(m["counters"]["decisions_invalid"] > 50 for m in s1["uav"].values())
+
+
+def test_a_hung_agent_is_declared_gone_within_the_lease_and_the_run_goes_on(tmp_path: Path, procs: Procs) -> None:
+    import signal
+
+    cfg = with_text(ROLES, tmp_path / "hang.toml", {"duration = 100.0": "duration = 160.0"})
+    _, p = start_run(procs, cfg, "hangtest", tmp_path / "h.mcap", 13)
+    rec, a1, a2, world = p["rec"], p["a1"], p["a2"], p["world"]
+    deadline = time.monotonic() + 60
+    while "start:" not in procs.log("world") and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(2.0)
+    a2.send_signal(signal.SIGSTOP)  # a hang, not a crash: its sockets stay open
+    t_stop = time.monotonic()
+    while "is gone" not in procs.log("world") and time.monotonic() - t_stop < 15:
+        time.sleep(0.05)
+    detected = time.monotonic() - t_stop
+    time.sleep(1.0)
+    a2.send_signal(signal.SIGCONT)
+    assert detected < 4.0, detected  # lease 1 s (plus the 2-core machine's scheduling)
+    assert procs.wait(world, 240) == 0
+    assert procs.wait(a1, 30) == 0 and procs.wait(rec, 30) == 0
+    assert procs.wait(a2, 60) == 0, procs.log("agent2")[-2000:]  # resumed, rejoined, ended with the run
+    sc, tr = load_recording(tmp_path / "h.mcap")
+    r1 = np.linalg.norm(tr.target[:, :2] - tr.pos[0], axis=-1)
+    assert np.max(np.abs(r1[-400:] - 200.0)) < 5.0  # agent 1 kept tracking through its peer's hang
