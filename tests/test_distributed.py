@@ -40,6 +40,14 @@ def start_run(procs: Procs, cfg: Path, run: str, out: Path, port_salt: int) -> t
     return ep, started
 
 
+def wait_started(procs: Procs, then: float) -> None:
+    """Until the world logs its start (60 s at most), then `then` seconds more of run time."""
+    deadline = time.monotonic() + 60
+    while "start:" not in procs.log("world") and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(then)
+
+
 def payloads(path: Path) -> dict[str, list[dict]]:
     """Recorded documents per channel, wall-clock fields removed."""
     out: dict[str, list[dict]] = defaultdict(list)
@@ -107,10 +115,7 @@ def test_sigkill_of_one_agent_leaves_the_others_running_and_tracking(tmp_path: P
     cfg = with_text(ROLES, tmp_path / "kill.toml", {"duration = 100.0": "duration = 160.0"})
     _, p = start_run(procs, cfg, "killtest", tmp_path / "k.mcap", 0)
     rec, a1, a2, world = p["rec"], p["a1"], p["a2"], p["world"]
-    deadline = time.monotonic() + 60
-    while "start:" not in procs.log("world") and time.monotonic() < deadline:
-        time.sleep(0.1)
-    time.sleep(3.0)  # well into the run
+    wait_started(procs, 3.0)  # well into the run
     a2.kill()  # SIGKILL
     assert procs.wait(world, 240) == 0, procs.log("world")[-2000:]
     assert procs.wait(a1, 30) == 0, procs.log("agent1")[-2000:]
@@ -186,10 +191,7 @@ def test_a_hung_agent_is_declared_gone_within_the_lease_and_the_run_goes_on(tmp_
     cfg = with_text(ROLES, tmp_path / "hang.toml", {"duration = 100.0": "duration = 160.0"})
     _, p = start_run(procs, cfg, "hangtest", tmp_path / "h.mcap", 13)
     rec, a1, a2, world = p["rec"], p["a1"], p["a2"], p["world"]
-    deadline = time.monotonic() + 60
-    while "start:" not in procs.log("world") and time.monotonic() < deadline:
-        time.sleep(0.1)
-    time.sleep(2.0)
+    wait_started(procs, 2.0)
     a2.send_signal(signal.SIGSTOP)  # a hang, not a crash: its sockets stay open
     t_stop = time.monotonic()
     while "is gone" not in procs.log("world") and time.monotonic() - t_stop < 15:
