@@ -157,7 +157,8 @@ class AgentNode:
                     continue
                 tick = min(self.clocks)
             if self.done:
-                log.info("agent %d: run over (final clock) while at tick %d", self.i, tick)
+                log.info("agent %d: run over at tick %d; wall time: %s", self.i, tick,
+                         ", ".join(f"{k} {v:.2f}" for k, v in self.timing.items()))
                 return 0
             if tick not in self.clocks and self.clocks and max(self.clocks) > tick:
                 # The world moved on without us (we were frozen or cut off and declared gone):
