@@ -14,6 +14,7 @@ import numpy as np
 
 from agents.decision.roles import DecisionLayer, DecisionParams
 from agents.decision.targets import TargetStore
+from agents.geometry import dead_reckon
 from agents.guidance import GuidanceInput, GuidanceParams, guidance_step
 from protocol.messages import (
     Command,
@@ -36,14 +37,9 @@ class AgentConfig:
     guidance: GuidanceParams
     decision: DecisionParams = field(default_factory=DecisionParams)
     dt: float = 0.05  # [s] guidance period
-    adjacency: tuple[tuple[int, float], ...] = ()  # (peer id, a_ij); empty: a_ij = 1 for every peer
 
     def peers(self) -> tuple[int, ...]:
         return tuple(j for j in self.uav_ids if j != self.uav_id)
-
-    def a(self, j: int) -> float:
-        table = dict(self.adjacency)
-        return table.get(j, 0.0) if table else 1.0
 
 
 @dataclass(frozen=True)
@@ -139,15 +135,12 @@ class Agent:
         """Peers' LOS angles theta_j on *our* target estimate, from their last valid tuples.
 
         Each peer's position is predicted forward by its tuple's age along its heading.
-        A silent peer drops out of the consensus (a_ij = 0).
+        The communication graph is complete: a_ij = 1 for every peer heard, 0 for a silent one.
         """
-        theta, adj, off = [], [], []
+        theta, off = [], []
         for j in self.decision.alive_peers(t):
             tup = self.decision.peer_tuples[j]
-            age = t - tup.t_send
-            xj = tup.x + tup.speed * math.cos(tup.heading) * age
-            yj = tup.y + tup.speed * math.sin(tup.heading) * age
+            xj, yj = dead_reckon(tup.x, tup.y, tup.speed, tup.heading, t - tup.t_send)
             theta.append(math.atan2(yt - yj, xt - xj))
-            adj.append(self.cfg.a(j))
             off.append(self.offsets[j])
-        return np.array(theta), np.array(adj), np.array(off)
+        return np.array(theta), np.ones(len(theta)), np.array(off)

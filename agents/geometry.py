@@ -4,6 +4,8 @@ Frame: x east, y north [m]; angles counter-clockwise from +x [rad], wrapped to (
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -24,6 +26,11 @@ def range_and_los(p_uav: ArrayLike, p_target: ArrayLike) -> tuple[Array, Array]:
     """
     d = np.asarray(p_target, dtype=float) - np.asarray(p_uav, dtype=float)
     return np.hypot(d[..., 0], d[..., 1]), np.arctan2(d[..., 1], d[..., 0])
+
+
+def dead_reckon(x: float, y: float, speed: float, heading: float, dt: float) -> tuple[float, float]:
+    """Position [m] after dt [s] at constant speed [m/s] and heading [rad] (scalars, hot path)."""
+    return x + speed * math.cos(heading) * dt, y + speed * math.sin(heading) * dt
 
 
 def unit(angle: ArrayLike) -> Array:

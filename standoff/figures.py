@@ -18,14 +18,6 @@ COLORS = ["tab:blue", "tab:orange", "tab:green", "tab:purple"]
 LAW_STYLE = {"vvf": "-", "lvf": "--", "lvf_c": "-.", "paper_literal": ":"}
 
 
-def ranges(tr: Trace) -> np.ndarray:
-    return np.linalg.norm(tr.target[None, :, :2] - tr.pos, axis=-1)
-
-
-def thetas(tr: Trace) -> np.ndarray:
-    return np.arctan2(tr.target[None, :, 1] - tr.pos[..., 1], tr.target[None, :, 0] - tr.pos[..., 0])
-
-
 def _save(fig: plt.Figure, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
@@ -62,7 +54,7 @@ def trajectories(sc: Scenario, tr: Trace, path: Path, title: str) -> Path:
 def distance_errors(runs: Sequence[tuple[str, Trace]], radius: float, path: Path, title: str, ylim: float | None = None) -> Path:
     fig, ax = plt.subplots(figsize=(8, 4))
     for law, tr in runs:
-        r = ranges(tr)
+        r, _ = tr.range_and_los()
         for i, uid in enumerate(tr.uav_ids):
             ax.plot(tr.t, r[i] - radius, LAW_STYLE.get(law, "-"), color=COLORS[i], lw=0.9, label=f"UAV {uid} {law}")
     ax.axhline(0, color="k", lw=0.5)
@@ -79,7 +71,7 @@ def distance_errors(runs: Sequence[tuple[str, Trace]], radius: float, path: Path
 def phase_errors(runs: Sequence[tuple[str, Trace]], path: Path, title: str) -> Path:
     fig, ax = plt.subplots(figsize=(8, 3.5))
     for law, tr in runs:
-        th = thetas(tr)
+        _, th = tr.range_and_los()
         ax.plot(tr.t, np.degrees(phase_error(th[0], th[1])), LAW_STYLE.get(law, "-"), lw=1.0, label=law)
     ax.axhline(0, color="k", lw=0.5)
     ax.set_xlabel("t [s]")

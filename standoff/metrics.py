@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.decision.table import decide
+from agents.decision.table import bootstrap_master, decide, master_of
 from agents.geometry import wrap
 from standoff.config import Scenario
 from standoff.trace import Trace
@@ -97,11 +97,12 @@ def role_changes(tr: Trace, decision_every: int) -> list[RoleChange]:
         cur = (int(s[0, k]), int(s[1, k]))
         d = decide((cur[0], prev[0], cur[1], prev[1]))
         prev = cur
-        if d in (1, 2):
-            m, valid = tr.uav_ids[d - 1], True
-        elif not valid and any(cur):
-            m = tr.uav_ids[0] if cur[0] else tr.uav_ids[1]  # the agents' bootstrap: lowest id that sees
-        else:
+        m = master_of(d, *tr.uav_ids)
+        if m:
+            valid = True
+        elif not valid:
+            m = bootstrap_master((u for u, s_u in zip(tr.uav_ids, cur) if s_u), ideal)  # as the agents do
+        if not m:
             continue
         if ideal != 0 and m != ideal:
             changes.append((int(k), m))
@@ -122,8 +123,7 @@ def summarize(sc: Scenario, tr: Trace) -> dict[str, Any]:
     dp = sc.decision
     times = [m.at for m in sc.target.manoeuvres]
     per_uav: dict[str, Any] = {}
-    ranges = np.linalg.norm(tr.target[None, :, :2] - tr.pos, axis=-1)
-    thetas = np.arctan2(tr.target[None, :, 1] - tr.pos[..., 1], tr.target[None, :, 0] - tr.pos[..., 0])
+    ranges, thetas = tr.range_and_los()
     for i, u in enumerate(tr.uav_ids):
         r = ranges[i]
         tc = convergence_time(tr.t, r, mp.band)

@@ -42,13 +42,13 @@ def _sweep(job: tuple[str, str, float]) -> dict[str, Any]:
     sc = load_scenario(Path(folder) / "s2_manoeuvring.toml").with_law(law)
     sc = replace(sc, duration=300.0, target=replace(sc.target, speed0=w, manoeuvres=()))
     tr = run_scenario(sc)
-    err = np.abs(figures.ranges(tr) - sc.uavs[0].guidance.radius)[:, tr.t >= 150.0]
+    err = np.abs(tr.range_and_los()[0] - sc.uavs[0].guidance.radius)[:, tr.t >= 150.0]
     return {"law": law, "target_speed": w, "mean_error_m": float(np.mean(err)), "max_error_m": float(np.max(err))}
 
 
 def _window_max(tr: Trace, radius: float, a: float, b: float) -> float:
     m = (tr.t >= a) & (tr.t <= b)
-    return float(np.max(np.abs(figures.ranges(tr)[:, m] - radius)))
+    return float(np.max(np.abs(tr.range_and_los()[0][:, m] - radius)))
 
 
 def main(args: argparse.Namespace) -> int:
@@ -155,7 +155,7 @@ def main(args: argparse.Namespace) -> int:
 
     w("## S2-fast — graceful degradation with target speed\n")
     tr_f = T("s2_fast", "vvf")
-    err_f = np.abs(figures.ranges(tr_f) - R)
+    err_f = np.abs(tr_f.range_and_los()[0] - R)
     w("Range error of S2-fast (VVF) after the approach (t > 120 s), binned by the target's speed at that moment:\n")
     w("| target speed [m/s] | time in bin [s] | mean \\|r-R\\| UAV1 / UAV2 [m] | max \\|r-R\\| UAV1 / UAV2 [m] |")
     w("|---|---|---|---|")

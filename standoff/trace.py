@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from agents.geometry import range_and_los
 from protocol.messages import (
     MODE_DUAL,
     MODE_NONE,
@@ -50,6 +51,10 @@ class Trace:
     source: np.ndarray  # (n, K) SOURCE_CODES
     target_age: np.ndarray  # (n, K) [s]
     counters: dict[int, dict[str, int]] = field(default_factory=dict)  # final counters per UAV
+
+    def range_and_los(self) -> tuple[np.ndarray, np.ndarray]:
+        """True range r [m] and LOS angle theta [rad] of every UAV to the target, each (n, K)."""
+        return range_and_los(self.pos, self.target[None, :, :2])
 
 
 class TraceBuilder:

@@ -125,7 +125,7 @@ def test_sigkill_of_one_agent_leaves_the_others_running_and_tracking(tmp_path: P
     sc, tr = load_recording(tmp_path / "k.mcap")
     k_dead = int(np.max(np.nonzero(~np.isnan(tr.cmd_speed[1]))[0]))  # last command from agent 2
     assert k_dead < len(tr.t) - 200
-    r1 = np.linalg.norm(tr.target[:, :2] - tr.pos[0], axis=-1)
+    r1 = tr.range_and_los()[0][0]
     assert np.all(np.isnan(tr.cmd_speed[1, k_dead + 1:]))
     assert np.max(np.abs(r1[-400:] - 200.0)) < 5.0  # the survivor keeps tracking on its own
 
@@ -204,5 +204,5 @@ def test_a_hung_agent_is_declared_gone_within_the_lease_and_the_run_goes_on(tmp_
     assert procs.wait(a1, 30) == 0 and procs.wait(rec, 30) == 0
     assert procs.wait(a2, 60) == 0, procs.log("agent2")[-2000:]  # resumed, rejoined, ended with the run
     sc, tr = load_recording(tmp_path / "h.mcap")
-    r1 = np.linalg.norm(tr.target[:, :2] - tr.pos[0], axis=-1)
+    r1 = tr.range_and_los()[0][0]
     assert np.max(np.abs(r1[-400:] - 200.0)) < 5.0  # agent 1 kept tracking through its peer's hang

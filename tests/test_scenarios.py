@@ -44,7 +44,7 @@ def test_s2_vvf_manoeuvre_errors_below_frew_at_each_manoeuvre() -> None:
 def test_s2_fast_errors_stay_bounded_and_grow_with_target_speed() -> None:
     tr, s = run("s2_fast", "vvf")
     R = 200.0
-    err = np.abs(np.linalg.norm(tr.target[None, :, :2] - tr.pos, axis=-1) - R)
+    err = np.abs(tr.range_and_los()[0] - R)
     settled = tr.t > 120.0
     assert np.max(err[:, settled]) < 0.9 * R  # bounded: the UAVs never lose the target or overfly it
     for i in range(2):

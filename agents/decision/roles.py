@@ -23,7 +23,7 @@ import math
 from collections import deque
 from dataclasses import dataclass, field
 
-from agents.decision.table import INVALID, KEEP, decide
+from agents.decision.table import INVALID, KEEP, bootstrap_master, decide, master_of
 from protocol.messages import (
     MODE_DUAL,
     MODE_NONE,
@@ -137,9 +137,7 @@ class DecisionLayer:
         theirs = (tup.s_now, tup.s_prev)
         phi = mine + theirs if self.uav_id < j else theirs + mine  # table slots: lower id first
         d = decide(phi)
-        if d in (1, 2):
-            return d, (min(self.uav_id, j) if d == 1 else max(self.uav_id, j))
-        return d, 0
+        return d, master_of(d, min(self.uav_id, j), max(self.uav_id, j))
 
     def _decide_priority(self, now: float) -> tuple[int, int]:
         """n > 2, interim rule (a later issue generalises D): among UAVs heard on this tick, the lowest
@@ -168,7 +166,7 @@ class DecisionLayer:
     def _bootstrap_master(self, now: float) -> int:
         seers = [self.uav_id] if self.s_now else []
         seers += [j for j in self.alive_peers(now) if self.peer_tuples[j].s_now]
-        return min(seers) if seers else self.master
+        return bootstrap_master(seers, self.master)
 
     def _set_master(self, m: int, count: bool = True) -> None:
         if count and m != self.master and self.master != 0 and m != 0:

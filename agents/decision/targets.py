@@ -4,18 +4,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
+from agents.geometry import dead_reckon
 from protocol.messages import SOURCE_NONE, SOURCE_OWN, SOURCE_PREDICTED, SOURCE_SHARED, TargetState
 
 
 def predict_target(ts: TargetState, t: float) -> TargetState:
     """Constant-velocity prediction of a target state to time t [s] (SPEC: the Slave predicts by age)."""
-    dt = t - ts.t
-    return replace(
-        ts,
-        t=t,
-        x=ts.x + ts.speed * math.cos(ts.heading) * dt,
-        y=ts.y + ts.speed * math.sin(ts.heading) * dt,
-    )
+    x, y = dead_reckon(ts.x, ts.y, ts.speed, ts.heading, t - ts.t)
+    return replace(ts, t=t, x=x, y=y)
 
 
 @dataclass
