@@ -28,9 +28,7 @@ from protocol.messages import (
     StateTuple,
     Status,
     TargetShare,
-    TargetState,
     Truth,
-    UavTruth,
 )
 
 VERSION = 1
@@ -160,6 +158,11 @@ def _value(tp: Any, v: Any, path: str, name: str) -> Any:
     raise DecodeError("bad_field", f"{path}: unsupported type {tp}")
 
 
+def from_plain(kind: str, body: dict[str, Any]) -> Any:
+    """The message of `kind` from its plain map (as recorded), validated like a received one."""
+    return _build(KINDS[kind], body, kind)
+
+
 def decode(data: bytes, expect_kind: str | None = None, expect_uav: int | None = None) -> Envelope:
     """Validate and decode one payload; `expect_*` come from the key it arrived on."""
     if len(data) > MAX_PAYLOAD:
@@ -205,5 +208,5 @@ def json_schema(kind: str) -> dict[str, Any]:
     return s
 
 
-__all__ = ["VERSION", "KINDS", "REASONS", "DecodeError", "Envelope", "encode", "decode", "json_schema", "to_plain",
-           "TargetState", "UavTruth"]
+__all__ = ["VERSION", "KINDS", "REASONS", "DecodeError", "Envelope", "encode", "decode", "from_plain", "json_schema",
+           "to_plain"]

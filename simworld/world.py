@@ -24,7 +24,7 @@ class World:
         *,
         uav_ids: tuple[int, ...],
         initial: Mapping[int, tuple[float, float, float, float]],  # id -> (x, y, heading [rad], speed)
-        limits: Mapping[int, Limits],
+        limits: Limits,  # one airframe for every UAV
         sensors: Mapping[int, SensorParams],
         target: TargetProfile,
         obstacles: tuple[Obstacle, ...],
@@ -33,7 +33,7 @@ class World:
     ) -> None:
         self.ids = uav_ids
         self.dt = dt
-        self.limits = dict(limits)
+        self.limits = limits
         self.obstacles = obstacles
         self.target = Target(target)
         # All vehicles in one state of arrays (index = position in uav_ids): one numpy call per tick.
@@ -43,10 +43,7 @@ class World:
             np.array([initial[i][3] for i in uav_ids], dtype=float),
             np.zeros(len(uav_ids)),
         )
-        lims = {self.limits[i] for i in uav_ids}
-        if len(lims) != 1:
-            raise ValueError("every UAV of a world must share one airframe (per-UAV limits are not supported yet)")
-        self.common_limits = lims.pop()
+
         self.sensors = {i: Sensor(i, sensors[i], stream(seed, STREAM_SENSOR, i), dt) for i in uav_ids}
 
     def time(self, tick: int) -> float:
@@ -77,5 +74,5 @@ class World:
         cmds = [commands.get(i) for i in self.ids]
         v_cmd = np.array([c.speed if c is not None else v.speed[n] for n, c in enumerate(cmds)])
         w_cmd = np.array([c.yaw_rate if c is not None else 0.0 for c in cmds])
-        self.vehicles = step_vehicle(v, v_cmd, w_cmd, self.common_limits, self.dt)
+        self.vehicles = step_vehicle(v, v_cmd, w_cmd, self.limits, self.dt)
         self.target.step(self.time(tick), self.dt)

@@ -11,19 +11,27 @@ import datetime as _dt
 import json
 import os
 import platform
+import queue
+import re
+import subprocess
+import sys
+import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import zenoh
 
 from agents.agent import Agent
 from agents.guidance import GuidanceInput, GuidanceParams, guidance_step
 from protocol.messages import Pose, SensorReading, TargetState
 from simworld.vehicle import VehicleState, step_vehicle
 from standoff.config import load_scenario
+from standoff.formations import with_n_uavs
 from standoff.runner import agent_config, run_scenario
+from standoff.transport import free_tcp_port, zenoh_config
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
@@ -67,12 +75,6 @@ def bench_batch(batch: int = 4096, steps: int = 200) -> float:
 
 def echo(endpoint: str, n: int) -> None:
     """Child process of bench_latency: answer every ping on bench/ping with a pong."""
-    import queue
-
-    import zenoh
-
-    from standoff.transport import zenoh_config
-
     q: queue.Queue[bytes] = queue.Queue()
     with zenoh.open(zenoh_config("peer", ["tcp/127.0.0.1:0"], [endpoint])) as s:
         sub = s.declare_subscriber("bench/ping", lambda smp: q.put(smp.payload.to_bytes()))
@@ -85,14 +87,6 @@ def echo(endpoint: str, n: int) -> None:
 
 def bench_latency(n: int = 2000) -> dict[str, float]:
     """Round trip of a 100-byte message between two processes (Zenoh, loopback TCP, our callback->queue path)."""
-    import queue
-    import subprocess
-    import sys
-
-    import zenoh
-
-    from standoff.transport import free_tcp_port, zenoh_config
-
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"
     q: queue.Queue[bytes] = queue.Queue()
     seen: queue.Queue[int] = queue.Queue()
@@ -120,13 +114,6 @@ def bench_latency(n: int = 2000) -> dict[str, float]:
 
 def bench_lockstep(n_uavs: int = 2, seconds: float = 200.0) -> dict[str, float]:
     """Distributed lockstep run (world + n agents, no recorder): simulated s per wall s."""
-    import re
-    import subprocess
-    import sys
-    import tempfile
-
-    from standoff.formations import with_n_uavs
-
     sc = load_scenario(CONFIGS / "s3_occlusion.toml")
     text = sc.text.replace("duration = 800.0", f"duration = {seconds}")
     with tempfile.TemporaryDirectory() as d:
@@ -146,8 +133,6 @@ def bench_lockstep(n_uavs: int = 2, seconds: float = 200.0) -> dict[str, float]:
 
 def _n_uav_text(sc: Any, text: str) -> str:
     """Config text with the [[uav]] tables replaced by those of `sc` (obstacles, target, gains unchanged)."""
-    import re
-
     body = re.sub(r"\[\[uav\]\].*?(?=\n\[(?!\[uav))", "", text, flags=re.S)
     uavs = "".join(f"\n[[uav]]\nid = {u.id}\nposition = [{u.x!r}, {u.y!r}]\nheading_deg = 0.0\nspeed = 15.0\n" for u in sc.uavs)
     return body.rstrip() + "\n" + uavs

@@ -74,6 +74,18 @@ def cmd_launch(args: argparse.Namespace) -> int:
     return launch_main(args)
 
 
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from standoff.reproduce import main as reproduce_main
+
+    return reproduce_main(args)
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from standoff.bench import main as bench_main
+
+    return bench_main(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="standoff", description="Cooperative standoff tracking of a ground target by UAVs")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-v info, -vv debug)")
@@ -124,12 +136,12 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("reproduce", help="run S1-S4 with every law; write docs/REPRODUCTION.md and docs/figures/")
     r.add_argument("--configs", default="configs", help="folder with the scenario files")
     r.add_argument("--docs", default="docs", help="output folder")
-    r.set_defaults(func=lambda a: __import__("standoff.reproduce", fromlist=["main"]).main(a))
+    r.set_defaults(func=cmd_reproduce)
 
     b = sub.add_parser("bench", help="measure runner speed; write a results file")
     b.add_argument("-o", "--output", default="docs/BENCHMARKS.md")
     b.add_argument("--json", action="store_true", help="print the results as one JSON object")
-    b.set_defaults(func=lambda a: __import__("standoff.bench", fromlist=["main"]).main(a))
+    b.set_defaults(func=cmd_bench)
     return p
 
 

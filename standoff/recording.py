@@ -8,7 +8,7 @@ from typing import Any, Iterator
 
 from mcap.reader import make_reader
 
-from protocol.codec import KINDS, _build
+from protocol.codec import KINDS, from_plain
 from protocol.keys import Keys
 from standoff.config import ConfigError, Scenario, parse_scenario
 from standoff.trace import Trace, TraceBuilder
@@ -53,11 +53,11 @@ def load_recording(path: str | Path) -> tuple[Scenario, Trace]:
             continue  # _rejected and anything not ours
         body = body_of(kind, doc)
         if kind == "truth":
-            truths[doc["tick"]] = _build(KINDS["truth"], body, "truth")
+            truths[doc["tick"]] = from_plain("truth", body)
         elif kind == "cmd":
-            cmds.setdefault(doc["tick"], {})[uav] = _build(KINDS["cmd"], body, "cmd")
+            cmds.setdefault(doc["tick"], {})[uav] = from_plain("cmd", body)
         elif kind == "status":
-            stats.setdefault(doc["tick"], {})[uav] = _build(KINDS["status"], body, "status")
+            stats.setdefault(doc["tick"], {})[uav] = from_plain("status", body)
     ticks = sorted(truths)
     if not ticks:
         raise ConfigError(str(p), "(messages)", "the recording holds no world/truth messages: the run never started")

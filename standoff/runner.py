@@ -26,7 +26,7 @@ def build_world(sc: Scenario) -> World:
     return World(
         uav_ids=sc.uav_ids,
         initial={u.id: (u.x, u.y, u.heading, u.speed) for u in sc.uavs},
-        limits={u.id: u.limits for u in sc.uavs},
+        limits=sc.uavs[0].limits,  # the config gives every UAV the [airframe] limits
         sensors={u.id: u.sensor for u in sc.uavs},
         target=sc.target,
         obstacles=sc.obstacles,
@@ -56,7 +56,7 @@ def run_scenario(sc: Scenario, progress: Callable[[int, int], None] | None = Non
     """Run `sc` in-process and return its trace."""
     world = build_world(sc)
     agents = {i: Agent(agent_config(sc, i)) for i in sc.uav_ids}
-    due: dict[int, list[tuple[int, PeerMessage]]] = defaultdict(list)  # tick -> (recipient, msg)
+    due: dict[int, dict[int, list[PeerMessage]]] = defaultdict(lambda: defaultdict(list))  # tick -> recipient -> msgs
     links = {j: link_emulators(sc, j) for j in sc.uav_ids}
     builder = TraceBuilder(sc.uav_ids, sc.ticks)
     for k in range(sc.ticks):
@@ -64,11 +64,9 @@ def run_scenario(sc: Scenario, progress: Callable[[int, int], None] | None = Non
         t = world.time(k)
         commands: dict[int, Command | None] = {}
         statuses: dict[int, Status | None] = {}
-        inbox = defaultdict(list)
-        for rcpt, msg in due.pop(k, []):
-            inbox[rcpt].append(msg)
+        inbox = due.pop(k, {})
         for i, agent in agents.items():
-            out = agent.step(k, t, poses[i], readings[i], inbox[i])
+            out = agent.step(k, t, poses[i], readings[i], inbox.get(i, ()))
             commands[i], statuses[i] = out.command, with_link_counters(out.status, links[i])
             for j in sc.uav_ids:
                 if j == i:
@@ -76,7 +74,7 @@ def run_scenario(sc: Scenario, progress: Callable[[int, int], None] | None = Non
                 for msg in out.outbox:
                     when = links[j][i].schedule_tick(k, t, sc.dt)
                     if when is not None:
-                        due[when].append((j, msg))
+                        due[when][j].append(msg)
         builder.add(truth, commands, statuses)
         world.advance(k, commands)
         if progress is not None:

@@ -16,7 +16,7 @@ def test_convergence_time_is_relative_to_the_final_radius() -> None:
     r2 = r.copy()
     r2[150] = 210.0  # a late excursion moves it
     assert convergence_time(t, r2, 2.0) == t[151]
-    assert convergence_time(t, np.linspace(300, 200, t.size), 0.1) is None or convergence_time(t, np.linspace(300, 200, t.size), 0.1) > 99
+    assert convergence_time(t, np.linspace(300, 200, t.size), 0.1) == t[-1]  # only the last sample is in the band
     assert steady_state_error(t, r, 200.0, 30.0) == 5.0
 
 

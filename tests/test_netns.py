@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import os
 import shutil
+import json
 import subprocess
-import time
 from pathlib import Path
 
 import pytest
 
-from procs import ROOT, Procs, launch
+from procs import CLI, ROOT, Procs, launch
 
 ROLES = ROOT / "tests" / "data" / "roles.toml"
 
@@ -76,15 +76,13 @@ def test_s3_like_run_across_namespaces_matches_loopback(tmp_path: Path, hosts) -
                               prefix=["ip", "netns", "exec", names[f"a{i}"]]) for i in (1, 2)]
         out = tmp_path / "netns.mcap"
         env_cmd = ["ip", "netns", "exec", names["w"]]
-        p = subprocess.run(env_cmd + procs_cli() + ["launch", str(ROLES), "--only", "world,record", "--run", "netns",
+        p = subprocess.run(env_cmd + CLI + ["launch", str(ROLES), "--only", "world,record", "--run", "netns",
                                                    "--listen", world_ep, "--peer-listen", f"tcp/{addrs['w']}:0",
                                                    "--expect", expect, "-o", str(out), "--json"],
                            cwd=ROOT, capture_output=True, timeout=300, start_new_session=True)
         assert p.returncode == 0, p.stderr.decode()[-3000:]
         for a in agents:
             assert a.wait(timeout=30) == 0
-        import json
-
         remote = json.loads(p.stdout)
         local = launch(ROLES, tmp_path / "loopback.mcap")
         for key in ("phase_convergence_time_s", "role_change_times_s", "tau_decision_s", "final_phase_error_deg"):
@@ -96,9 +94,3 @@ def test_s3_like_run_across_namespaces_matches_loopback(tmp_path: Path, hosts) -
         assert f"listen ['tcp/{addrs['a2']}:0']" in procs.log("agent2")
     finally:
         procs.close()
-
-
-def procs_cli() -> list[str]:
-    from procs import CLI
-
-    return list(CLI)
