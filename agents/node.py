@@ -55,10 +55,12 @@ class AgentNode:
         self.due: dict[int, list[PeerMessage]] = defaultdict(list)
         self.rt_due: list[tuple[float, int, PeerMessage]] = []  # real time: (deliver at, order, msg)
         self.rt_order = 0
+        self.epoch: float | None = None  # [s] wall time of the world's tick 0, from the first clock
         self.done = False
         self.barrier_timeouts = 0
         self.rejoins = 0
-        self.timing = {"wait_world_s": 0.0, "wait_inputs_s": 0.0, "compute_s": 0.0}  # where lockstep wall time goes
+        # where lockstep wall time goes; compute_s includes step_s (Agent.step) and publish_s
+        self.timing = {"wait_world_s": 0.0, "wait_inputs_s": 0.0, "compute_s": 0.0, "step_s": 0.0, "publish_s": 0.0}
 
     # ---- inputs
     def handle(self, r: Received) -> None:
@@ -71,7 +73,10 @@ class AgentNode:
         assert r.env is not None  # only liveliness samples carry no envelope
         b, tick = r.env.body, r.env.tick
         if r.kind == "clock":
-            self.clocks[b.tick] = b
+            if self.epoch is None:
+                self.epoch = b.epoch
+            if not self.args.realtime:  # real time needs only the epoch; lockstep keeps the open ticks
+                self.clocks[b.tick] = b
             self.done |= b.done
         elif r.kind == "pose" and r.uav == self.i:
             self.poses[b.tick] = b
@@ -89,8 +94,7 @@ class AgentNode:
 
     def now(self) -> float:
         """This agent's clock [s]: wall time since the world's epoch, plus the injected offset."""
-        epoch = next(iter(self.clocks.values())).epoch if self.clocks else time.time()
-        return time.time() - epoch + self.offset
+        return time.time() - (self.epoch if self.epoch is not None else time.time()) + self.offset
 
     # ---- lockstep
     def ready(self, k: int) -> bool:
@@ -157,8 +161,8 @@ class AgentNode:
                     continue
                 tick = min(self.clocks)
             if self.done:
-                log.info("agent %d: run over at tick %d; wall time: %s", self.i, tick,
-                         ", ".join(f"{k} {v:.2f}" for k, v in self.timing.items()))
+                log.info("agent %d: run over at tick %d (%d barrier timeouts, %d rejoins); wall time: %s", self.i, tick,
+                         self.barrier_timeouts, self.rejoins, ", ".join(f"{k} {v:.2f}" for k, v in self.timing.items()))
                 return 0
             if tick not in self.clocks and self.clocks and max(self.clocks) > tick:
                 # The world moved on without us (we were frozen or cut off and declared gone):
@@ -180,10 +184,6 @@ class AgentNode:
                     log.warning("agent %d: no tick %d from the world for %.0f s; still waiting", self.i, tick, IDLE_TIMEOUT)
                     since = time.monotonic()
                 continue
-            if c.done:
-                log.info("agent %d: run over at tick %d; wall time: %s", self.i, tick,
-                         ", ".join(f"{k} {v:.2f}" for k, v in self.timing.items()))
-                return 0
             self.timing["wait_inputs_s"] += time.monotonic() - mark
             mark = time.monotonic()
             if not self.ready(tick):
@@ -192,8 +192,12 @@ class AgentNode:
                 self.barrier_timeouts += 1
                 log.warning("agent %d: tick %d inputs incomplete after %.0f s; going on without them", self.i, tick, BARRIER_TIMEOUT)
             self.schedule_peer_messages(tick - 1)
+            t0 = time.monotonic()
             out = self.agent.step(tick, c.t, self.poses.pop(tick), self.sensors.pop(tick, None), self.due.pop(tick, []))
+            t1 = time.monotonic()
             self._publish(pubs, tick, out)
+            self.timing["step_s"] += t1 - t0
+            self.timing["publish_s"] += time.monotonic() - t1
             del self.clocks[tick]
             tick += 1
             since = time.monotonic()
@@ -207,8 +211,8 @@ class AgentNode:
             self._drain(0.01)
             if self.done:
                 return 0
-            if not self.poses or max(self.poses) == last:
-                continue
+            if self.epoch is None or not self.poses or max(self.poses) == last:
+                continue  # no clock yet (no time base) or nothing new to act on
             k = max(self.poses)
             pose = self.poses.pop(k)
             self.poses.clear()

@@ -19,7 +19,7 @@ from typing import Any
 
 from mcap.writer import CompressionType, Writer
 
-from protocol.codec import DecodeError, VERSION, decode, json_schema, to_plain
+from protocol.codec import VERSION, DecodeError, Envelope, decode, json_schema, to_plain
 from protocol.keys import Keys
 from standoff import __version__
 from standoff.config import Scenario
@@ -56,32 +56,36 @@ class McapSink:
             "run": run, "scenario": sc.name, "seed": str(sc.seed), "clock": clock_mode,
             "protocol_version": str(VERSION), "software_version": __version__, "config": sc.text,
         })
-        self.schemas: dict[str, int] = {}
+        self.schemas: dict[str | None, int] = {}  # message kind (None: rejected) -> schema id
         self.channels: dict[str, int] = {}
         self.count = 0
 
-    def _channel(self, topic: str, schema_name: str, schema: dict[str, Any]) -> int:
+    def _channel(self, topic: str, kind: str | None) -> int:
+        """Channel of `topic`; its schema is the kind's (None: the rejected-payload schema), built once."""
         if topic not in self.channels:
-            if schema_name not in self.schemas:
-                self.schemas[schema_name] = self.w.register_schema(schema_name, "jsonschema", json.dumps(schema).encode())
-            self.channels[topic] = self.w.register_channel(topic, "json", self.schemas[schema_name])
+            if kind not in self.schemas:
+                schema = json_schema(kind) if kind is not None else REJECTED_SCHEMA
+                self.schemas[kind] = self.w.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
+            self.channels[topic] = self.w.register_channel(topic, "json", self.schemas[kind])
         return self.channels[topic]
 
-    def write(self, key: str, payload: bytes, recv_ns: int) -> None:
+    def write(self, key: str, payload: bytes, recv_ns: int) -> Envelope | None:
+        """Record one payload; returns it decoded (None if it was rejected, which is recorded too)."""
         try:
             env = decode(payload)
         except DecodeError as exc:
-            ch = self._channel(self.rejected_topic, "standoff.rejected", REJECTED_SCHEMA)
+            ch = self._channel(self.rejected_topic, None)
             doc = {"key": key, "reason": exc.reason, "detail": exc.detail[:200], "size": len(payload)}
             self.w.add_message(ch, log_time=recv_ns, publish_time=recv_ns, data=json.dumps(doc).encode(), sequence=0)
             self.count += 1
-            return
-        ch = self._channel(key, json_schema(env.kind)["title"], json_schema(env.kind))
+            return None
+        ch = self._channel(key, env.kind)
         doc = {"tick": env.tick, "index": env.index, **to_plain(env.body)}
         t = _time_of(env.body)
         self.w.add_message(ch, log_time=recv_ns, publish_time=int(round(t * 1e9)) if t > 0 else recv_ns,
                            data=json.dumps(doc).encode(), sequence=env.tick % (1 << 32))
         self.count += 1
+        return env
 
     def close(self) -> None:
         self.w.finish()
@@ -92,7 +96,7 @@ def main(sc: Scenario, out: Path, args: argparse.Namespace) -> int:
     keys = Keys(args.run or sc.name)
     stop = stop_event()
     q: queue.Queue[tuple[str, bytes, int]] = queue.Queue()
-    sink = McapSink(out, sc, keys, "realtime" if getattr(args, "realtime", False) else "lockstep")
+    sink = McapSink(out, sc, keys, "realtime" if args.realtime else "lockstep")
     done_at: float | None = None
     try:
         with open_session(args) as session:
@@ -108,13 +112,9 @@ def main(sc: Scenario, out: Path, args: argparse.Namespace) -> int:
                     key, payload, ns = q.get(timeout=0.1)
                 except queue.Empty:
                     continue
-                sink.write(key, payload, ns)
-                if done_at is None and key == keys.clock:
-                    try:
-                        if decode(payload).body.done:
-                            done_at = time.monotonic()
-                    except DecodeError:
-                        pass
+                env = sink.write(key, payload, ns)
+                if done_at is None and env is not None and env.kind == "clock" and env.body.done:
+                    done_at = time.monotonic()
             del tokens, sub, roster_sub
         while not q.empty():  # what arrived before the session closed
             sink.write(*q.get_nowait())
