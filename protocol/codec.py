@@ -14,7 +14,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import typing
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
 
@@ -66,6 +66,7 @@ class Envelope:
     tick: int
     index: int
     body: Any
+    plain: Any = field(default=None, compare=False, repr=False)  # the body exactly as unpacked (for lossless recording)
 
 
 _SCALARS = (int, float, str, bool, type(None))
@@ -81,7 +82,12 @@ def to_plain(obj: Any) -> Any:
 
 
 def encode(msg: Any, tick: int, index: int = 0) -> bytes:
-    return msgpack.packb({"v": VERSION, "k": KIND_OF[type(msg)], "tick": tick, "i": index, "b": to_plain(msg)}, use_bin_type=True)
+    return encode_plain(KIND_OF[type(msg)], tick, index, to_plain(msg))
+
+
+def encode_plain(kind: str, tick: int, index: int, body: Any, version: int = VERSION) -> bytes:
+    """The payload of a body given as plain maps (a recording's documents): `encode` and replay share it."""
+    return msgpack.packb({"v": version, "k": kind, "tick": tick, "i": index, "b": body}, use_bin_type=True)
 
 
 @lru_cache(maxsize=None)
@@ -186,7 +192,7 @@ def decode(data: bytes, expect_kind: str | None = None, expect_uav: int | None =
     body = _build(KINDS[kind], raw["b"], kind)
     if expect_uav is not None and getattr(body, "uav", expect_uav) != expect_uav:
         raise DecodeError("sender_mismatch", f"{kind} from uav {body.uav} on the key of uav {expect_uav}")
-    return Envelope(kind, raw["tick"], raw["i"], body)
+    return Envelope(kind, raw["tick"], raw["i"], body, raw["b"])
 
 
 def json_schema(kind: str) -> dict[str, Any]:
@@ -208,5 +214,38 @@ def json_schema(kind: str) -> dict[str, Any]:
     return s
 
 
-__all__ = ["VERSION", "KINDS", "REASONS", "DecodeError", "Envelope", "encode", "decode", "from_plain", "json_schema",
-           "to_plain"]
+# The JSON form of a message (recordings): the body exactly as unpacked, plus the envelope under
+# one reserved name. `payload_of(document_of(env))` rebuilds the original payload byte for byte.
+ENVELOPE_FIELD = "_envelope"
+
+
+def document_of(env: Envelope) -> dict[str, Any]:
+    return {**env.plain, ENVELOPE_FIELD: {"v": VERSION, "k": env.kind, "tick": env.tick, "i": env.index}}
+
+
+def payload_of(doc: dict[str, Any]) -> bytes:
+    """The MessagePack payload of a recorded document; ValueError if it has no valid envelope."""
+    env = doc.get(ENVELOPE_FIELD)
+    if not isinstance(env, dict) or set(env) != {"v", "k", "tick", "i"}:
+        raise ValueError(f"document has no valid {ENVELOPE_FIELD!r} (not a standoff message)")
+    return encode_plain(env["k"], env["tick"], env["i"], body_of(doc), env["v"])
+
+
+def body_of(doc: dict[str, Any]) -> dict[str, Any]:
+    """The message body of a recorded document."""
+    return {k: v for k, v in doc.items() if k != ENVELOPE_FIELD}
+
+
+@lru_cache(maxsize=None)
+def document_schema(kind: str) -> dict[str, Any]:
+    """JSON Schema of a recorded document: the body's schema plus the envelope."""
+    s = json_schema(kind)
+    s["properties"][ENVELOPE_FIELD] = {"type": "object", "properties": {
+        "v": {"type": "integer"}, "k": {"type": "string"}, "tick": {"type": "integer"}, "i": {"type": "integer"}},
+        "required": ["v", "k", "tick", "i"]}
+    s["required"].append(ENVELOPE_FIELD)
+    return s
+
+
+__all__ = ["ENVELOPE_FIELD", "document_of", "payload_of", "body_of", "document_schema", "VERSION", "KINDS", "REASONS", "DecodeError", "Envelope", "encode", "encode_plain", "decode", "from_plain",
+           "json_schema", "to_plain"]
