@@ -1,11 +1,20 @@
-"""`standoff record`: every message on standoff/<run>/** into one MCAP file.
+"""`standoff record`: every message on standoff/<run>/** into one MCAP file, plus what people watch.
 
-One channel per key, JSON encoding with a JSON Schema per message kind (what Foxglove
-displays), log time = receipt wall time, publish time = the message's simulated time.
-Payloads that fail validation go to the channel `<prefix>/_rejected` with the reason, so
-nothing that was on the bus is silently missing. The run's config text, seed and clock
-mode are MCAP metadata. The file is finished (summary + index written) on the world's
-final clock, on SIGINT and on SIGTERM.
+Raw traffic: one channel per key, JSON with a JSON Schema per message kind. Each document
+is the body exactly as unpacked from MessagePack plus `_envelope` {v, k, tick, i}, so the
+original payload can be rebuilt byte for byte (`codec.payload_of`; `standoff replay`).
+Payloads that fail validation go to `<prefix>/_rejected` with the reason.
+
+Derived: the Foxglove topics of `standoff.viz.derive` (scene, frames, logs, plots).
+
+Times: in lockstep a message's log time is the clock's epoch + its simulated time (so
+Foxglove and `replay` play the run at simulated speed); in real time, its receipt time.
+Publish time is always the receipt wall time. The config file is an attachment and, with
+seed, clock mode and versions, metadata.
+
+Robustness: the file is opened unbuffered, so every completed chunk is on disk; it is
+finished (summary + index) on the world's final clock, on SIGINT and on SIGTERM; after a
+SIGKILL, `standoff record --recover` rewrites what was written into a complete file.
 """
 from __future__ import annotations
 
@@ -19,75 +28,164 @@ from typing import Any
 
 from mcap.writer import CompressionType, Writer
 
-from protocol.codec import VERSION, DecodeError, Envelope, decode, json_schema, to_plain
+from protocol.codec import VERSION, DecodeError, Envelope, decode, document_of, document_schema
 from protocol.keys import Keys
 from standoff import __version__
 from standoff.config import Scenario
 from standoff.lifecycle import stop_event
 from standoff.roster import Roster, roles_from
 from standoff.transport import DEFAULT_EXPECT, open_session
+from standoff.viz.derive import Derived, Deriver, schema_of
 
 log = logging.getLogger("standoff.record")
 REJECTED_SCHEMA = {"type": "object", "title": "standoff.rejected", "properties": {
     "key": {"type": "string"}, "reason": {"type": "string"}, "detail": {"type": "string"}, "size": {"type": "integer"}},
     "required": ["key", "reason", "detail", "size"]}
 DRAIN_AFTER_DONE = 0.5  # [s] keep recording this long after the final clock (late statuses)
+CHUNK_SIZE = 256 * 1024  # [bytes, uncompressed] a SIGKILL loses at most the chunk being filled
+HOLD_LIMIT = 10_000  # messages kept back while waiting for the first clock (its epoch sets log times)
 
 
-def _time_of(body: Any) -> float:
+class UnbufferedFile:
+    """A file the MCAP writer writes straight through to the OS (it buffers a RawIOBase itself,
+    and a buffer is what a SIGKILL loses). Writes arrive a whole chunk at a time, so this is cheap."""
+
+    def __init__(self, path: Path) -> None:
+        self.raw = open(path, "wb", buffering=0)
+
+    def write(self, data: bytes) -> int:
+        view = memoryview(data)
+        while view:
+            n = self.raw.write(view)
+            view = view[n:]
+        return len(data)
+
+    def tell(self) -> int:
+        return self.raw.tell()
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        self.raw.close()
+
+
+def _time_of(body: Any) -> float | None:
+    """The simulated time a message belongs to [s], if it carries one."""
     for name in ("t", "t_send"):
         v = getattr(body, name, None)
         if isinstance(v, float):
             return v
-    return 0.0
+    return None
 
 
 class McapSink:
     """Channels and schemas created on first use; one JSON document per message."""
 
-    def __init__(self, path: Path, sc: Scenario, keys: Keys, clock_mode: str) -> None:
-        run = keys.run
+    def __init__(self, path: Path, sc: Scenario, keys: Keys, clock_mode: str, derive: bool = True) -> None:
+        self.keys = keys
         self.rejected_topic = f"{keys.prefix}/_rejected"
+        self.lockstep = clock_mode == "lockstep"
         path.parent.mkdir(parents=True, exist_ok=True)
-        self.f = open(path, "wb")
-        self.w = Writer(self.f, compression=CompressionType.ZSTD, chunk_size=256 * 1024)
+        self.f = UnbufferedFile(path)
+        self.w = Writer(self.f, compression=CompressionType.ZSTD, chunk_size=CHUNK_SIZE)
         self.w.start(profile="", library=f"standoff {__version__}")
         self.w.add_metadata("standoff", {
-            "run": run, "scenario": sc.name, "seed": str(sc.seed), "clock": clock_mode,
+            "run": keys.run, "scenario": sc.name, "seed": str(sc.seed), "clock": clock_mode,
             "protocol_version": str(VERSION), "software_version": __version__, "config": sc.text,
         })
-        self.schemas: dict[str | None, int] = {}  # message kind (None: rejected) -> schema id
+        now = time.time_ns()
+        self.w.add_attachment(now, now, Path(sc.source).name if sc.source else f"{sc.name}.toml", "application/toml",
+                              sc.text.encode())
+        self.schemas: dict[str, int] = {}  # schema title -> id
         self.channels: dict[str, int] = {}
+        self.deriver = Deriver(sc) if derive else None
+        self.epoch_ns: int | None = None
+        self.last_ns = 0  # [ns] latest log time given, for messages without a time of their own
+        self.held: list[tuple[str, bytes, int]] = []
         self.count = 0
+        self.derived = 0
 
-    def _channel(self, topic: str, kind: str | None) -> int:
-        """Channel of `topic`; its schema is the kind's (None: the rejected-payload schema), built once."""
+    def _channel(self, topic: str, schema: dict[str, Any], encoding: str = "json") -> int:
+        """Channel of `topic` (created on first use) with `schema` (registered once per title)."""
         if topic not in self.channels:
-            if kind not in self.schemas:
-                schema = json_schema(kind) if kind is not None else REJECTED_SCHEMA
-                self.schemas[kind] = self.w.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
-            self.channels[topic] = self.w.register_channel(topic, "json", self.schemas[kind])
+            title = schema["title"]
+            if title not in self.schemas:
+                self.schemas[title] = self.w.register_schema(title, "jsonschema", json.dumps(schema).encode())
+            self.channels[topic] = self.w.register_channel(topic, encoding, self.schemas[title])
         return self.channels[topic]
 
+    def _log_ns(self, t: float | None, recv_ns: int) -> int:
+        if self.lockstep and self.epoch_ns is not None:
+            ns = self.epoch_ns + int(round(t * 1e9)) if t is not None else self.last_ns
+        else:
+            ns = recv_ns
+        self.last_ns = max(self.last_ns, ns)
+        return ns
+
     def write(self, key: str, payload: bytes, recv_ns: int) -> Envelope | None:
-        """Record one payload; returns it decoded (None if it was rejected, which is recorded too)."""
+        """Record one payload; returns it decoded (None if it was rejected, which is recorded too).
+
+        Until the first clock (which carries the epoch) arrives, payloads are held back, so that
+        tick 0's truth and poses get the same time base as everything after.
+        """
+        if self.lockstep and self.epoch_ns is None:
+            env = self._peek_clock(payload)
+            if env is None and len(self.held) < HOLD_LIMIT:
+                self.held.append((key, payload, recv_ns))
+                return None
+            if env is not None:
+                self.epoch_ns = int(round(env.body.epoch * 1e9))
+            for h in self.held:
+                self._write(*h)
+            self.held.clear()
+        return self._write(key, payload, recv_ns)
+
+    @staticmethod
+    def _peek_clock(payload: bytes) -> Envelope | None:
+        try:
+            env = decode(payload)
+        except DecodeError:
+            return None
+        return env if env.kind == "clock" else None
+
+    def _write(self, key: str, payload: bytes, recv_ns: int) -> Envelope | None:
         try:
             env = decode(payload)
         except DecodeError as exc:
-            ch = self._channel(self.rejected_topic, None)
+            ns = self._log_ns(None, recv_ns)
+            ch = self._channel(self.rejected_topic, REJECTED_SCHEMA)
             doc = {"key": key, "reason": exc.reason, "detail": exc.detail[:200], "size": len(payload)}
-            self.w.add_message(ch, log_time=recv_ns, publish_time=recv_ns, data=json.dumps(doc).encode(), sequence=0)
+            self.w.add_message(ch, log_time=ns, publish_time=recv_ns, data=json.dumps(doc).encode(), sequence=0)
             self.count += 1
+            if self.deriver is not None:
+                self._derived(self.deriver.rejected(key, exc.reason, (ns - (self.epoch_ns or 0)) / 1e9))
             return None
-        ch = self._channel(key, env.kind)
-        doc = {"tick": env.tick, "index": env.index, **to_plain(env.body)}
         t = _time_of(env.body)
-        self.w.add_message(ch, log_time=recv_ns, publish_time=int(round(t * 1e9)) if t > 0 else recv_ns,
-                           data=json.dumps(doc).encode(), sequence=env.tick % (1 << 32))
+        ns = self._log_ns(t, recv_ns)
+        ch = self._channel(key, document_schema(env.kind))
+        self.w.add_message(ch, log_time=ns, publish_time=recv_ns, data=json.dumps(document_of(env)).encode(),
+                           sequence=env.tick % (1 << 32))
         self.count += 1
+        if self.deriver is not None:
+            try:
+                _kind, uav = self.keys.parse(key)
+            except ValueError:
+                uav = None
+            self._derived(self.deriver.feed(env.kind, uav, env.body))
         return env
 
+    def _derived(self, items: list[Derived]) -> None:
+        for d in items:
+            ch = self._channel(d.topic, schema_of(d.schema))
+            self.w.add_message(ch, log_time=d.log_ns, publish_time=d.log_ns, data=json.dumps(d.doc).encode(), sequence=0)
+            self.derived += 1
+
     def close(self) -> None:
+        for h in self.held:  # no clock ever came: keep what arrived, on receipt times
+            self.lockstep = False
+            self._write(*h)
+        self.held.clear()
         self.w.finish()
         self.f.close()
 
@@ -120,5 +218,5 @@ def main(sc: Scenario, out: Path, args: argparse.Namespace) -> int:
             sink.write(*q.get_nowait())
     finally:
         sink.close()
-        log.info("wrote %d messages to %s", sink.count, out)
+        log.info("wrote %d messages (+ %d derived for Foxglove) to %s", sink.count, sink.derived, out)
     return 0

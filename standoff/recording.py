@@ -1,47 +1,70 @@
-"""Reading a recording back: the scenario it ran and its trace, for the metrics and reports."""
+"""Reading a recording back: the scenario it ran and its trace (metrics, reports); recovering a cut-off file."""
 from __future__ import annotations
 
-import dataclasses
 import json
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
 
 from mcap.reader import make_reader
+from mcap.records import Attachment, Channel, DataEnd, Header, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
 
-from protocol.codec import KINDS, from_plain
+from protocol.codec import ENVELOPE_FIELD, body_of, from_plain
 from protocol.keys import Keys
 from standoff.config import ConfigError, Scenario, parse_scenario
 from standoff.trace import Trace, TraceBuilder
 
 
+MAGIC = b"\x89MCAP0\r\n"
+
+
+def check_file(path: str | Path) -> Path:
+    """`path` if it is a finished MCAP file; otherwise a ConfigError that says what is wrong and what to do."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(str(p), "(file)", "no such recording")
+    with open(p, "rb") as f:
+        head = f.read(len(MAGIC))
+        f.seek(max(0, p.stat().st_size - len(MAGIC)))
+        tail = f.read(len(MAGIC))
+    if head != MAGIC:
+        raise ConfigError(str(p), "(file)", "not an MCAP file (no MCAP magic at its start)")
+    if tail != MAGIC or p.stat().st_size < 2 * len(MAGIC):
+        raise ConfigError(str(p), "(file)", "the recording is not finished (was its recorder killed?); "
+                          f"rewrite it with: standoff record --recover {p} -o <new.mcap>")
+    return p
+
+
 def read_metadata(path: Path) -> dict[str, str]:
-    with open(path, "rb") as f:
+    with open(check_file(path), "rb") as f:
         for m in make_reader(f).iter_metadata():
             if m.name == "standoff":
                 return dict(m.metadata)
     raise ConfigError(str(path), "(metadata)", "not a standoff recording (no 'standoff' metadata record)")
 
 
-def iter_messages(path: Path) -> Iterator[tuple[str, str, dict[str, Any], int]]:
-    """(topic, schema name, JSON document, log time ns) in file order."""
-    with open(path, "rb") as f:
-        for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+def iter_messages(path: Path, raw_only: bool = False, log_time_order: bool = False) -> Iterator[tuple[str, str, dict[str, Any], int]]:
+    """(topic, schema name, JSON document, log time ns) in file (or log-time) order; `raw_only`: the bus traffic only."""
+    with open(check_file(path), "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages(log_time_order=log_time_order):
+            if raw_only and not channel.topic.startswith("standoff/"):
+                continue
             yield channel.topic, schema.name if schema else "", json.loads(message.data), message.log_time
 
 
-def body_of(kind: str, doc: dict[str, Any]) -> dict[str, Any]:
-    """The message body of a recorded document (which also carries the envelope's tick and index)."""
-    names = {f.name for f in dataclasses.fields(KINDS[kind])}
-    return {k: v for k, v in doc.items() if k in names}
+def scenario_of(path: str | Path) -> tuple[Scenario, dict[str, str]]:
+    """The scenario a recording ran (its embedded config) and its metadata (run, clock, seed, versions)."""
+    p = Path(path)
+    meta = read_metadata(p)
+    return parse_scenario(meta["config"], f"{p} (embedded config)"), meta
 
 
 def load_recording(path: str | Path) -> tuple[Scenario, Trace]:
     """Scenario (from the embedded config) and the trace rebuilt from truth, commands and statuses."""
     p = Path(path)
-    if not p.exists():
-        raise ConfigError(str(p), "(file)", "no such recording")
-    meta = read_metadata(p)
-    sc = parse_scenario(meta["config"], f"{p} (embedded config)")
+    sc, meta = scenario_of(p)
     keys = Keys(meta["run"])
     truths: dict[int, Any] = {}
     cmds: dict[int, dict[int, Any]] = {}
@@ -51,13 +74,15 @@ def load_recording(path: str | Path) -> tuple[Scenario, Trace]:
             kind, uav = keys.parse(topic)
         except ValueError:
             continue  # _rejected and anything not ours
-        body = body_of(kind, doc)
+        if kind not in ("truth", "cmd", "status"):
+            continue
+        tick, body = doc[ENVELOPE_FIELD]["tick"], body_of(doc)
         if kind == "truth":
-            truths[doc["tick"]] = from_plain("truth", body)
+            truths[tick] = from_plain("truth", body)
         elif kind == "cmd":
-            cmds.setdefault(doc["tick"], {})[uav] = from_plain("cmd", body)
-        elif kind == "status":
-            stats.setdefault(doc["tick"], {})[uav] = from_plain("status", body)
+            cmds.setdefault(tick, {})[uav] = from_plain("cmd", body)
+        else:
+            stats.setdefault(tick, {})[uav] = from_plain("status", body)
     ticks = sorted(truths)
     if not ticks:
         raise ConfigError(str(p), "(messages)", "the recording holds no world/truth messages: the run never started")
@@ -65,3 +90,63 @@ def load_recording(path: str | Path) -> tuple[Scenario, Trace]:
     for k in ticks:
         b.add(truths[k], cmds.get(k, {}), stats.get(k, {}))
     return sc, b.build()
+
+
+@dataclass(frozen=True)
+class Recovered:
+    messages: int
+    attachments: int
+    metadata: int
+    complete: bool  # the source was already a finished file
+    stopped_at: str  # what ended the read ('' if the file was complete)
+
+
+def recover(src: str | Path, dst: str | Path) -> Recovered:
+    """Rewrite what a killed recorder left in `src` (every completed chunk) into a finished file `dst`.
+
+    Reads records in file order until the first one that is cut off or corrupt; schemas,
+    channels, messages, metadata and attachments read so far are written again, with a summary
+    and indexes. A finished source is copied record for record (complete=True).
+    """
+    src, dst = Path(src), Path(dst)
+    if not src.is_file():
+        raise ConfigError(str(src), "(file)", "no such recording")
+    if src.resolve() == dst.resolve():
+        raise ConfigError(str(dst), "(output)", "recover writes a new file; give an output path other than the input")
+    counts = {"messages": 0, "attachments": 0, "metadata": 0}
+    complete, stopped = False, ""
+    schema_ids: dict[int, int] = {}
+    channel_ids: dict[int, int] = {}
+    with open(src, "rb") as fin, open(dst, "wb") as fout:
+        w = Writer(fout, compression=CompressionType.ZSTD)
+        started = False
+        try:
+            for rec in StreamReader(fin, validate_crcs=True).records:
+                if isinstance(rec, Header):
+                    w.start(profile=rec.profile, library=rec.library)
+                    started = True
+                elif isinstance(rec, Schema):
+                    if rec.id not in schema_ids:
+                        schema_ids[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
+                elif isinstance(rec, Channel):
+                    if rec.id not in channel_ids:
+                        channel_ids[rec.id] = w.register_channel(rec.topic, rec.message_encoding,
+                                                                 schema_ids.get(rec.schema_id, 0), dict(rec.metadata))
+                elif isinstance(rec, Message):
+                    w.add_message(channel_ids[rec.channel_id], rec.log_time, rec.data, rec.publish_time, rec.sequence)
+                    counts["messages"] += 1
+                elif isinstance(rec, Metadata):
+                    w.add_metadata(rec.name, dict(rec.metadata))
+                    counts["metadata"] += 1
+                elif isinstance(rec, Attachment):
+                    w.add_attachment(rec.create_time, rec.log_time, rec.name, rec.media_type, rec.data)
+                    counts["attachments"] += 1
+                elif isinstance(rec, DataEnd):
+                    complete = True
+                    break
+        except Exception as exc:  # noqa: BLE001 - a cut-off tail fails in many ways (EOF, CRC, zstd, struct); all end the read
+            stopped = f"{type(exc).__name__} {exc}".strip()
+        if not started:
+            raise ConfigError(str(src), "(file)", "not an MCAP file (no header record)")
+        w.finish()
+    return Recovered(counts["messages"], counts["attachments"], counts["metadata"], complete, stopped)
