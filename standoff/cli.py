@@ -63,9 +63,45 @@ def cmd_agent(args: argparse.Namespace) -> int:
 def cmd_record(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    if args.recover:
+        from standoff.recording import recover
+
+        r = recover(args.recover, args.output)
+        state = "was already complete" if r.complete else f"was cut off ({r.stopped_at or 'no end'})"
+        print(f"{args.recover} {state}: wrote {args.output} with {r.messages} messages, "
+              f"{r.metadata} metadata and {r.attachments} attachment record(s), indexed")
+        return 0
+    if not args.config:
+        raise ValueError("record: give a scenario config (or a recording, to record its replay), or --recover FILE")
     from standoff.recorder import main as record_main
 
-    return record_main(load_scenario(args.config), Path(args.output), args)
+    if args.config.endswith(".mcap"):  # recording a replay: the run's own config, name and clock mode
+        from standoff.recording import scenario_of
+
+        sc, meta = scenario_of(args.config)
+        args.run = args.run or meta["run"]
+        args.realtime = args.realtime or meta.get("clock") == "realtime"
+    else:
+        sc = load_scenario(args.config)
+    return record_main(sc, Path(args.output), args)
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from standoff.report import main as report_main
+
+    return report_main(args)
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    from standoff.viz.live import main as view_main
+
+    return view_main(args)
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from standoff.replay import main as replay_main
+
+    return replay_main(args)
 
 
 def cmd_launch(args: argparse.Namespace) -> int:
@@ -113,12 +149,35 @@ def build_parser() -> argparse.ArgumentParser:
     add_transport_args(a)
     a.set_defaults(func=cmd_agent)
 
-    rec = sub.add_parser("record", help="record standoff/<run>/** to an MCAP file")
-    rec.add_argument("config")
+    rec = sub.add_parser("record", help="record standoff/<run>/** to an MCAP file (or --recover a cut-off one)")
+    rec.add_argument("config", nargs="?", help="scenario TOML file; or a recording (.mcap), to record its replay")
     rec.add_argument("-o", "--output", required=True, help="MCAP file to write")
-    rec.add_argument("--realtime", action="store_true", help="(metadata only) the run is in real time")
+    rec.add_argument("--realtime", action="store_true", help="the run is in real time (log times = receipt times)")
+    rec.add_argument("--recover", metavar="FILE", help="rewrite a recording whose recorder was killed into a complete file")
     add_transport_args(rec)
     rec.set_defaults(func=cmd_record)
+
+    rp = sub.add_parser("replay", help="republish a recording's traffic on Zenoh with its original timing")
+    rp.add_argument("file", help="recording (.mcap)")
+    rp.add_argument("--speed", type=float, default=1.0, help="pace relative to the recording (default 1; 0: as fast as possible)")
+    rp.add_argument("--loop", action="store_true", help="start again at the end, until Ctrl-C")
+    add_transport_args(rp)
+    rp.set_defaults(func=cmd_replay)
+
+    rpt = sub.add_parser("report", help="metrics, paper-style figures and a Markdown summary from a recording")
+    rpt.add_argument("file", help="recording (.mcap)")
+    rpt.add_argument("-o", "--output", help="folder to write (default <file>.report/)")
+    rpt.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
+    rpt.set_defaults(func=cmd_report)
+
+    vw = sub.add_parser("view", help="serve a run (live or replayed) to the Foxglove app over its WebSocket protocol")
+    vw.add_argument("config", help="scenario TOML file, or a recording (.mcap) being replayed")
+    vw.add_argument("--port", type=int, default=8765, help="WebSocket port on --host (default 8765; 0: any free port)")
+    vw.add_argument("--host", default="127.0.0.1", help="address to serve on (default 127.0.0.1)")
+    vw.add_argument("--raw", action="store_true", help="also serve the raw bus channels (JSON), not only /viz/*")
+    vw.add_argument("--stay", action="store_true", help="keep serving after the run's final clock (e.g. for replay --loop)")
+    add_transport_args(vw)
+    vw.set_defaults(func=cmd_view)
 
     la = sub.add_parser("launch", help="start world, agents and recorder as processes; print metrics from the recording")
     la.add_argument("config")
@@ -128,6 +187,8 @@ def build_parser() -> argparse.ArgumentParser:
     la.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     la.add_argument("--check-sim", action="store_true",
                     help="also run the config in-process and compare trajectories (lockstep: must match to 1e-9 m)")
+    la.add_argument("--foxglove", nargs="?", type=int, const=8765, default=None, metavar="PORT",
+                    help="also serve the run live to the Foxglove app on ws://127.0.0.1:PORT (default 8765)")
     la.add_argument("--peer-listen", action="append", default=[], metavar="ENDPOINT",
                     help="listen endpoint for the non-world processes (default tcp/127.0.0.1:0)")
     add_transport_args(la)

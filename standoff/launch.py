@@ -47,9 +47,9 @@ class Child:
             return ""
 
 
-def parse_only(text: str | None, sc: Scenario) -> list[str]:
-    """Names of the processes to start: world, agent:<i>..., record."""
-    every = ["record", *(f"agent:{i}" for i in sc.uav_ids), "world"]
+def parse_only(text: str | None, sc: Scenario, view: bool = False) -> list[str]:
+    """Names of the processes to start: world, agent:<i>..., record (and view, with --foxglove)."""
+    every = ["record", *(["view"] if view else []), *(f"agent:{i}" for i in sc.uav_ids), "world"]
     if not text:
         return every
     want = [x.strip() for x in text.split(",") if x.strip()]
@@ -92,7 +92,7 @@ def stop_all(children: list[Child]) -> None:
 
 def main(args: argparse.Namespace) -> int:
     sc = load_scenario(args.config)
-    only = parse_only(args.only, sc)
+    only = parse_only(args.only, sc, view=args.foxglove is not None)
     run = args.run or sc.name
     out = Path(args.output or f"recordings/{run}.mcap")
     logdir = out.with_suffix(".logs")
@@ -102,19 +102,22 @@ def main(args: argparse.Namespace) -> int:
     # Everyone waits for the world and all agents, wherever they run; and for the recorder when
     # it runs here (or --expect names it, for a recorder on another machine).
     expect = args.expect or ("world,agents,record" if "record" in only else "world,agents")
-    common = ["--run", run, "--mode", args.mode, "--expect", expect] + (["--realtime"] if args.realtime else [])
+    common = ["--run", run, "--mode", args.mode, "--expect", expect]
+    rt = ["--realtime"] if args.realtime else []
     if args.verbose:
         base.append("-" + "v" * args.verbose)
     peer_net = [a for ep in connect for a in ("--connect", ep)] + [a for ep in args.peer_listen for a in ("--listen", ep)]
     argv: dict[str, list[str]] = {}
     for name in only:
         if name == "record":
-            argv[name] = base + ["record", args.config, "-o", str(out)] + common + peer_net
+            argv[name] = base + ["record", args.config, "-o", str(out)] + common + rt + peer_net
+        elif name == "view":
+            argv[name] = base + ["view", args.config, "--port", str(args.foxglove)] + common + peer_net
         elif name.startswith("agent:"):
-            argv[name] = base + ["agent", args.config, "--id", name[6:]] + common + peer_net
+            argv[name] = base + ["agent", args.config, "--id", name[6:]] + common + rt + peer_net
         else:
-            waits = "agents,record" if "record" in expect.split(",") else "agents"
-            argv[name] = base + ["world", args.config, "--listen", world_ep, "--wait-for", waits] + common
+            waits = ",".join(["agents", *(["record"] if "record" in expect.split(",") else []), *(["view"] if "view" in only else [])])
+            argv[name] = base + ["world", args.config, "--listen", world_ep, "--wait-for", waits] + common + rt
     children: list[Child] = []
     reason = ""
     progress = Progress(f"{run} ({'real time' if args.realtime else 'lockstep'})")
@@ -147,7 +150,7 @@ def main(args: argparse.Namespace) -> int:
                     reason = f"{c.name} exited with code {rc}; last log lines:\n{c.tail()}"
                     break
                 if (rc == 0 and c is not world and world is not None and world.proc.poll() is None
-                        and c.name != "record" and not latest["done"]):
+                        and c.name not in ("record", "view") and not latest["done"]):
                     reason = f"{c.name} exited before the run was over; last log lines:\n{c.tail()}"
                     break
             if reason:
@@ -195,6 +198,7 @@ def main(args: argparse.Namespace) -> int:
 
         print(metrics_table(summary))
         print(f"\nrecording: {out}  (logs: {logdir})")
+        print(f"  figures and summary: standoff report {out}; in Foxglove: open it with the layout configs/foxglove/standoff.json")
         if args.check_sim:
             verdict = "identical" if summary["max_position_difference_vs_sim_m"] == 0 else (
                 "FAILED" if check_failed else "within 1e-9 m")

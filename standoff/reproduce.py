@@ -20,6 +20,7 @@ import numpy as np
 from standoff import figures
 from standoff.config import load_scenario
 from standoff.metrics import summarize
+from standoff.report import scenario_figures
 from standoff.runner import run_scenario
 from standoff.tables import Progress, fmt
 from standoff.trace import Trace
@@ -78,19 +79,13 @@ def main(args: argparse.Namespace) -> int:
     S = lambda n, law: res[(n, law)][0]  # noqa: E731
     T = lambda n, law: res[(n, law)][1]  # noqa: E731
 
-    # ---- figures
+    # ---- figures (the same set `standoff report` draws for a recording)
     f = figures
     f.distance_errors([(law, T("s1_stationary", law)) for law in LAWS], R, figdir / "s1_distance_error.png",
                       "S1 stationary target: r - R", ylim=60)
     f.trajectories(sc["s1_stationary"], T("s1_stationary", "vvf"), figdir / "s1_trajectory_vvf.png", "S1 trajectory (VVF)")
     for n in ("s2_manoeuvring", "s2_fast", "s3_occlusion", "s4_noisy"):
-        f.trajectories(sc[n], T(n, "vvf"), figdir / f"{n}_trajectory_vvf.png", f"{n} trajectories (VVF)")
-        f.distance_errors([(law, T(n, law)) for law in ("vvf", "lvf")], R, figdir / f"{n}_distance_error.png",
-                          f"{n}: r - R, VVF vs Frew", ylim=None if n == "s2_fast" else 30)
-        f.phase_errors([(law, T(n, law)) for law in ("vvf", "lvf")], figdir / f"{n}_phase_error.png", f"{n}: wrapped phase error")
-        f.speeds_and_rates([("vvf", T(n, "vvf"))], figdir / f"{n}_speeds_vvf.png", f"{n}: speed and yaw rate (VVF)")
-    for n in ("s3_occlusion", "s4_noisy"):
-        f.roles(T(n, "vvf"), figdir / f"{n}_roles_vvf.png", f"{n}: Master held by each UAV, and LOS")
+        scenario_figures(sc[n], [(law, T(n, law)) for law in ("vvf", "lvf")], figdir, n, ylim=None if n == "s2_fast" else 30)
     f.trajectories(sc["s3_occlusion"], T("s3_occlusion", "lvf"), figdir / "s3_occlusion_trajectory_lvf.png", "S3 trajectories (Frew LVF)")
     f.speed_sweep(sweep, figdir / "speed_sweep.png")
 

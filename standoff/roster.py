@@ -15,7 +15,7 @@ from protocol.keys import Keys
 
 
 def roles_from(text: str, uav_ids: Iterable[int]) -> set[str]:
-    """'world,agents,record,agent:2' -> {'world', 'agent/1', 'agent/2', 'record'}."""
+    """'world,agents,record,agent:2' -> {'world', 'agent/1', 'agent/2', 'record'} (also 'replay', 'view')."""
     ids = list(uav_ids)
     roles: set[str] = set()
     for item in filter(None, (x.strip() for x in text.split(","))):
@@ -23,12 +23,12 @@ def roles_from(text: str, uav_ids: Iterable[int]) -> set[str]:
             roles |= {f"agent/{i}" for i in ids}
         elif item in ("record", "recorder"):
             roles.add("record")
-        elif item == "world":
-            roles.add("world")
+        elif item in ("world", "replay", "view"):
+            roles.add(item)
         elif item.startswith("agent:") and item[6:].isdigit() and int(item[6:]) in ids:
             roles.add(f"agent/{int(item[6:])}")
         else:
-            raise ValueError(f"{item!r} is not world, agents, record or agent:<id> of this scenario")
+            raise ValueError(f"{item!r} is not world, agents, record, replay, view or agent:<id> of this scenario")
     return roles
 
 
@@ -73,6 +73,16 @@ class Roster:
                 missing = roles - have
                 if not missing or time.monotonic() > deadline or (stop is not None and stop.is_set()):
                     return missing
+                self.cond.wait(0.1)
+
+    def wait_gone(self, roles: set[str], timeout: float, stop: threading.Event | None = None) -> set[str]:
+        """Wait until none of `roles` is alive any more; returns the ones still there."""
+        deadline = time.monotonic() + timeout
+        with self.cond:
+            while True:
+                left = roles & self.alive
+                if not left or time.monotonic() > deadline or (stop is not None and stop.is_set()):
+                    return left
                 self.cond.wait(0.1)
 
     def start_up(self, session: Any, role: str, expect: set[str], timeout: float, stop: threading.Event) -> tuple[Any, Any]:

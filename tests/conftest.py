@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from procs import Procs
 
 from standoff.config import Scenario, load_scenario
 from standoff.metrics import summarize
@@ -31,3 +32,11 @@ def run(name: str, law: str | None = None) -> tuple[Trace, dict[str, Any]]:
 @pytest.fixture
 def configs_dir() -> Path:
     return CONFIGS
+
+
+@pytest.fixture
+def procs(tmp_path: Path):
+    """Processes a test starts; all stopped (process groups, SIGINT then SIGKILL) even when it fails."""
+    p = Procs(tmp_path / "logs")
+    yield p
+    p.close()

@@ -75,3 +75,24 @@ def with_text(src: Path, dst: Path, replacements: dict[str, str], append: str = 
         text = text.replace(a, b)
     dst.write_text(text + append)
     return dst
+
+
+def start_run(procs: Procs, cfg: Path, run: str, out: Path, port_salt: int) -> tuple[str, dict]:
+    """World, two agents and a recorder as separate processes on one loopback endpoint."""
+    ep = f"tcp/127.0.0.1:{20000 + (os.getpid() + port_salt) % 20000}"
+    net = ["--run", run, "--connect", ep]
+    started = {
+        "rec": procs.start("record", ["record", str(cfg), "-o", str(out), *net]),
+        "a1": procs.start("agent1", ["agent", str(cfg), "--id", "1", *net]),
+        "a2": procs.start("agent2", ["agent", str(cfg), "--id", "2", *net]),
+        "world": procs.start("world", ["-v", "world", str(cfg), "--run", run, "--listen", ep, "--wait-for", "agents,record"]),
+    }
+    return ep, started
+
+
+def wait_started(procs: Procs, then: float) -> None:
+    """Until the world logs its start (60 s at most), then `then` seconds more of run time."""
+    deadline = time.monotonic() + 60
+    while "start:" not in procs.log("world") and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(then)

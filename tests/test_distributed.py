@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import math
-import os
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -11,7 +10,7 @@ import msgpack
 import numpy as np
 import pytest
 
-from procs import ROOT, Procs, launch, with_text
+from procs import ROOT, Procs, launch, start_run, wait_started, with_text
 from standoff.config import load_scenario
 from standoff.metrics import summarize
 from standoff.recording import iter_messages, load_recording
@@ -20,38 +19,10 @@ from standoff.runner import run_scenario
 ROLES = ROOT / "tests" / "data" / "roles.toml"
 
 
-@pytest.fixture
-def procs(tmp_path: Path):
-    p = Procs(tmp_path / "logs")
-    yield p
-    p.close()
-
-
-def start_run(procs: Procs, cfg: Path, run: str, out: Path, port_salt: int) -> tuple[str, dict]:
-    """World, two agents and a recorder as separate processes on one loopback endpoint."""
-    ep = f"tcp/127.0.0.1:{20000 + (os.getpid() + port_salt) % 20000}"
-    net = ["--run", run, "--connect", ep]
-    started = {
-        "rec": procs.start("record", ["record", str(cfg), "-o", str(out), *net]),
-        "a1": procs.start("agent1", ["agent", str(cfg), "--id", "1", *net]),
-        "a2": procs.start("agent2", ["agent", str(cfg), "--id", "2", *net]),
-        "world": procs.start("world", ["-v", "world", str(cfg), "--run", run, "--listen", ep, "--wait-for", "agents,record"]),
-    }
-    return ep, started
-
-
-def wait_started(procs: Procs, then: float) -> None:
-    """Until the world logs its start (60 s at most), then `then` seconds more of run time."""
-    deadline = time.monotonic() + 60
-    while "start:" not in procs.log("world") and time.monotonic() < deadline:
-        time.sleep(0.1)
-    time.sleep(then)
-
-
 def payloads(path: Path) -> dict[str, list[dict]]:
-    """Recorded documents per channel, wall-clock fields removed."""
+    """Recorded bus documents per channel, wall-clock fields removed."""
     out: dict[str, list[dict]] = defaultdict(list)
-    for topic, _schema, doc, _ns in iter_messages(path):
+    for topic, _schema, doc, _ns in iter_messages(path, raw_only=True):
         doc.pop("epoch", None)
         out[topic].append(doc)
     return out

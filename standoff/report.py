@@ -1,0 +1,87 @@
+"""`standoff report FILE`: the metrics of SPEC sect. 4 and the paper's figures from a recording.
+
+`scenario_figures` is the one place that decides which figures a scenario gets; `standoff
+reproduce` calls it for in-process runs and `report` for recordings, so both draw the same.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any, Sequence
+
+from standoff import figures
+from standoff.config import Scenario
+from standoff.metrics import summarize
+from standoff.recording import load_recording, scenario_of
+from standoff.trace import Trace
+
+
+def scenario_figures(sc: Scenario, runs: Sequence[tuple[str, Trace]], figdir: Path, name: str,
+                     ylim: float | None = 30.0) -> dict[str, Path]:
+    """Figures of one scenario; `runs` are (law, trace), the first one drawn where only one fits.
+
+    Returns {what: path}: trajectory (obstacles, occluded stretches), distance (r - R), and
+    with two or more UAVs phase (wrapped phase error), speeds (speed and yaw rate), roles.
+    """
+    law, tr = runs[0]
+    radius = sc.uavs[0].guidance.radius
+    out = {
+        "trajectory": figures.trajectories(sc, tr, figdir / f"{name}_trajectory_{law}.png", f"{name} trajectories ({law})"),
+        "distance": figures.distance_errors(runs, radius, figdir / f"{name}_distance_error.png",
+                                            f"{name}: r - R" + (", " + " vs ".join(x for x, _ in runs) if len(runs) > 1 else ""),
+                                            ylim=ylim),
+        "speeds": figures.speeds_and_rates([runs[0]], figdir / f"{name}_speeds_{law}.png", f"{name}: speed and yaw rate ({law})"),
+    }
+    if len(tr.uav_ids) >= 2:
+        out["phase"] = figures.phase_errors(runs, figdir / f"{name}_phase_error.png", f"{name}: wrapped phase error")
+        out["roles"] = figures.roles(tr, figdir / f"{name}_roles_{law}.png", f"{name}: Master held by each UAV, and LOS")
+    return out
+
+
+def summary_markdown(summary: dict[str, Any], meta: dict[str, str], figs: dict[str, Path], outdir: Path) -> str:
+    from standoff.cli import metrics_table
+
+    L = [f"# Run report: {meta.get('run', '?')} ({summary['scenario']})\n",
+         f"Recording `{summary['recording']}`; clock {meta.get('clock', '?')}, seed {meta.get('seed', '?')}, "
+         f"standoff {meta.get('software_version', '?')}, protocol v{meta.get('protocol_version', '?')}. "
+         "Metrics as defined in SPEC sect. 4 (`standoff/metrics.py`), from the recorded ground truth and statuses.\n",
+         "```", metrics_table(summary), "```\n"]
+    if summary.get("role_change_times_s"):
+        L.append(f"Role changes at {', '.join(f'{x:g}' for x in summary['role_change_times_s'])} s; tau_decision "
+                 f"{', '.join('—' if x is None else f'{x:.2f}' for x in summary['tau_decision_s'])} s "
+                 f"(bound {summary['tau_bound_s']:.2f} s).\n")
+    elif "role_changes" in summary:
+        L.append("No role changes.\n")
+    for what, p in figs.items():
+        L.append(f"![{what}]({p.relative_to(outdir).as_posix()})\n")
+    return "\n".join(L)
+
+
+def write_report(path: str | Path, outdir: str | Path | None = None) -> tuple[dict[str, Any], Path]:
+    """Metrics (also as metrics.json), figures and summary.md of a recording in `outdir` (default <file>.report/)."""
+    p = Path(path)
+    out = Path(outdir) if outdir else p.with_suffix(".report")
+    sc, tr = load_recording(p)
+    _, meta = scenario_of(p)
+    summary = summarize(sc, tr)
+    summary["recording"] = str(p)
+    law = sc.uavs[0].guidance.law
+    figs = scenario_figures(sc, [(law, tr)], out / "figures", meta.get("run", sc.name), ylim=None)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").write_text(json.dumps(summary, indent=2) + "\n")
+    md = out / "summary.md"
+    md.write_text(summary_markdown(summary, meta, figs, out))
+    return summary, md
+
+
+def main(args: argparse.Namespace) -> int:
+    summary, md = write_report(args.file, args.output)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        from standoff.cli import metrics_table
+
+        print(metrics_table(summary))
+        print(f"\nreport: {md} (figures in {md.parent / 'figures'}, metrics in {md.parent / 'metrics.json'})")
+    return 0

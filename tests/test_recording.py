@@ -1,0 +1,312 @@
+"""Recordings people can look at and tools can replay: Foxglove topics, replay, report, recovery, live view.
+
+One short S3 run (80 s: UAV 1 is occluded at 64.9-69.2 s and the roles change at 65.4 s)
+is launched once as real processes over Zenoh and shared by the read-only tests.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import struct
+import subprocess
+import time
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import jsonschema
+import pytest
+from mcap.reader import make_reader
+from mcap.stream_reader import StreamReader
+from mcap.records import Message
+
+from procs import CLI, ROOT, Procs, launch, start_run, wait_started, with_text
+from protocol.codec import payload_of
+from standoff.recording import iter_messages, load_recording, recover, scenario_of
+from standoff.report import write_report
+from standoff.viz.derive import PLOT_SCHEMA, TOPIC_LOG, TOPIC_SCENE, TOPIC_TF, plot_topic
+from standoff.viz.foxglove import official_schema
+from standoff.viz.layout import layout_json
+
+S3 = ROOT / "configs" / "s3_occlusion.toml"
+SCHEMA_DIR = ROOT / "standoff" / "viz" / "schemas"
+FOXGLOVE = ("foxglove.SceneUpdate", "foxglove.FrameTransforms", "foxglove.Log")
+
+
+@pytest.fixture(scope="module")
+def s3(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
+    d = tmp_path_factory.mktemp("s3")
+    cfg = with_text(S3, d / "s3_80.toml", {"duration = 800.0": "duration = 80.0"})
+    out = d / "s3.mcap"
+    return out, launch(cfg, out)
+
+
+def channels(path: Path) -> dict[str, tuple[str, dict[str, Any]]]:
+    """topic -> (schema name, schema) as registered in the file."""
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    return {c.topic: (summary.schemas[c.schema_id].name, json.loads(summary.schemas[c.schema_id].data))
+            for c in summary.channels.values()}
+
+
+def by_topic(path: Path) -> dict[str, list[tuple[dict[str, Any], int]]]:
+    out: dict[str, list[tuple[dict[str, Any], int]]] = defaultdict(list)
+    for topic, _schema, doc, ns in iter_messages(path, log_time_order=True):
+        out[topic].append((doc, ns))
+    return out
+
+
+def test_every_foxglove_message_validates_against_the_official_schemas(s3) -> None:
+    path, _ = s3
+    chans = channels(path)
+    assert {TOPIC_SCENE, TOPIC_TF, TOPIC_LOG, plot_topic(1), plot_topic(2)} <= set(chans)
+    validators = {}
+    for name in FOXGLOVE:
+        official = json.loads((SCHEMA_DIR / f"{name}.json").read_text())  # the npm package's text, as shipped
+        assert official["title"] == name and official == official_schema(name)
+        validators[name] = jsonschema.Draft202012Validator(official)
+    validators[PLOT_SCHEMA["title"]] = jsonschema.Draft202012Validator(PLOT_SCHEMA)
+    counts: dict[str, int] = defaultdict(int)
+    for topic, schema_name, doc, _ns in iter_messages(path):
+        if topic.startswith("/viz/"):
+            assert chans[topic][1] == (official_schema(schema_name) if schema_name in FOXGLOVE else PLOT_SCHEMA)
+            errors = list(validators[schema_name].iter_errors(doc))
+            assert not errors, f"{topic}: {errors[0].message} at {list(errors[0].absolute_path)}"
+            counts[topic] += 1
+    ticks = round(80.0 / scenario_of(path)[0].dt)
+    assert counts[TOPIC_TF] >= ticks and counts[TOPIC_SCENE] >= ticks
+    assert counts[plot_topic(1)] >= ticks - 2 and counts[plot_topic(2)] >= ticks - 2
+    assert counts[TOPIC_LOG] >= 2  # at least the role change of 65.4 s, seen by both UAVs
+
+
+def scene_at(path: Path, t: float) -> tuple[dict[str, dict[str, Any]], dict[str, Any]]:
+    """The entities a 3-D panel shows at time t (updates applied in order, as Foxglove does) and the truth then."""
+    msgs = by_topic(path)
+    epoch = min(ns for _doc, ns in msgs[next(k for k in msgs if k.endswith("/world/clock"))])
+    until = epoch + int(t * 1e9)
+    entities: dict[str, dict[str, Any]] = {}
+    for doc, ns in msgs[TOPIC_SCENE]:
+        if ns > until:
+            break
+        for e in doc["entities"]:
+            entities[e["id"]] = e
+    truth = [doc for doc, ns in msgs[next(k for k in msgs if k.endswith("/world/truth"))] if ns <= until][-1]
+    return entities, truth
+
+
+def test_the_scene_holds_uavs_target_circle_obstacles_and_los_coloured_by_visibility(s3) -> None:
+    path, _ = s3
+    entities, truth = scene_at(path, 67.0)  # UAV 1 occluded, UAV 2 sees the target
+    visible = {u["uav"]: u["visible"] for u in truth["uavs"]}
+    assert visible == {1: False, 2: True}
+    assert {"uav1", "uav2", "target", "standoff_circle", "obstacle1", "obstacle2", "obstacle3", "los1", "los2"} <= set(entities)
+    assert len([k for k in entities if k.startswith("obstacle")]) == 3
+    red, green = entities["los1"]["lines"][0]["color"], entities["los2"]["lines"][0]["color"]
+    assert red["r"] > 0.8 and red["g"] < 0.3 and green["g"] > 0.7 and green["r"] < 0.3
+    # the LOS runs from the UAV to the target as the truth has them
+    p = entities["los2"]["lines"][0]["points"]
+    u2 = next(u for u in truth["uavs"] if u["uav"] == 2)
+    assert abs(p[1]["x"] - truth["target_x"]) < 2.0 and abs(p[0]["x"] - u2["x"]) < 2.0
+    # UAV entities sit in their own frames with a heading arrow and a label naming the role
+    assert entities["uav1"]["frame_id"] == "uav1" and entities["uav1"]["arrows"]
+    assert any(r in entities["uav2"]["texts"][0]["text"] for r in ("MASTER", "SLAVE"))
+    assert entities["standoff_circle"]["frame_id"] == "target" and entities["standoff_circle"]["lines"][0]["type"] == 1
+    # the obstacles are where the config puts them
+    sc, _ = scenario_of(path)
+    for i, o in enumerate(sc.obstacles):
+        c = entities[f"obstacle{i + 1}"]["cylinders"][0]
+        assert (c["pose"]["position"]["x"], c["pose"]["position"]["y"]) == o.center and c["size"]["x"] == 2 * o.radius
+
+
+def test_frames_logs_and_plots_carry_the_run(s3) -> None:
+    path, summary = s3
+    msgs = by_topic(path)
+    tf = msgs[TOPIC_TF][-1][0]["transforms"]
+    assert {t["child_frame_id"] for t in tf} == {"uav1", "uav2", "target"} and {t["parent_frame_id"] for t in tf} == {"world"}
+    logs = [d["message"] for d, _ in msgs[TOPIC_LOG]]
+    assert summary["role_changes"] == 1
+    assert any("role" in m and "-> master" in m for m in logs) and any("role" in m and "-> slave" in m for m in logs)
+    plots = [d for d, _ in msgs[plot_topic(1)]]
+    occluded = [d for d in plots if 65.0 <= d["t"] <= 69.0]
+    assert occluded and not any(d["visible"] for d in occluded)
+    assert abs(plots[-1]["range_error"]) < 5.0 and plots[-1]["role"] in ("master", "slave")
+
+
+def test_metadata_and_the_config_attachment(s3) -> None:
+    path, _ = s3
+    with open(path, "rb") as f:
+        r = make_reader(f)
+        meta = {m.name: m.metadata for m in r.iter_metadata()}["standoff"]
+        attachments = list(r.iter_attachments())
+    assert meta["clock"] == "lockstep" and meta["seed"] == "3" and meta["software_version"] and meta["protocol_version"] == "1"
+    assert len(attachments) == 1 and attachments[0].name == "s3_80.toml"
+    assert attachments[0].data.decode() == meta["config"] and "duration = 80.0" in meta["config"]
+
+
+def test_report_gives_the_launch_metrics_and_the_figures(s3, tmp_path: Path) -> None:
+    path, launched = s3
+    summary, md = write_report(path, tmp_path / "rep")
+    same = lambda a: json.dumps(a, sort_keys=True)  # noqa: E731 - NaN (manoeuvres after the run) compares equal as text
+    assert same(summary) == same(launched)  # the numbers of the launch that made the recording
+    assert same(json.loads((tmp_path / "rep" / "metrics.json").read_text())) == same(launched)
+    text = md.read_text()
+    figs = sorted(p.name for p in (tmp_path / "rep" / "figures").glob("*.png"))
+    assert len(figs) == 5 and all(f"figures/{f}" in text for f in figs)
+    assert "Role changes at 65.4 s" in text
+    r = subprocess.run(CLI + ["report", str(path), "-o", str(tmp_path / "cli"), "--json"], cwd=ROOT, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0 and same(json.loads(r.stdout)) == same(launched)
+
+
+def test_replay_then_record_gives_identical_payloads(s3, tmp_path: Path, procs: Procs) -> None:
+    path, _ = s3
+    port = 20000 + (os.getpid() + 77) % 20000
+    ep = f"tcp/127.0.0.1:{port}"
+    rec = procs.start("record", ["record", str(path), "-o", str(tmp_path / "again.mcap"), "--expect", "replay", "--connect", ep])
+    rep = procs.start("replay", ["replay", str(path), "--speed", "0", "--expect", "record", "--listen", ep])
+    assert procs.wait(rep, 120) == 0, procs.log("replay")[-2000:]
+    assert procs.wait(rec, 60) == 0, procs.log("record")[-2000:]
+    a, b = by_topic(path), by_topic(tmp_path / "again.mcap")
+    raw = [k for k in a if k.startswith("standoff/")]
+    assert len(raw) >= 14 and set(raw) == {k for k in b if k.startswith("standoff/")}
+    for k in raw:
+        assert [payload_of(d) for d, _ in a[k]] == [payload_of(d) for d, _ in b[k]], k
+        assert [ns for _, ns in a[k]] == [ns for _, ns in b[k]], k  # lockstep log times come from the replayed clock
+    _, tr_a = load_recording(path)
+    _, tr_b = load_recording(tmp_path / "again.mcap")
+    assert (tr_a.pos == tr_b.pos).all()
+
+
+def _stream_count(path: Path) -> tuple[int, str]:
+    """Messages mcap's own stream reader gets from a (possibly cut-off) file, and how it stopped."""
+    n = 0
+    try:
+        for rec in StreamReader(open(path, "rb")).records:
+            n += isinstance(rec, Message)
+    except Exception as exc:  # noqa: BLE001 - a cut-off file ends in some error
+        return n, type(exc).__name__
+    return n, ""
+
+
+def test_recorder_killed_mid_run_leaves_a_file_that_recovers(tmp_path: Path, procs: Procs) -> None:
+    cfg = with_text(S3, tmp_path / "s3k.toml", {"duration = 800.0": "duration = 400.0"})
+    out = tmp_path / "killed.mcap"
+    _, p = start_run(procs, cfg, "rkill", out, 11)
+    wait_started(procs, 0.5)
+    deadline = time.monotonic() + 60
+    while (not out.exists() or out.stat().st_size < 600_000) and time.monotonic() < deadline:
+        time.sleep(0.1)  # a few completed chunks
+    p["rec"].send_signal(signal.SIGKILL)
+    assert p["rec"].wait(10) == -9
+    readable, stopped = _stream_count(out)
+    assert readable > 2000 and stopped  # the file has no end, but every completed chunk is there
+    with pytest.raises(Exception, match="not finished"):
+        load_recording(out)
+    r = recover(out, tmp_path / "fixed.mcap")
+    assert not r.complete and r.messages == readable and r.attachments == 1 and r.metadata == 1
+    assert _stream_count(tmp_path / "fixed.mcap") == (readable, "")
+    sc, tr = load_recording(tmp_path / "fixed.mcap")
+    assert tr.t[-1] > 10.0 and len(tr.t) == round(tr.t[-1] / sc.dt) + 1  # every tick up to the cut, none missing
+    assert procs.wait(p["world"], 240) == 0  # the run itself did not need the recorder after the start
+    cli = subprocess.run(CLI + ["record", "--recover", str(out), "-o", str(tmp_path / "fixed2.mcap")], cwd=ROOT,
+                         capture_output=True, text=True, timeout=60)
+    assert cli.returncode == 0 and f"{readable} messages" in cli.stdout
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_recorder_stopped_by_signal_writes_a_complete_indexed_file(sig: signal.Signals, tmp_path: Path, procs: Procs) -> None:
+    cfg = with_text(S3, tmp_path / "s3s.toml", {"duration = 800.0": "duration = 300.0"})
+    out = tmp_path / "stopped.mcap"
+    _, p = start_run(procs, cfg, f"rsig{int(sig)}", out, 20 + int(sig))
+    wait_started(procs, 2.0)
+    p["rec"].send_signal(sig)
+    assert p["rec"].wait(20) == 0
+    with open(out, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.chunk_indexes and summary.statistics.message_count > 1000
+    _, tr = load_recording(out)
+    assert 1.0 < tr.t[-1] < 300.0
+
+
+def test_live_server_advertises_the_channels_and_streams_messages(tmp_path: Path) -> None:
+    from websockets.sync.client import connect
+
+    cfg = with_text(S3, tmp_path / "live.toml", {"duration = 800.0": "duration = 8.0"})
+    port = 30000 + (os.getpid() + 5) % 20000
+    launcher = subprocess.Popen(CLI + ["launch", str(cfg), "--realtime", "--foxglove", str(port), "-o", str(tmp_path / "live.mcap")],
+                                cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
+    topics: dict[int, tuple[str, str]] = {}
+    got: dict[str, list[bytes]] = defaultdict(list)
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                ws = connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"], open_timeout=2)
+                break
+            except OSError:
+                assert time.monotonic() < deadline, "the live server never came up"
+                time.sleep(0.2)
+        with ws:
+            assert ws.subprotocol == "foxglove.sdk.v1"
+            subs: dict[int, str] = {}
+            end = time.monotonic() + 25
+            while time.monotonic() < end and launcher.poll() is None:
+                try:
+                    m = ws.recv(timeout=0.5)
+                except TimeoutError:
+                    continue
+                except Exception:  # noqa: BLE001 - the server closes when the run is over
+                    break
+                if isinstance(m, str):
+                    d = json.loads(m)
+                    if d["op"] == "advertise":
+                        new = []
+                        for c in d["channels"]:
+                            topics[c["id"]] = (c["topic"], c["schemaName"])
+                            subs[len(subs) + 1] = c["topic"]
+                            new.append({"id": len(subs), "channelId": c["id"]})
+                        ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+                elif m[0] == 1:  # message data: opcode, subscription id (u32), log time (u64), payload
+                    (sid,) = struct.unpack_from("<I", m, 1)
+                    got[subs[sid]].append(m[13:])
+        launcher.wait(timeout=60)
+    finally:
+        if launcher.poll() is None:
+            os.killpg(launcher.pid, signal.SIGKILL)
+        launcher.wait()
+    advertised = dict(topics.values())
+    assert advertised[TOPIC_SCENE] == "foxglove.SceneUpdate" and advertised[TOPIC_TF] == "foxglove.FrameTransforms"
+    assert advertised[TOPIC_LOG] == "foxglove.Log" and advertised[plot_topic(1)] == "standoff.plot.v1"
+    assert len(got[TOPIC_SCENE]) > 60 and len(got[plot_topic(2)]) > 60  # 8 s at 20 Hz, minus the connect
+    scene = json.loads(got[TOPIC_SCENE][-1])
+    jsonschema.validate(scene, official_schema("foxglove.SceneUpdate"))
+    assert {e["id"] for e in scene["entities"]} >= {"los1", "los2"}
+    assert launcher.returncode == 0
+
+
+def test_the_layout_file_is_current_and_names_existing_topics() -> None:
+    text = (ROOT / "configs" / "foxglove" / "standoff.json").read_text()
+    assert text == layout_json()
+    for topic in (TOPIC_SCENE, TOPIC_LOG, plot_topic(1), plot_topic(2)):
+        assert topic in text
+
+
+@pytest.mark.parametrize("args,message", [
+    (["report", "nope.mcap"], "no such recording"),
+    (["report", "README.md"], "not an MCAP file"),
+    (["replay", "configs/s3_occlusion.toml"], "not an MCAP file"),
+    (["record", "--recover", "nope.mcap", "-o", "x.mcap"], "no such recording"),
+])
+def test_bad_files_get_a_clear_error(args: list[str], message: str) -> None:
+    r = subprocess.run(CLI + args, cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and message in r.stderr
+
+
+def test_a_cut_off_file_is_named_as_such(s3, tmp_path: Path) -> None:
+    path, _ = s3
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    r = subprocess.run(CLI + ["report", str(cut)], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "standoff record --recover" in r.stderr
+    assert path.stat().st_size > 2 * cut.stat().st_size - 2  # the original is untouched
