@@ -203,7 +203,7 @@ class Deriver:
             self.labels_changed = True
             out.append(Derived(TOPIC_LOG, fx.LOG, fx.log_entry(ns, fx.INFO, f"UAV {uav}: mode {prev.mode} -> {st.mode}", name), ns))
         if prev is not None and prev.peer_alive != st.peer_alive:
-            level, what = (fx.INFO, "hears its peer again") if st.peer_alive else (fx.ERROR, "lost its peer (silent past the timeout)")
+            level, what = (fx.INFO, "hears its peer") if st.peer_alive else (fx.ERROR, "lost its peer (silent past the timeout)")
             out.append(Derived(TOPIC_LOG, fx.LOG, fx.log_entry(ns, level, f"UAV {uav} {what}", name), ns))
         if prev is not None and st.tuples_discarded > prev.tuples_discarded:
             out += self._warn(uav, "discarded", st.t, lambda n: f"UAV {uav} discarded {n} state tuple(s) older than dt_sync "
