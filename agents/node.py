@@ -10,6 +10,11 @@ their count) have arrived. Peer messages then pass the emulated link into this U
 send order, exactly as in the in-process runner, so the run is reproducible bit for bit.
 Real time: every pose triggers a step at the agent's own clock (wall time since the
 world's epoch plus the configured offset); link delays are applied in that time.
+
+Adapter "mavlink" (per UAV in the config): the pose comes from the vehicle's MAVLink
+telemetry and the command goes to it over MAVLink (`agents.mavlink_adapter`); the Zenoh
+`cmd` is still published (for the record and the lockstep barrier), after the vehicle
+has accepted the command.
 """
 from __future__ import annotations
 
@@ -47,7 +52,11 @@ class AgentNode:
         self.agent = Agent(agent_config(sc, uav_id))
         self.links = link_emulators(sc, uav_id)
         self.inbox = Inbox(self.keys, f"agent {uav_id}")
-        self.offset = next(u.clock_offset for u in sc.uavs if u.id == uav_id)
+        spec = next(u for u in sc.uavs if u.id == uav_id)
+        self.offset = spec.clock_offset
+        self.adapter = None
+        if spec.adapter == "mavlink":
+            self.adapter = self._mavlink_adapter()
         self.poses: dict[int, Pose] = {}
         self.sensors: dict[int, SensorReading] = {}
         self.clocks: dict[int, Clock] = {}
@@ -61,6 +70,22 @@ class AgentNode:
         self.rejoins = 0
         # where lockstep wall time goes; compute_s includes step_s (Agent.step) and publish_s
         self.timing = {"wait_world_s": 0.0, "wait_inputs_s": 0.0, "compute_s": 0.0, "step_s": 0.0, "publish_s": 0.0}
+
+    def _mavlink_adapter(self) -> Any:
+        from agents.mavlink_adapter import MavlinkAdapter
+        from protocol.codec import Envelope
+        from protocol.mavlink import key_id, load_key
+
+        m = self.sc.mavlink
+        key = load_key(getattr(self.args, "mavlink_key", None)) if m.signing else None
+        if key is not None:
+            log.info("agent %d: MAVLink signing on (key %s)", self.i, key_id(key))
+        endpoint = getattr(self.args, "mavlink", None) or f"{m.host}:{m.base_port + self.i}"
+
+        def on_pose(p: Pose) -> None:  # on the adapter's thread: hand it to the loop like a Zenoh pose
+            self.inbox.q.put(Received("pose", self.i, Envelope("pose", p.tick, 0, p), "mavlink"))
+
+        return MavlinkAdapter(self.i, endpoint, m, self.sc.dt, on_pose, key)
 
     # ---- inputs
     def handle(self, r: Received) -> None:
@@ -123,26 +148,39 @@ class AgentNode:
         with open_session(args) as session:
             k = self.keys
             peer_keys = [k.uav(j, kind) for j in self.sc.uav_ids if j != self.i for kind in ("tuple", "target")]
+            own_pose = [] if self.adapter is not None else [k.uav(self.i, "pose")]  # MAVLink-flown: the pose is the autopilot's
             subs = [session.declare_subscriber(key, self.inbox.on_sample) for key in (
-                k.clock, k.uav(self.i, "pose"), k.uav(self.i, "sensor"), *peer_keys)]
+                k.clock, *own_pose, k.uav(self.i, "sensor"), *peer_keys)]
             opts: dict[str, Any] = dict(congestion_control=zenoh.CongestionControl.BLOCK, express=True)
             pubs = {kind: session.declare_publisher(k.uav(self.i, kind), **opts) for kind in ("cmd", "tuple", "target", "status")}
             roster = Roster(k, on_change=self.inbox.on_presence)
             roster_sub = roster.subscribe(session)
-            tokens = roster.start_up(session, f"agent/{self.i}", roles_from(args.expect or DEFAULT_EXPECT, self.sc.uav_ids), STARTUP_TIMEOUT, stop)
+            expect = roles_from(args.expect or DEFAULT_EXPECT, self.sc.uav_ids)
+            if self.adapter is not None:
+                # the world's vehicles exist once the world is alive; the vehicle must know us before tick 0
+                if roster.wait("alive", expect & {"world"}, STARTUP_TIMEOUT, stop) or not self.adapter.start(STARTUP_TIMEOUT):
+                    log.error("agent %d: no MAVLink vehicle heartbeat on %s", self.i, self.adapter.endpoint)
+                    return 3
+                self.adapter.streaming = bool(args.realtime)
+            tokens = roster.start_up(session, f"agent/{self.i}", expect, STARTUP_TIMEOUT, stop)
             log.info("agent %d up on %s (%s)", self.i, k.prefix, "real time" if args.realtime else "lockstep")
             try:
                 return self._loop_realtime(pubs, stop) if args.realtime else self._loop_lockstep(pubs, stop)
             finally:
+                if self.adapter is not None:
+                    self.adapter.close()
                 if self.inbox.rejected:
                     log.warning("agent %d rejected payloads: %s", self.i, dict(self.inbox.rejected))
                 del tokens, subs, roster_sub
 
-    def _publish(self, pubs: dict[str, Any], tick: int, out: Any) -> None:
+    def _publish(self, pubs: dict[str, Any], tick: int, out: Any, pose: Pose) -> None:
         for n, msg in enumerate(out.outbox):
             pubs["tuple" if isinstance(msg, StateTuple) else "target"].put(encode(msg, tick, n))
         status = with_link_counters(out.status, self.links)
         pubs["status"].put(encode(replace(status, rejected_payloads=self.inbox.rejected_total), tick))
+        if self.adapter is not None:  # the vehicle takes it first; in lockstep, confirmed before the barrier closes
+            c = out.command
+            self.adapter.command(c.t, c.speed, c.yaw_rate, pose.heading, confirm=not self.args.realtime)
         pubs["cmd"].put(encode(replace(out.command, peer_sent=len(out.outbox)), tick))
 
     def _drain(self, block: float) -> None:
@@ -193,9 +231,10 @@ class AgentNode:
                 log.warning("agent %d: tick %d inputs incomplete after %.0f s; going on without them", self.i, tick, BARRIER_TIMEOUT)
             self.schedule_peer_messages(tick - 1)
             t0 = time.monotonic()
-            out = self.agent.step(tick, c.t, self.poses.pop(tick), self.sensors.pop(tick, None), self.due.pop(tick, []))
+            pose = self.poses.pop(tick)
+            out = self.agent.step(tick, c.t, pose, self.sensors.pop(tick, None), self.due.pop(tick, []))
             t1 = time.monotonic()
-            self._publish(pubs, tick, out)
+            self._publish(pubs, tick, out, pose)
             self.timing["step_s"] += t1 - t0
             self.timing["publish_s"] += time.monotonic() - t1
             del self.clocks[tick]
@@ -225,7 +264,7 @@ class AgentNode:
             if sensor is not None:  # the measurement is time-stamped by the world's clock; re-stamp on ours
                 sensor = replace(sensor, target=replace(sensor.target, t=now))
             out = self.agent.step(k, now, pose, sensor, inbox)
-            self._publish(pubs, k, out)
+            self._publish(pubs, k, out, pose)
             last = k
         return 130
 

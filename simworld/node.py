@@ -4,6 +4,11 @@ Publishes per tick the ground truth, each UAV's pose and (when the LOS is clear 
 sample is due) its sensor reading, then the clock; integrates the vehicles with the
 commands it gets back. Lockstep: tick k+1 starts only when every live agent has
 answered tick k. Real time: a fixed-rate loop that uses each agent's latest command.
+
+With [mavlink] enabled every UAV is also a MAVLink vehicle on its own UDP port
+(`simworld.mavlink_vehicle`): telemetry each tick, and for UAVs whose adapter is
+"mavlink" the speed and yaw rate flown are the ones commanded over MAVLink. Their Zenoh
+`cmd` still closes the lockstep barrier (the adapter sends it after the vehicle acked).
 """
 from __future__ import annotations
 
@@ -14,6 +19,7 @@ import time
 import zenoh
 
 from protocol.codec import encode
+from protocol.frames import GeoOrigin
 from protocol.keys import Keys
 from protocol.messages import Clock, Command
 from standoff.config import Scenario
@@ -22,6 +28,7 @@ from standoff.lifecycle import stop_event
 from standoff.roster import Roster, roles_from
 from standoff.runner import build_world
 from standoff.transport import open_session
+from simworld.mavlink_vehicle import MavlinkVehicle
 
 log = logging.getLogger("standoff.world")
 BARRIER_TIMEOUT = 10.0  # [s] wall time to wait for one agent's command before declaring it lost
@@ -35,86 +42,119 @@ def main(sc: Scenario, args: argparse.Namespace) -> int:
     world = build_world(sc)
     wait_for = roles_from(args.wait_for, sc.uav_ids) - {"world"}
     roster = Roster(keys)
-    with open_session(args, is_world=True) as session:
-        opts = dict(congestion_control=zenoh.CongestionControl.BLOCK, express=True)
-        subs = [session.declare_subscriber(keys.uav_any("cmd"), inbox.on_sample)]
-        p_clock = session.declare_publisher(keys.clock, **opts)
-        p_truth = session.declare_publisher(keys.truth, **opts)
-        p_pose = {i: session.declare_publisher(keys.uav(i, "pose"), **opts) for i in sc.uav_ids}
-        p_sensor = {i: session.declare_publisher(keys.uav(i, "sensor"), **opts) for i in sc.uav_ids}
-        roster_sub = roster.subscribe(session)
-        token = session.liveliness().declare_token(keys.alive("world"))
-        cmds: dict[int, dict[int, Command]] = {}  # tick -> uav -> command
+    vehicles = mavlink_vehicles(sc, getattr(args, "mavlink_key", None))
+    flown_by_mavlink = {u.id for u in sc.uavs if u.adapter == "mavlink"}
+    try:
+        with open_session(args, is_world=True) as session:
+            opts = dict(congestion_control=zenoh.CongestionControl.BLOCK, express=True)
+            subs = [session.declare_subscriber(keys.uav_any("cmd"), inbox.on_sample)]
+            p_clock = session.declare_publisher(keys.clock, **opts)
+            p_truth = session.declare_publisher(keys.truth, **opts)
+            p_pose = {i: session.declare_publisher(keys.uav(i, "pose"), **opts) for i in sc.uav_ids}
+            p_sensor = {i: session.declare_publisher(keys.uav(i, "sensor"), **opts) for i in sc.uav_ids}
+            roster_sub = roster.subscribe(session)
+            token = session.liveliness().declare_token(keys.alive("world"))
+            cmds: dict[int, dict[int, Command]] = {}  # tick -> uav -> command
 
-        def pump(timeout: float) -> None:
-            r = inbox.get(timeout)
-            if r is not None and r.kind == "cmd" and r.env is not None:
-                c: Command = r.env.body
-                cmds.setdefault(c.tick, {})[c.uav] = c
+            def pump(timeout: float) -> None:
+                r = inbox.get(timeout)
+                if r is not None and r.kind == "cmd" and r.env is not None:
+                    c: Command = r.env.body
+                    cmds.setdefault(c.tick, {})[c.uav] = c
 
-        def still_alive(ids: set[int]) -> set[int]:
-            gone = {i for i in ids if not roster.is_alive(f"agent/{i}")}
-            for i in sorted(gone):
-                log.warning("agent %d is gone; its UAV flies straight from now on", i)
-            return ids - gone
+            def still_alive(ids: set[int]) -> set[int]:
+                gone = {i for i in ids if not roster.is_alive(f"agent/{i}")}
+                for i in sorted(gone):
+                    log.warning("agent %d is gone; its UAV flies straight from now on", i)
+                return ids - gone
 
-        missing = roster.wait("ready", wait_for, STARTUP_TIMEOUT, stop)
-        if missing and not stop.is_set():
-            log.error("start-up: still waiting for %s to be ready after %.0f s", sorted(missing), STARTUP_TIMEOUT)
-            return 3
-        log.info("start: %s (%s), %d ticks of %.3f s, %s", keys.run, "real time" if args.realtime else "lockstep",
-                 sc.ticks, sc.dt, "everyone up" if wait_for else "not waiting for anyone")
-        epoch = time.time()
-        t_next = t_start = time.monotonic()
-        prev_sent = tuple(0 for _ in sc.uav_ids)
-        live = still_alive(set(sc.uav_ids)) if not args.realtime else set()
-        rc = 0
-        for k in range(sc.ticks):
-            if stop.is_set():
-                rc = 130
-                break
-            poses, readings, truth = world.observe(k)
-            p_truth.put(encode(truth, k))
-            for i in sc.uav_ids:
-                p_pose[i].put(encode(poses[i], k))
-                if readings[i] is not None:
-                    p_sensor[i].put(encode(readings[i], k))
-            live = still_alive(live)
-            sensors = tuple(i for i in sc.uav_ids if readings[i] is not None)
-            p_clock.put(encode(Clock(k, world.time(k), epoch, sensors, prev_sent, tuple(sorted(live))), k))
-            if args.realtime:
-                t_next += sc.dt
-                while True:
-                    pump(max(0.0, min(0.005, t_next - time.monotonic())))
-                    if time.monotonic() >= t_next:
-                        break
-                latest = {}
-                for tick in sorted(cmds):
-                    latest.update(cmds[tick])
-                cmds = {k: latest} if latest else {}
-                tick_cmds = latest
-            else:
-                waited = time.monotonic()
-                while not live <= set(cmds.get(k, {})) and not stop.is_set():
-                    pump(0.5)
-                    live = still_alive(live)
-                    if time.monotonic() - waited > BARRIER_TIMEOUT:
-                        missing = live - set(cmds.get(k, {}))
-                        log.error("tick %d: no command from %s for %.0f s; flying them straight from now on",
-                                  k, sorted(missing), BARRIER_TIMEOUT)
-                        live -= missing
-                tick_cmds = cmds.pop(k, {})
-                for old in [t for t in cmds if t < k]:
-                    del cmds[old]
-            prev_sent = tuple(tick_cmds[i].peer_sent if i in tick_cmds else 0 for i in sc.uav_ids)
-            world.advance(k, tick_cmds)
-        k_end = sc.ticks
-        wall = time.monotonic() - t_start
-        log.info("ran %d ticks (%.1f s simulated) in %.2f s wall: %.1f x real time", k_end, k_end * sc.dt, wall,
-                 k_end * sc.dt / max(wall, 1e-9))
-        p_clock.put(encode(Clock(k_end, world.time(k_end), epoch, (), prev_sent, (), done=True), k_end))
-        if inbox.rejected:
-            log.warning("rejected payloads: %s", dict(inbox.rejected))
-        time.sleep(0.2)  # let the done clock leave before the session closes
-        del token, subs, roster_sub
+            missing = roster.wait("ready", wait_for, STARTUP_TIMEOUT, stop)
+            if missing and not stop.is_set():
+                log.error("start-up: still waiting for %s to be ready after %.0f s", sorted(missing), STARTUP_TIMEOUT)
+                return 3
+            log.info("start: %s (%s), %d ticks of %.3f s, %s", keys.run, "real time" if args.realtime else "lockstep",
+                     sc.ticks, sc.dt, "everyone up" if wait_for else "not waiting for anyone")
+            epoch = time.time()
+            t_next = t_start = time.monotonic()
+            prev_sent = tuple(0 for _ in sc.uav_ids)
+            live = still_alive(set(sc.uav_ids)) if not args.realtime else set()
+            rc = 0
+            for k in range(sc.ticks):
+                if stop.is_set():
+                    rc = 130
+                    break
+                poses, readings, truth = world.observe(k)
+                for u in truth.uavs:  # before the clock, so a MAVLink-flown agent has its pose when tick k opens
+                    if u.uav in vehicles:
+                        vehicles[u.uav].telemetry(k, truth.t, u.x, u.y, u.heading, u.speed, u.yaw_rate)
+                p_truth.put(encode(truth, k))
+                for i in sc.uav_ids:
+                    p_pose[i].put(encode(poses[i], k))
+                    if readings[i] is not None:
+                        p_sensor[i].put(encode(readings[i], k))
+                live = still_alive(live)
+                sensors = tuple(i for i in sc.uav_ids if readings[i] is not None)
+                p_clock.put(encode(Clock(k, world.time(k), epoch, sensors, prev_sent, tuple(sorted(live))), k))
+                if args.realtime:
+                    t_next += sc.dt
+                    while True:
+                        pump(max(0.0, min(0.005, t_next - time.monotonic())))
+                        if time.monotonic() >= t_next:
+                            break
+                    latest = {}
+                    for tick in sorted(cmds):
+                        latest.update(cmds[tick])
+                    cmds = {k: latest} if latest else {}
+                    tick_cmds = latest
+                else:
+                    waited = time.monotonic()
+                    while not live <= set(cmds.get(k, {})) and not stop.is_set():
+                        pump(0.5)
+                        live = still_alive(live)
+                        if time.monotonic() - waited > BARRIER_TIMEOUT:
+                            missing = live - set(cmds.get(k, {}))
+                            log.error("tick %d: no command from %s for %.0f s; flying them straight from now on",
+                                      k, sorted(missing), BARRIER_TIMEOUT)
+                            live -= missing
+                    tick_cmds = cmds.pop(k, {})
+                    for old in [t for t in cmds if t < k]:
+                        del cmds[old]
+                prev_sent = tuple(tick_cmds[i].peer_sent if i in tick_cmds else 0 for i in sc.uav_ids)
+                tick_cmds = dict(tick_cmds)
+                for i in flown_by_mavlink:
+                    mc = vehicles[i].command_for(poses[i].heading, poses[i].speed)
+                    if mc is None:
+                        tick_cmds.pop(i, None)  # never commanded over MAVLink: it flies straight
+                    else:
+                        tick_cmds[i] = Command(i, k, truth.t, mc[0], mc[1])
+                world.advance(k, tick_cmds)
+            k_end = sc.ticks
+            wall = time.monotonic() - t_start
+            log.info("ran %d ticks (%.1f s simulated) in %.2f s wall: %.1f x real time", k_end, k_end * sc.dt, wall,
+                     k_end * sc.dt / max(wall, 1e-9))
+            p_clock.put(encode(Clock(k_end, world.time(k_end), epoch, (), prev_sent, (), done=True), k_end))
+            if inbox.rejected:
+                log.warning("rejected payloads: %s", dict(inbox.rejected))
+            time.sleep(0.2)  # let the done clock leave before the session closes
+            del token, subs, roster_sub
+    finally:
+        for v in vehicles.values():
+            log.info("UAV %d MAVLink: %s", v.uav, v.counters)
+            v.close()
     return rc
+
+
+def mavlink_vehicles(sc: Scenario, key_file: str | None) -> dict[int, MavlinkVehicle]:
+    """One MAVLink vehicle per UAV when [mavlink] is enabled (started), else none."""
+    m = sc.mavlink
+    if not m.enabled:
+        return {}
+    key = None
+    if m.signing:
+        from protocol.mavlink import key_id, load_key
+
+        key = load_key(key_file)
+        log.info("MAVLink signing on (key %s)", key_id(key))
+    origin = GeoOrigin(*m.origin)
+    return {u.id: MavlinkVehicle(u.id, m.host, m.base_port + u.id, origin, m.altitude, sc.dt, key,
+                                 accept_commands=u.adapter == "mavlink").start() for u in sc.uavs}

@@ -48,16 +48,24 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def scenario_for_flight(args: argparse.Namespace) -> Any:
+    """The config, with --adapter / --mavlink-command applied (world and agents must agree: launch passes both)."""
+    sc = load_scenario(args.config)
+    if args.adapter or args.mavlink_command:
+        sc = sc.with_adapter(args.adapter or "mavlink", args.mavlink_command)
+    return sc
+
+
 def cmd_world(args: argparse.Namespace) -> int:
     from simworld.node import main as world_main
 
-    return world_main(load_scenario(args.config), args)
+    return world_main(scenario_for_flight(args), args)
 
 
 def cmd_agent(args: argparse.Namespace) -> int:
     from agents.node import main as agent_main
 
-    return agent_main(load_scenario(args.config), args.id, args)
+    return agent_main(scenario_for_flight(args), args.id, args)
 
 
 def cmd_record(args: argparse.Namespace) -> int:
@@ -122,6 +130,15 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return bench_main(args)
 
 
+def add_flight_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--adapter", choices=("zenoh", "mavlink"),
+                   help="fly every UAV through this adapter, overriding the config ('mavlink' enables the world's vehicles)")
+    p.add_argument("--mavlink-command", choices=("guided", "setpoint"),
+                   help="MAVLink command form: ArduPlane GUIDED_CHANGE_SPEED/HEADING or SET_POSITION_TARGET_LOCAL_NED")
+    p.add_argument("--mavlink-key", metavar="FILE",
+                   help="MAVLink 2 signing key file (64 hex digits); default $STANDOFF_MAVLINK_KEY")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="standoff", description="Cooperative standoff tracking of a ground target by UAVs")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-v info, -vv debug)")
@@ -139,6 +156,7 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("config")
     w.add_argument("--realtime", action="store_true", help="fixed-rate real time instead of lockstep")
     w.add_argument("--wait-for", default="agents", help="processes to wait for before tick 0: agents, agent:<i>, record (comma list)")
+    add_flight_args(w)
     add_transport_args(w)
     w.set_defaults(func=cmd_world)
 
@@ -146,6 +164,8 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("config")
     a.add_argument("--id", type=int, required=True, help="UAV id (1..n)")
     a.add_argument("--realtime", action="store_true", help="step on each pose at this process's own clock")
+    a.add_argument("--mavlink", metavar="HOST:PORT", help="the vehicle's MAVLink UDP endpoint (default [mavlink] host:base_port+id)")
+    add_flight_args(a)
     add_transport_args(a)
     a.set_defaults(func=cmd_agent)
 
@@ -187,6 +207,7 @@ def build_parser() -> argparse.ArgumentParser:
     la.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     la.add_argument("--check-sim", action="store_true",
                     help="also run the config in-process and compare trajectories (lockstep: must match to 1e-9 m)")
+    add_flight_args(la)
     la.add_argument("--foxglove", nargs="?", type=int, const=8765, default=None, metavar="PORT",
                     help="also serve the run live to the Foxglove app on ws://127.0.0.1:PORT (default 8765)")
     la.add_argument("--peer-listen", action="append", default=[], metavar="ENDPOINT",

@@ -41,6 +41,7 @@ class UavSpec:
     limits: Limits
     sensor: SensorParams
     clock_offset: float = 0.0  # [s] added to this agent's clock in real-time runs (exercises dt_sync)
+    adapter: str = "zenoh"  # how the agent flies its vehicle: "zenoh" (the world's commands) or "mavlink"
 
 
 @dataclass(frozen=True)
@@ -49,6 +50,26 @@ class MetricsParams:
     window_before: float = 0.0  # [s] manoeuvre window starts this long before the manoeuvre
     window_after: float = 50.0  # [s] ... and ends this long after it
     phase_fraction: float = 0.05  # [-] phase converged below this fraction of its initial value
+
+
+ADAPTERS = ("zenoh", "mavlink")
+MAVLINK_COMMANDS = ("guided", "setpoint")
+
+
+@dataclass(frozen=True)
+class MavlinkParams:
+    """[mavlink]: the world's simulated vehicles as MAVLink endpoints, and how agents talk to them."""
+
+    enabled: bool = False  # the world exposes every UAV as a MAVLink vehicle
+    host: str = "127.0.0.1"  # address the vehicles bind to and agents send to
+    base_port: int = 14560  # UAV i listens on UDP base_port + i
+    origin: tuple[float, float, float] = (47.397742, 8.545594, 488.0)  # lat [deg], lon [deg], alt [m] of the local origin
+    altitude: float = 100.0  # [m] flight altitude above the origin (the guidance is 2-D)
+    command: str = "guided"  # "guided": ArduPlane GUIDED_CHANGE_SPEED + _HEADING; "setpoint": SET_POSITION_TARGET_LOCAL_NED
+    position: str = "local"  # pose from "local" (LOCAL_POSITION_NED) or "global" (GLOBAL_POSITION_INT + origin)
+    signing: bool = False  # MAVLink 2 signing; the key comes from a file or the environment, never from here
+    heartbeat_timeout: float = 3.0  # [s] wall time without a heartbeat before the link counts as lost
+    ack_timeout: float = 1.0  # [s] wall time for a COMMAND_ACK (lockstep waits this long at most)
 
 
 @dataclass(frozen=True)
@@ -66,6 +87,7 @@ class Scenario:
     metrics: MetricsParams
     links: dict[tuple[int, int], LinkParams] = field(default_factory=dict)  # (from, to) -> params; absent: ideal
     paper: dict[str, Any] = field(default_factory=dict)  # the paper's figures, for reports
+    mavlink: MavlinkParams = MavlinkParams()
     text: str = ""  # the file's text, kept for recordings and reports
 
     @property
@@ -75,6 +97,15 @@ class Scenario:
     @property
     def ticks(self) -> int:
         return int(round(self.duration / self.dt))
+
+    def with_adapter(self, adapter: str, command: str | None = None) -> "Scenario":
+        """The same scenario with every agent flying through `adapter` ("mavlink" also enables the world's vehicles)."""
+        if adapter not in ADAPTERS:
+            raise ConfigError(self.source, "uav.adapter", f"unknown adapter {adapter!r}; expected one of {', '.join(ADAPTERS)}")
+        if command is not None and command not in MAVLINK_COMMANDS:
+            raise ConfigError(self.source, "mavlink.command", f"must be one of {', '.join(MAVLINK_COMMANDS)}, got {command!r}")
+        m = replace(self.mavlink, enabled=self.mavlink.enabled or adapter == "mavlink", command=command or self.mavlink.command)
+        return replace(self, mavlink=m, uavs=tuple(replace(u, adapter=adapter) for u in self.uavs))
 
     def with_law(self, law: str) -> "Scenario":
         """The same scenario with every UAV flying `law`."""
@@ -284,6 +315,7 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
             limits=limits,
             sensor=replace(sensor, dropouts=ut.windows("dropouts")),
             clock_offset=ut.num("clock_offset", 0.0),
+            adapter=ut.str_("adapter", "zenoh", choices=ADAPTERS),
         ))
         ut.close()
     if not uavs:
@@ -331,6 +363,13 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
         bt.close()
         lt.close()
 
+    mavlink = _mavlink(top.sub("mavlink"))
+    for n, u in enumerate(uavs):
+        if u.adapter == "mavlink" and not mavlink.enabled:
+            raise ConfigError(source, f"uav[{n}].adapter", "'mavlink' needs [mavlink] enabled = true (the world's vehicles)")
+        if mavlink.enabled and mavlink.base_port + u.id > 65535:
+            raise ConfigError(source, "mavlink.base_port", f"UAV {u.id} would listen on port {mavlink.base_port + u.id} > 65535")
+
     mt = top.sub("metrics")
     metrics = MetricsParams(
         band=mt.num("band", 2.0, lo=0.0, lo_open=True),
@@ -346,8 +385,40 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
     return Scenario(
         name=name, source=source, description=description, duration=duration, dt=dt, seed=seed,
         decision=decision, uavs=tuple(uavs), target=target, obstacles=tuple(obstacles),
-        metrics=metrics, links=links, paper=paper, text=text,
+        metrics=metrics, links=links, paper=paper, text=text, mavlink=mavlink,
     )
+
+
+def _mavlink(t: _Table) -> MavlinkParams:
+    d = MavlinkParams()
+    enabled = t.raw("enabled", d.enabled)
+    signing = t.raw("signing", d.signing)
+    for k, v in (("enabled", enabled), ("signing", signing)):
+        if not isinstance(v, bool):
+            raise t.err(k, f"expected true or false, got {v!r}")
+    origin = t.raw("origin", list(d.origin))
+    if (not isinstance(origin, list) or len(origin) != 3
+            or any(isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c) for c in origin)
+            or not -90.0 <= origin[0] <= 90.0 or not -180.0 <= origin[1] <= 180.0):
+        raise t.err("origin", f"expected [lat (-90..90), lon (-180..180), alt] in degrees and metres, got {origin!r}")
+    p = MavlinkParams(
+        enabled=enabled,
+        host=t.str_("host", d.host),
+        base_port=t.int_("base_port", d.base_port, lo=1024),
+        origin=(float(origin[0]), float(origin[1]), float(origin[2])),
+        altitude=t.num("altitude", d.altitude, lo=0.0, lo_open=True),
+        command=t.str_("command", d.command, choices=MAVLINK_COMMANDS),
+        position=t.str_("position", d.position, choices=("local", "global")),
+        signing=signing,
+        heartbeat_timeout=t.num("heartbeat_timeout", d.heartbeat_timeout, lo=0.0, lo_open=True),
+        ack_timeout=t.num("ack_timeout", d.ack_timeout, lo=0.0, lo_open=True),
+    )
+    for k in ("key", "secret", "signing_key", "password"):
+        if k in t.data:
+            raise t.err(k, "secrets do not belong in a config file: give the signing key with --mavlink-key FILE "
+                           "or the STANDOFF_MAVLINK_KEY environment variable")
+    t.close()
+    return p
 
 
 def load_scenario(path: str | Path) -> Scenario:

@@ -104,6 +104,8 @@ def main(args: argparse.Namespace) -> int:
     expect = args.expect or ("world,agents,record" if "record" in only else "world,agents")
     common = ["--run", run, "--mode", args.mode, "--expect", expect]
     rt = ["--realtime"] if args.realtime else []
+    flight = ((["--adapter", args.adapter] if args.adapter else []) + (["--mavlink-command", args.mavlink_command] if args.mavlink_command else [])
+              + (["--mavlink-key", args.mavlink_key] if args.mavlink_key else []))
     if args.verbose:
         base.append("-" + "v" * args.verbose)
     peer_net = [a for ep in connect for a in ("--connect", ep)] + [a for ep in args.peer_listen for a in ("--listen", ep)]
@@ -114,10 +116,10 @@ def main(args: argparse.Namespace) -> int:
         elif name == "view":
             argv[name] = base + ["view", args.config, "--port", str(args.foxglove)] + common + peer_net
         elif name.startswith("agent:"):
-            argv[name] = base + ["agent", args.config, "--id", name[6:]] + common + rt + peer_net
+            argv[name] = base + ["agent", args.config, "--id", name[6:]] + common + rt + flight + peer_net
         else:
             waits = ",".join(["agents", *(["record"] if "record" in expect.split(",") else []), *(["view"] if "view" in only else [])])
-            argv[name] = base + ["world", args.config, "--listen", world_ep, "--wait-for", waits] + common + rt
+            argv[name] = base + ["world", args.config, "--listen", world_ep, "--wait-for", waits] + common + rt + flight
     children: list[Child] = []
     reason = ""
     progress = Progress(f"{run} ({'real time' if args.realtime else 'lockstep'})")
