@@ -260,10 +260,17 @@ def _metrics(summary: dict) -> dict:
 
 
 @pytest.mark.parametrize("command", ["guided", "setpoint"])
-def test_s3_flown_over_mavlink_tracks_like_the_zenoh_run(command: str, tmp_path: Path) -> None:
-    cfg = mav_config(tmp_path, f"s3{command}", 120.0, 7 if command == "guided" else 8)
+def test_s3_flown_over_mavlink_tracks_like_the_zenoh_run(command: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    signed = command == "setpoint"  # one of the two runs also signs every MAVLink message, key from the environment
+    cfg = mav_config(tmp_path, f"s3{command}", 120.0, 7 if command == "guided" else 8, "signing = true\n" if signed else "")
+    if signed:
+        monkeypatch.setenv(KEY_ENV, KEY.hex())
     zen = launch(cfg, tmp_path / "zenoh.mcap")
     mv = launch(cfg, tmp_path / "mav.mcap", "--adapter", "mavlink", "--mavlink-command", command)
+    if signed:  # the key is nowhere in what the run left behind
+        for f in [tmp_path / "mav.mcap", *sorted((tmp_path / "mav.logs").glob("*.log"))]:
+            data = f.read_bytes()
+            assert KEY.hex().encode() not in data and KEY not in data, f
     assert mv["role_changes"] == zen["role_changes"] == 1 and mv["tau_decision_s"] == zen["tau_decision_s"]
     for u in ("1", "2"):
         a, b = mv["uav"][u], zen["uav"][u]
