@@ -21,6 +21,16 @@ from typing import Any
 import msgpack
 
 from protocol.messages import (
+    MODE_DUAL,
+    MODE_NONE,
+    MODE_SINGLE,
+    ROLE_MASTER,
+    ROLE_NONE,
+    ROLE_SLAVE,
+    SOURCE_NONE,
+    SOURCE_OWN,
+    SOURCE_PREDICTED,
+    SOURCE_SHARED,
     Clock,
     Command,
     Pose,
@@ -108,10 +118,19 @@ _RANGES: dict[str, tuple[float, float]] = {
 }
 
 
+MAX_ABS_OTHER = 1e12  # any number without a range of its own (counters, ...): a corrupt or hostile value beyond this
+
+
+_ENUMS: dict[str, tuple[str, ...]] = {
+    "role": (ROLE_NONE, ROLE_MASTER, ROLE_SLAVE), "mode": (MODE_NONE, MODE_SINGLE, MODE_DUAL),
+    "target_source": (SOURCE_NONE, SOURCE_OWN, SOURCE_SHARED, SOURCE_PREDICTED),
+}
+
+
 def _check_number(name: str, v: float) -> None:
     if isinstance(v, float) and not math.isfinite(v):
         raise DecodeError("non_finite", f"{name} = {v}")
-    lo_hi = _RANGES.get(name)
+    lo_hi = _RANGES.get(name, (-MAX_ABS_OTHER, MAX_ABS_OTHER))
     if lo_hi is not None and not lo_hi[0] <= v <= lo_hi[1]:
         raise DecodeError("out_of_range", f"{name} = {v} outside {lo_hi}")
 
@@ -160,6 +179,8 @@ def _value(tp: Any, v: Any, path: str, name: str) -> Any:
     if tp is str:
         if not isinstance(v, str) or len(v) > 64:
             raise DecodeError("bad_field", f"{path} must be a short string")
+        if name in _ENUMS and v not in _ENUMS[name]:
+            raise DecodeError("bad_field", f"{path} = {v!r}, not one of {', '.join(_ENUMS[name])}")
         return v
     raise DecodeError("bad_field", f"{path}: unsupported type {tp}")
 
@@ -179,7 +200,7 @@ def decode(data: bytes, expect_kind: str | None = None, expect_uav: int | None =
         raise DecodeError("malformed", f"not MessagePack ({type(exc).__name__})") from None
     if not isinstance(raw, dict) or set(raw) != {"v", "k", "tick", "i", "b"}:
         raise DecodeError("malformed", "not a standoff envelope")
-    if raw["v"] != VERSION or isinstance(raw["v"], bool):
+    if type(raw["v"]) is not int or raw["v"] != VERSION:  # exactly the int: not True, not 1.0
         raise DecodeError("unknown_version", f"version {raw['v']!r}, this software speaks {VERSION}")
     kind = raw["k"]
     if not isinstance(kind, str) or kind not in KINDS:

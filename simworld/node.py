@@ -41,7 +41,7 @@ def main(sc: Scenario, args: argparse.Namespace) -> int:
     inbox = Inbox(keys, "world")
     world = build_world(sc)
     wait_for = roles_from(args.wait_for, sc.uav_ids) - {"world"}
-    roster = Roster(keys)
+    roster = Roster(keys, on_change=inbox.on_presence)  # a restarted agent's ticks count afresh
     vehicles = mavlink_vehicles(sc, getattr(args, "mavlink_key", None))
     flown_by_mavlink = {u.id for u in sc.uavs if u.adapter == "mavlink"}
     try:

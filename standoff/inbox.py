@@ -2,6 +2,13 @@
 
 Zenoh callbacks run on Zenoh's threads; they only decode and enqueue, the process loop
 does the work. A rejected payload is counted by reason and logged once per reason.
+
+Besides the decoder's reasons, a payload that repeats, byte for byte, one accepted on the
+same key among the last REPLAY_WINDOW is a replay and is rejected as "stale" (real traffic
+never repeats: every message carries its tick or sequence number and time). Ordering is
+deliberately not checked here: one forged message with a far-future tick would then make
+every genuine one look old. Keeping forged senders out is access control's job
+(`launch --secure`); the loops ignore ticks they have moved past.
 """
 from __future__ import annotations
 
@@ -16,6 +23,7 @@ from protocol.codec import DecodeError, Envelope, decode
 from protocol.keys import Keys
 
 log = logging.getLogger(__name__)
+REPLAY_WINDOW = 512  # payloads remembered per key (at 20 Hz: the last 25 s)
 
 
 @dataclass(frozen=True)
@@ -33,6 +41,7 @@ class Inbox:
         self.q: queue.Queue[Received] = queue.Queue()
         self.rejected: Counter[str] = Counter()
         self._lock = threading.Lock()
+        self.recent: dict[str, dict[int, None]] = {}  # key -> hashes of the last payloads accepted on it (ordered)
 
     def on_sample(self, sample: Any) -> None:
         key = str(sample.key_expr)
@@ -44,6 +53,17 @@ class Inbox:
             return
         except ValueError as exc:
             self._reject("bad_key", key, str(exc))
+            return
+        h = hash(sample.payload.to_bytes())
+        with self._lock:
+            seen = self.recent.setdefault(key, {})
+            replay = h in seen
+            if not replay:
+                seen[h] = None
+                if len(seen) > REPLAY_WINDOW:
+                    del seen[next(iter(seen))]
+        if replay:
+            self._reject("stale", key, f"{kind} tick {env.tick} repeats a payload already received (a replay)")
             return
         self.q.put(Received(kind, uav, env, key))
 

@@ -43,6 +43,7 @@ REJECTED_SCHEMA = {"type": "object", "title": "standoff.rejected", "properties":
     "required": ["key", "reason", "detail", "size"]}
 DRAIN_AFTER_DONE = 0.5  # [s] keep recording this long after the final clock (late statuses)
 CHUNK_SIZE = 256 * 1024  # [bytes, uncompressed] a SIGKILL loses at most the chunk being filled
+MAX_LOG_NS = 2**63 - 1  # [ns] MCAP times are unsigned 64-bit; clamp rather than fail on a hostile time field
 HOLD_LIMIT = 10_000  # messages kept back while waiting for the first clock (its epoch sets log times)
 
 
@@ -120,6 +121,7 @@ class McapSink:
             ns = self.epoch_ns + int(round(t * 1e9)) if t is not None else self.last_ns
         else:
             ns = recv_ns
+        ns = max(0, min(ns, MAX_LOG_NS))  # whatever a peer's time field says, the file stays writable
         self.last_ns = max(self.last_ns, ns)
         return ns
 
@@ -136,6 +138,7 @@ class McapSink:
                 return None
             if env is not None:
                 self.epoch_ns = int(round(env.body.epoch * 1e9))
+                self.last_ns = max(self.last_ns, self.epoch_ns)
             for h in self.held:
                 self._write(*h)
             self.held.clear()
@@ -151,15 +154,17 @@ class McapSink:
 
     def _write(self, key: str, payload: bytes, recv_ns: int) -> Envelope | None:
         try:
-            env = decode(payload)
-        except DecodeError as exc:
+            kind, uav = self.keys.parse(key)
+            env = decode(payload, expect_kind=kind, expect_uav=uav)  # a message on another kind's key is rejected too
+        except (DecodeError, ValueError) as exc:
+            reason, detail = (exc.reason, exc.detail) if isinstance(exc, DecodeError) else ("bad_key", str(exc))
             ns = self._log_ns(None, recv_ns)
             ch = self._channel(self.rejected_topic, REJECTED_SCHEMA)
-            doc = {"key": key, "reason": exc.reason, "detail": exc.detail[:200], "size": len(payload)}
+            doc = {"key": key, "reason": reason, "detail": detail[:200], "size": len(payload)}
             self.w.add_message(ch, log_time=ns, publish_time=recv_ns, data=json.dumps(doc).encode(), sequence=0)
             self.count += 1
             if self.deriver is not None:
-                self._derived(self.deriver.rejected(key, exc.reason, (ns - (self.epoch_ns or 0)) / 1e9))
+                self._derived(self.deriver.rejected(key, reason, max(0.0, (ns - (self.epoch_ns or ns)) / 1e9)))
             return None
         t = _time_of(env.body)
         ns = self._log_ns(t, recv_ns)
@@ -168,17 +173,14 @@ class McapSink:
                            sequence=env.tick % (1 << 32))
         self.count += 1
         if self.deriver is not None:
-            try:
-                _kind, uav = self.keys.parse(key)
-            except ValueError:
-                uav = None
             self._derived(self.deriver.feed(env.kind, uav, env.body))
         return env
 
     def _derived(self, items: list[Derived]) -> None:
         for d in items:
             ch = self._channel(d.topic, schema_of(d.schema))
-            self.w.add_message(ch, log_time=d.log_ns, publish_time=d.log_ns, data=json.dumps(d.doc).encode(), sequence=0)
+            ns = max(0, min(d.log_ns, MAX_LOG_NS))
+            self.w.add_message(ch, log_time=ns, publish_time=ns, data=json.dumps(d.doc).encode(), sequence=0)
             self.derived += 1
 
     def close(self) -> None:

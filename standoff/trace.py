@@ -79,7 +79,9 @@ class TraceBuilder:
         tr.t[k] = truth.t
         tr.target[k] = (truth.target_x, truth.target_y, truth.target_heading, truth.target_speed)
         for u in truth.uavs:
-            i = self.index[u.uav]
+            i = self.index.get(u.uav)
+            if i is None:
+                continue  # not one of this scenario's UAVs
             tr.pos[i, k] = (u.x, u.y)
             tr.heading[i, k], tr.speed[i, k], tr.yaw_rate[i, k], tr.visible[i, k] = u.heading, u.speed, u.yaw_rate, u.visible
             c = commands.get(u.uav)

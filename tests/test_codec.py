@@ -6,21 +6,14 @@ import math
 import msgpack
 import pytest
 
-from protocol.codec import KINDS, DecodeError, decode, encode, json_schema
-from protocol.keys import Keys
-from protocol.messages import Clock, Command, Pose, SensorReading, StateTuple, Status, TargetShare, TargetState, Truth, UavTruth
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-TS = TargetState(1.5, 10.0, -20.0, 2.0, 0.3, 1)
-SAMPLES = [
-    Clock(3, 0.15, 1.7e9, (1,), (2, 1), (1, 2)),
-    Truth(3, 0.15, 1.0, 2.0, 0.1, 2.0, (UavTruth(1, 5.0, 6.0, 0.2, 15.0, 0.01, True),)),
-    Pose(1, 3, 0.15, 5.0, 6.0, 0.2, 15.0),
-    SensorReading(1, 3, TS),
-    Command(1, 3, 0.15, 14.2, -0.05, 2),
-    StateTuple(1, 7, 0.1, 1, 0, 5.0, 6.0, 0.2, 15.0),
-    TargetShare(1, 4, 0.1, TS),
-    Status(1, 3, 0.15, "master", 1, "dual", 0, 1, 1, "own", 0.05, 0.2, -1.0, 10, 0, 1, 0, True),
-]
+from protocol.codec import KINDS, REASONS, DecodeError, decode, encode, json_schema
+from protocol.messages import Pose, StateTuple
+from protocol.keys import Keys
+
+from fuzzing import CATEGORIES, SAMPLES, mutant
 
 
 @pytest.mark.parametrize("msg", SAMPLES, ids=lambda m: type(m).__name__)
@@ -102,3 +95,51 @@ def test_documents_keep_what_the_sender_sent_not_what_the_decoder_made_of_it() -
 
 
 KIND_BY_TYPE = {cls: k for k, cls in KINDS.items()}
+
+
+# ---- fuzzing: whatever arrives, the decoder answers with a named reason and nothing else
+@settings(max_examples=400)
+@given(st.integers(0, 2**32), st.sampled_from(CATEGORIES))
+def test_every_kind_of_bad_payload_gets_its_named_reason(seed: int, category: str) -> None:
+    payload, kind, uav, reason = mutant(seed, category)
+    try:
+        decode(payload, expect_kind=kind, expect_uav=uav)
+    except DecodeError as exc:
+        assert exc.reason in REASONS
+        assert reason is None or exc.reason == reason, (category, exc)
+    else:
+        assert reason is None, f"{category} mutant accepted"
+
+
+@settings(max_examples=300)
+@given(st.binary(max_size=2000))
+def test_random_bytes_never_raise_anything_but_decode_error(data: bytes) -> None:
+    try:
+        decode(data)
+    except DecodeError as exc:
+        assert exc.reason in REASONS
+
+
+class Sample:
+    """What a Zenoh callback is handed: a key expression and a payload (here without a session)."""
+
+    def __init__(self, key: str, payload: bytes) -> None:
+        self.key_expr, self.payload, self._b = key, self, payload
+
+    def to_bytes(self) -> bytes:
+        return self._b
+
+
+def test_replayed_messages_are_rejected_as_stale() -> None:
+    from standoff.inbox import Inbox
+
+    keys = Keys("r")
+    inbox = Inbox(keys, "test")
+    tup = lambda seq: encode(StateTuple(2, seq, 0.1 * seq, 1, 0, 5.0, 6.0, 0.2, 15.0), tick=seq)  # noqa: E731
+    pose = lambda k: encode(Pose(2, k, 0.05 * k, 5.0, 6.0, 0.2, 15.0), tick=k)  # noqa: E731
+    for payload, key in [(tup(1), keys.uav(2, "tuple")), (tup(2), keys.uav(2, "tuple")), (tup(2), keys.uav(2, "tuple")),
+                         (tup(1), keys.uav(2, "tuple")), (pose(5), keys.uav(2, "pose")), (pose(5), keys.uav(2, "pose")),
+                         (pose(4), keys.uav(2, "pose"))]:
+        inbox.on_sample(Sample(key, payload))
+    assert inbox.q.qsize() == 4 and inbox.rejected == {"stale": 3}  # the three exact repeats
+    assert inbox.rejected_total == 3

@@ -32,6 +32,12 @@ def bad(old: str, new: str) -> ConfigError:
         ("position = [460.0, 0.0]", "position = [460.0]", "target.position", "[x, y]"),
         ("speed = 2.0\n", "speed = 12.0\n", "target.speed", "must be <= 8"),
         ("t_pub = 0.1", "t_pub = 0.01", "decision.t_pub", "run.dt"),
+        ("[[uav]]\nid = 1", "[[link]]\nfrom = 1\nto = 2\ndrop = 1.5\n\n[[uav]]\nid = 1", "link[0].drop", "must be <= 1"),
+        ("[[uav]]\nid = 1", "[[link]]\nfrom = 1\nto = 2\nburst = { p_enter = -0.1 }\n\n[[uav]]\nid = 1", "link[0].burst.p_enter", "must be >= 0"),
+        ("[[uav]]\nid = 1", "[[link]]\nfrom = 1\nto = 5\n\n[[uav]]\nid = 1", "link[0].to", "no [[uav]] with id 5"),
+        ("[[uav]]\nid = 1", "[mavlink]\nenabled = 1\n\n[[uav]]\nid = 1", "mavlink.enabled", "true or false"),
+        ("[[uav]]\nid = 1", "[mavlink]\norigin = [95.0, 0.0, 0.0]\n\n[[uav]]\nid = 1", "mavlink.origin", "lat (-90..90)"),
+        ("yaw_rate_max_deg = 5.0", "yaw_rate_max_deg = -5.0", "airframe.yaw_rate_max_deg", "must be >"),
     ],
 )
 def test_bad_values_name_the_key(old: str, new: str, key: str, words: str) -> None:
@@ -56,3 +62,16 @@ def test_every_shipped_config_loads(configs_dir: Path) -> None:
     assert names == ["s1_stationary", "s2_fast", "s2_manoeuvring", "s3_occlusion", "s4_noisy"]
     for p in configs_dir.glob("*.toml"):
         assert load_scenario(p).ticks > 0
+
+
+def test_a_bad_config_stops_launch_before_any_process_starts(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(GOOD.replace("radius = 34.7", "radius = -34.7", 1))
+    out = tmp_path / "never.mcap"
+    r = subprocess.run([sys.executable, "-m", "standoff.cli", "launch", str(cfg), "-o", str(out)], capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 2 and "obstacle[0].radius" in r.stderr and str(cfg) in r.stderr
+    assert not out.exists() and not out.with_suffix(".logs").exists()  # nothing was started

@@ -3,13 +3,15 @@ from __future__ import annotations
 
 import math
 import time
-from collections import defaultdict
+import random
+from collections import defaultdict, deque
 from pathlib import Path
 
 import msgpack
 import numpy as np
 import pytest
 
+from fuzzing import CATEGORIES, mutant
 from procs import ROOT, Procs, launch, start_run, wait_started, with_text
 from standoff.config import load_scenario
 from standoff.metrics import summarize
@@ -121,18 +123,37 @@ def test_malformed_payloads_on_every_key_change_nothing_but_the_counters(tmp_pat
     rec, a1, a2, world = p["rec"], p["a1"], p["a2"], p["world"]
     keys = Keys("fuzz")
     targets = [keys.clock, keys.truth] + [keys.uav(i, k) for i in (1, 2) for k in UAV_KINDS]
-    sent = 0
+    # every category, many shapes, each on the key it is bad for (on another key a mutant could be a valid forgery,
+    # which is access control's business, not the decoder's)
+    mutants: dict[str, list[bytes]] = defaultdict(list)
+    for seed in range(60):
+        for c in CATEGORIES:
+            payload, kind, uav, _reason = mutant(seed, c)
+            key = keys.clock if kind == "clock" else keys.truth if kind == "truth" else keys.uav(uav, kind)
+            mutants[key].append(payload)
+    sent = replayed = 0
+    captured: deque[tuple[float, str, bytes]] = deque()  # real traffic, replayed a second later: stale
     with zenoh.open(zenoh_config("peer", ["tcp/127.0.0.1:0"], [ep])) as session:
-        pubs = [session.declare_publisher(k) for k in targets]
-        while world.poll() is None and sent < 20000:
-            for pub in pubs:
-                for bad in BAD_PAYLOADS:
+        pubs = {k: session.declare_publisher(k) for k in targets}
+        spy = session.declare_subscriber(keys.all, lambda smp: captured.append((time.monotonic(), str(smp.key_expr), smp.payload.to_bytes())))
+        n = 0
+        while world.poll() is None and sent < 40000:
+            for key, pub in pubs.items():
+                ms = mutants.get(key, [])
+                for bad in BAD_PAYLOADS + (ms[n % len(ms):n % len(ms) + 8] if ms else []):
                     pub.put(bad)
                     sent += 1
+            n += 8
+            while captured and time.monotonic() - captured[0][0] > 1.0:
+                _t, key, payload = captured.popleft()
+                if key in pubs and random.random() < 0.05:
+                    pubs[key].put(payload)
+                    replayed += 1
             time.sleep(0.05)
+        del spy
     assert procs.wait(world, 240) == 0
     assert procs.wait(a1, 30) == 0 and procs.wait(a2, 30) == 0 and procs.wait(rec, 30) == 0
-    assert sent > 1000
+    assert sent > 1000 and replayed > 50
     sc, tr = load_recording(tmp_path / "f.mcap")
     ref = run_scenario(load_scenario(ROLES))
     assert np.max(np.abs(tr.pos - ref.pos)) <= 1e-9  # the run is unchanged
@@ -142,6 +163,7 @@ def test_malformed_payloads_on_every_key_change_nothing_but_the_counters(tmp_pat
     statuses = [doc for topic, _s, doc, _n in iter_messages(tmp_path / "f.mcap") if topic.endswith("/status")]
     assert max(d["rejected_payloads"] for d in statuses) > 0  # the agents counted them
     assert "sender_mismatch" in procs.log("world") or "bad_field" in procs.log("world")
+    assert all("stale" in procs.log(n) for n in ("agent1", "agent2"))  # the replays were seen and refused by name
 
 
 def test_realtime_run_and_clock_offset_exercises_dt_sync(tmp_path: Path) -> None:

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -113,6 +113,8 @@ class Deriver:
 
     # -- entry point
     def feed(self, kind: str, uav: int | None, body: Any) -> list[Derived]:
+        if uav is not None and uav not in self.radius:
+            return []  # a UAV the scenario does not have (a forged key): nothing to draw
         if kind == "clock":
             c: Clock = body
             if self.epoch_ns is None:
@@ -133,6 +135,7 @@ class Deriver:
 
     # -- truth: frames every tick, LOS lines every tick, the rest every FULL_EVERY s or on a label change
     def _on_truth(self, tr: Truth) -> list[Derived]:
+        tr = replace(tr, uavs=tuple(u for u in tr.uavs if u.uav in self.radius))
         self.truths[tr.tick] = tr
         for old in [k for k in self.truths if k < tr.tick - 5]:
             del self.truths[old]
