@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed-stamp
 MPLBACKEND ?= Agg
 export MPLBACKEND
 
-.PHONY: install demo test bench reproduce clean
+.PHONY: install demo test bench reproduce faults clean
 
 install: $(STAMP)
 
@@ -24,6 +24,9 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/standoff bench -o docs/BENCHMARKS.md
+
+faults: $(STAMP)
+	$(BIN)/standoff faults configs/s3_occlusion.toml -o docs/FAULTS.md
 
 reproduce: $(STAMP)
 	$(BIN)/standoff reproduce

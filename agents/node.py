@@ -43,6 +43,7 @@ log = logging.getLogger("standoff.agent")
 BARRIER_TIMEOUT = 5.0  # [s] wall time to wait for a tick's inputs before going on without the missing ones
 STARTUP_TIMEOUT = 60.0  # [s] to see every expected process
 IDLE_TIMEOUT = 30.0  # [s] no clock for this long: the world is gone, keep waiting but say so
+WORLD_TIMEOUT = 120.0  # [s] default wait for a world that is gone to come back (a restart) before exiting
 
 
 class AgentNode:
@@ -54,6 +55,7 @@ class AgentNode:
         self.inbox = Inbox(self.keys, f"agent {uav_id}")
         spec = next(u for u in sc.uavs if u.id == uav_id)
         self.offset = spec.clock_offset
+        self.world_timeout = float(getattr(args, "world_timeout", WORLD_TIMEOUT))  # [s]
         self.adapter = None
         if spec.adapter == "mavlink":
             self.adapter = self._mavlink_adapter()
@@ -65,6 +67,9 @@ class AgentNode:
         self.rt_due: list[tuple[float, int, PeerMessage]] = []  # real time: (deliver at, order, msg)
         self.rt_order = 0
         self.epoch: float | None = None  # [s] wall time of the world's tick 0, from the first clock
+        self.fresh = True  # the first tick after (re)joining: the peers' messages of the tick before were not ours to see
+        self.world_restarted = False
+        self.world_gone_at: float | None = None  # [s, monotonic] since when the world's liveliness token is missing
         self.done = False
         self.barrier_timeouts = 0
         self.rejoins = 0
@@ -91,6 +96,9 @@ class AgentNode:
     def handle(self, r: Received) -> None:
         if r.kind == "alive":
             role = r.key
+            if role == "world":
+                log.warning("agent %d: the world is %s", self.i, "up" if r.alive else "gone; waiting for it to come back")
+                self.world_gone_at = None if r.alive else time.monotonic()
             if not r.alive and role.startswith("agent/") and role != f"agent/{self.i}" and role[6:].isdigit():
                 log.warning("agent %d: peer %s is gone (liveliness); treating it as silent", self.i, role)
                 self.agent.peer_lost(int(role[6:]))
@@ -98,6 +106,8 @@ class AgentNode:
         assert r.env is not None  # only liveliness samples carry no envelope
         b, tick = r.env.body, r.env.tick
         if r.kind == "clock":
+            if self.epoch is not None and b.epoch != self.epoch and not self.args.realtime:
+                self._start_over(b.epoch, b.tick)
             if self.epoch is None:
                 self.epoch = b.epoch
             if not self.args.realtime:  # real time needs only the epoch; lockstep keeps the open ticks
@@ -117,6 +127,19 @@ class AgentNode:
             else:
                 self.peer_raw[(tick, r.uav)][r.env.index] = b
 
+    def _start_over(self, epoch: float, tick: int) -> None:
+        """A new world (new epoch) started the scenario again: so does this agent, from scratch."""
+        log.warning("agent %d: the world restarted (new epoch, tick %d); starting over", self.i, tick)
+        self.agent = Agent(agent_config(self.sc, self.i))
+        self.links = link_emulators(self.sc, self.i)
+        # what already came from the new world (its poses precede its clock) stays; the old world's leftovers go
+        self.poses = {t: p for t, p in self.poses.items() if t <= tick}
+        self.sensors = {t: x for t, x in self.sensors.items() if t <= tick}
+        self.peer_raw = defaultdict(dict, {key: m for key, m in self.peer_raw.items() if key[0] <= tick})
+        self.clocks.clear()
+        self.due.clear()
+        self.epoch, self.fresh, self.world_restarted = epoch, True, True
+
     def now(self) -> float:
         """This agent's clock [s]: wall time since the world's epoch, plus the injected offset."""
         return time.time() - (self.epoch if self.epoch is not None else time.time()) + self.offset
@@ -128,6 +151,8 @@ class AgentNode:
             return False
         if self.i in c.sensors and k not in self.sensors:
             return False
+        if self.fresh:
+            return True
         for j, n in zip(self.sc.uav_ids, c.peer_sent):
             if j != self.i and n and len(self.peer_raw.get((k - 1, j), {})) < n:
                 return False
@@ -194,15 +219,18 @@ class AgentNode:
         since = mark = time.monotonic()
         while not stop.is_set():
             self._drain(0.2)
+            if self.world_restarted:
+                tick, self.world_restarted = None, False
             if tick is None:
                 if not self.clocks:
                     continue
-                tick = min(self.clocks)
+                tick = max(self.clocks)  # a late joiner starts at the newest tick (at the start there is only tick 0)
             if self.done:
                 log.info("agent %d: run over at tick %d (%d barrier timeouts, %d rejoins); wall time: %s", self.i, tick,
                          self.barrier_timeouts, self.rejoins, ", ".join(f"{k} {v:.2f}" for k, v in self.timing.items()))
                 return 0
-            if tick not in self.clocks and self.clocks and max(self.clocks) > tick:
+            if (tick not in self.clocks or tick not in self.poses) and self.clocks and max(self.clocks) > tick:
+                # (a newer clock means the world is not waiting for us: we are not, or not yet again, in its barrier)
                 # The world moved on without us (we were frozen or cut off and declared gone):
                 # rejoin at the newest tick instead of waiting for ticks that will never come.
                 newest = max(self.clocks)
@@ -213,8 +241,13 @@ class AgentNode:
                 self.sensors = {t: x for t, x in self.sensors.items() if t >= newest}
                 self.peer_raw.clear()
                 self.due.clear()
+                self.fresh = True
                 tick = newest
             c = self.clocks.get(tick)
+            if c is None and self.world_gone_at is not None and time.monotonic() - self.world_gone_at > self.world_timeout:
+                log.error("agent %d: the world has been gone for %.0f s (its final clock may have passed while we were "
+                          "cut off); giving up at tick %d", self.i, self.world_timeout, tick)
+                return 0
             if c is None:
                 self.timing["wait_world_s"] += time.monotonic() - mark
                 mark = time.monotonic()
@@ -238,6 +271,7 @@ class AgentNode:
             self.timing["step_s"] += t1 - t0
             self.timing["publish_s"] += time.monotonic() - t1
             del self.clocks[tick]
+            self.fresh = False
             tick += 1
             since = time.monotonic()
             self.timing["compute_s"] += since - mark

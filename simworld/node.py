@@ -68,6 +68,13 @@ def main(sc: Scenario, args: argparse.Namespace) -> int:
                     log.warning("agent %d is gone; its UAV flies straight from now on", i)
                 return ids - gone
 
+            def readmit(ids: set[int], k: int) -> set[int]:
+                """Agents that are back (restarted, or unfrozen and reconnected): waited for again from tick k."""
+                back = {i for i in sc.uav_ids if i not in ids and roster.is_ready(f"agent/{i}")}
+                for i in sorted(back):
+                    log.warning("agent %d is back; waiting for its commands again from tick %d", i, k)
+                return ids | back
+
             missing = roster.wait("ready", wait_for, STARTUP_TIMEOUT, stop)
             if missing and not stop.is_set():
                 log.error("start-up: still waiting for %s to be ready after %.0f s", sorted(missing), STARTUP_TIMEOUT)
@@ -83,6 +90,8 @@ def main(sc: Scenario, args: argparse.Namespace) -> int:
                 if stop.is_set():
                     rc = 130
                     break
+                if not args.realtime and k > 0:  # before this tick's poses, so a returning agent gets all of tick k
+                    live = readmit(live, k)
                 poses, readings, truth = world.observe(k)
                 for u in truth.uavs:  # before the clock, so a MAVLink-flown agent has its pose when tick k opens
                     if u.uav in vehicles:

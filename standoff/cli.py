@@ -106,6 +106,12 @@ def cmd_view(args: argparse.Namespace) -> int:
     return view_main(args)
 
 
+def cmd_faults(args: argparse.Namespace) -> int:
+    from standoff.faults import main as faults_main
+
+    return faults_main(args)
+
+
 def cmd_replay(args: argparse.Namespace) -> int:
     from standoff.replay import main as replay_main
 
@@ -164,6 +170,8 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("config")
     a.add_argument("--id", type=int, required=True, help="UAV id (1..n)")
     a.add_argument("--realtime", action="store_true", help="step on each pose at this process's own clock")
+    a.add_argument("--world-timeout", type=float, default=120.0,
+                   help="[s] how long to wait for a world that went away to come back before exiting (default 120)")
     a.add_argument("--mavlink", metavar="HOST:PORT", help="the vehicle's MAVLink UDP endpoint (default [mavlink] host:base_port+id)")
     add_flight_args(a)
     add_transport_args(a)
@@ -219,6 +227,15 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--configs", default="configs", help="folder with the scenario files")
     r.add_argument("--docs", default="docs", help="output folder")
     r.set_defaults(func=cmd_reproduce)
+
+    fa = sub.add_parser("faults", help="run a scenario over a matrix of link and process faults; table to a file")
+    fa.add_argument("config")
+    fa.add_argument("--duration", type=float, help="[s] shorten every cell to this (default: the scenario's)")
+    fa.add_argument("--only", help="cells to run (comma list; default all)")
+    fa.add_argument("-o", "--output", help="Markdown file for the table (e.g. docs/FAULTS.md)")
+    fa.add_argument("--workdir", help="folder for the cells' configs, recordings and logs (default a new temporary one)")
+    fa.add_argument("--json", action="store_true", help="print every cell's results as JSON")
+    fa.set_defaults(func=cmd_faults)
 
     b = sub.add_parser("bench", help="measure runner speed; write a results file")
     b.add_argument("-o", "--output", default="docs/BENCHMARKS.md")

@@ -8,7 +8,8 @@ same key among the last REPLAY_WINDOW is a replay and is rejected as "stale" (re
 never repeats: every message carries its tick or sequence number and time). Ordering is
 deliberately not checked here: one forged message with a far-future tick would then make
 every genuine one look old. Keeping forged senders out is access control's job
-(`launch --secure`); the loops ignore ticks they have moved past.
+(`launch --secure`); the loops ignore ticks they have moved past. A sender that comes back
+(its liveliness token reappears) is forgotten, since a rerun repeats its old messages.
 """
 from __future__ import annotations
 
@@ -68,7 +69,17 @@ class Inbox:
         self.q.put(Received(kind, uav, env, key))
 
     def on_presence(self, role: str, present: bool) -> None:
-        """Roster callback: queue a liveliness change so the process loop sees it in order."""
+        """Roster callback: queue a liveliness change so the process loop sees it in order.
+
+        A sender that (re)appears starts a new run of messages, which in a deterministic
+        rerun repeat the old ones byte for byte: forget what it sent before. A new world
+        means a new run for everyone (the agents start over too), so it forgets all.
+        """
+        if present:
+            prefix = None if role == "world" else f"{self.keys.prefix}/uav/{role[6:]}/" if role.startswith("agent/") else ""
+            with self._lock:
+                for key in [k for k in self.recent if prefix is None or (prefix and k.startswith(prefix))]:
+                    del self.recent[key]
         self.q.put(Received("alive", None, None, role, alive=present))
 
     def _reject(self, reason: str, key: str, detail: str) -> None:

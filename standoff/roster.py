@@ -61,6 +61,10 @@ class Roster:
         with self.cond:
             return role in self.alive
 
+    def is_ready(self, role: str) -> bool:
+        with self.cond:
+            return role in self.ready and role in self.alive
+
     def subscribe(self, session: Any) -> Any:
         return session.liveliness().declare_subscriber(f"{self.keys.prefix}/*/**", self.on_sample, history=True)
 

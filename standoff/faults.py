@@ -1,0 +1,320 @@
+"""`standoff faults CONFIG`: the scenario over a matrix of link and process faults, measured and published.
+
+Every cell is a real run (separate processes over Zenoh, seeded, lockstep unless said),
+started through `standoff launch`, with the fault put in the config (link delay, jitter,
+drop, Gilbert-Elliott bursts, a partition, clock offsets) or done to a process from
+outside (SIGKILL + restart of an agent, SIGSTOP/SIGCONT past the lease, SIGKILL of the
+recorder, a restart of the world while the agents stay up). For each cell: processes that
+ended cleanly, tau_decision against its bound (and whether the bound should hold there),
+continuity, range and phase error, tuples dropped and discarded, and whether the recording
+was complete. The table goes to docs/FAULTS.md with the command that made it.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import platform
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from standoff.config import ConfigError, Scenario, load_scenario
+from standoff.metrics import summarize
+from standoff.recording import check_file, load_recording, recover
+from standoff.tables import Progress, table
+from standoff.transport import free_tcp_port
+
+log = logging.getLogger("standoff.faults")
+CLI = [sys.executable, "-m", "standoff.cli"]
+REALTIME_SPAN = 80.0  # [s] clock-offset cells run in real time for this long (S3's first role change is at 65 s)
+FAULT_AT = 0.3  # process faults happen at this fraction of the run
+
+
+@dataclass(frozen=True)
+class Cell:
+    name: str
+    what: str
+    bound: str  # "holds", "no guarantee", "must not hold" (tuples all discarded: no decision at all)
+    links: dict[str, Any] = field(default_factory=dict)  # [[link]] fields, both directions
+    clock_offset: float = 0.0  # [s] UAV 2's clock (real time)
+    process: str = ""  # "", "agent_restart", "agent_freeze", "recorder_kill", "world_restart"
+
+
+def cells(sc: Scenario) -> list[Cell]:
+    ds = sc.decision.dt_sync
+    mid = 0.5 * sc.duration
+    return [
+        Cell("baseline", "no fault", "holds"),
+        Cell("delay_half", f"delay {0.5 * ds:g} s (0.5 dt_sync)", "holds", {"delay": 0.5 * ds}),
+        Cell("delay_double", f"delay {2 * ds:g} s (2 dt_sync)", "must not hold", {"delay": 2 * ds}),
+        Cell("jitter", f"delay {0.25 * ds:g} s + jitter {0.25 * ds:g} s", "holds", {"delay": 0.25 * ds, "jitter": 0.25 * ds}),
+        Cell("drop_0.1", "drop 10 %", "no guarantee", {"drop": 0.1}),
+        Cell("drop_0.3", "drop 30 %", "no guarantee", {"drop": 0.3}),
+        Cell("drop_0.6", "drop 60 %", "no guarantee", {"drop": 0.6}),
+        Cell("burst", "Gilbert-Elliott bursts (enter 2 %, leave 20 %, lose all in a burst)", "no guarantee",
+             {"burst": {"p_enter": 0.02, "p_exit": 0.2, "drop": 1.0}}),
+        Cell("partition", f"10 s partition at {mid:g}-{mid + 10:g} s", "no guarantee", {"partitions": [[mid, mid + 10.0]]}),
+        Cell("clock_offset_small", f"UAV 2 clock +{0.5 * ds:g} s (real time, {REALTIME_SPAN:g} s)", "holds", clock_offset=0.5 * ds),
+        Cell("clock_offset_large", f"UAV 2 clock +{2.5 * ds:g} s (real time, {REALTIME_SPAN:g} s)", "must not hold",
+             clock_offset=2.5 * ds),
+        Cell("agent_restart", f"SIGKILL agent 2 at {100 * FAULT_AT:g} % of the run, restart it", "no guarantee",
+             process="agent_restart"),
+        Cell("agent_freeze", "SIGSTOP agent 2 for 4 s (lease 1 s), then SIGCONT", "no guarantee", process="agent_freeze"),
+        Cell("recorder_kill", f"SIGKILL the recorder at {100 * FAULT_AT:g} % (file recovered)", "holds", process="recorder_kill"),
+        Cell("world_restart", f"SIGKILL the world at {100 * FAULT_AT:g} %, start a new one; agents stay up", "holds",
+             process="world_restart"),
+    ]
+
+
+def _toml(v: Any) -> str:
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml(x)}" for k, x in v.items()) + " }"
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml(x) for x in v) + "]"
+    return repr(float(v)) if isinstance(v, (int, float)) and not isinstance(v, bool) else json.dumps(v)
+
+
+def cell_config(sc: Scenario, cell: Cell, duration: float, folder: Path) -> Path:
+    """The scenario file of one cell: the original text with the duration, links and clock offset of the cell."""
+    text = sc.text
+    lines = [ln for ln in text.splitlines() if not ln.strip().startswith("duration")]
+    text = "\n".join(lines).replace("[run]", f"[run]\nduration = {duration!r}", 1)
+    if cell.clock_offset:
+        text = text.replace("id = 2\n", f"id = 2\nclock_offset = {cell.clock_offset!r}\n", 1)
+    if cell.links:
+        ids = sc.uav_ids
+        for a in ids:
+            for b in ids:
+                if a != b:
+                    text += f"\n[[link]]\nfrom = {a}\nto = {b}\n" + "".join(f"{k} = {_toml(v)}\n" for k, v in cell.links.items())
+    path = folder / f"{cell.name}.toml"
+    path.write_text(text)
+    load_scenario(path)  # a cell's config must be valid before anything starts
+    return path
+
+
+class Run:
+    """One cell's processes: the launcher (world, agents, recorder as it is told) and any started by hand."""
+
+    def __init__(self, folder: Path, name: str) -> None:
+        self.folder, self.name = folder, name
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.rcs: dict[str, int] = {}
+
+    def start(self, who: str, argv: list[str]) -> subprocess.Popen[bytes]:
+        logf = open(self.folder / f"{self.name}.{who.replace(':', '').replace(' ', '_')}.log", "wb")
+        p = subprocess.Popen(CLI + argv, stdout=logf, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                             start_new_session=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+        self.procs[who] = p
+        return p
+
+    def signal(self, who: str, sig: int) -> None:
+        try:
+            os.killpg(self.procs[who].pid, sig)
+        except ProcessLookupError:
+            pass
+
+    def finish(self, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        for who, p in self.procs.items():
+            try:
+                self.rcs[who] = p.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                self.signal(who, signal.SIGKILL)
+                self.rcs[who] = p.wait()
+                self.rcs[who + " (killed: overran)"] = -9
+
+    def kill_all(self) -> None:
+        for who, p in self.procs.items():
+            if p.poll() is None:
+                self.signal(who, signal.SIGKILL)
+                p.wait()
+
+
+def _wait_tick(ep: str, run: str, tick: int, timeout: float) -> bool:
+    """Until the world's clock reaches `tick` (a Zenoh client session on the world's endpoint)."""
+    from protocol.codec import DecodeError, decode
+    from protocol.keys import Keys
+    from standoff.transport import open_session
+
+    seen = {"tick": -1}
+
+    def on_clock(s: Any) -> None:
+        try:
+            seen["tick"] = max(seen["tick"], decode(s.payload.to_bytes()).body.tick)
+        except DecodeError:
+            pass
+
+    ns = argparse.Namespace(connect=[ep], listen=["tcp/127.0.0.1:0"], mode="peer", run=run)
+    with open_session(ns) as session:
+        sub = session.declare_subscriber(Keys(run).clock, on_clock)
+        deadline = time.monotonic() + timeout
+        while seen["tick"] < tick and time.monotonic() < deadline:
+            time.sleep(0.05)
+        del sub
+    return seen["tick"] >= tick
+
+
+def run_cell(sc: Scenario, cell: Cell, cfg: Path, folder: Path) -> dict[str, Any]:
+    csc = load_scenario(cfg)
+    run = f"faults_{cell.name}".replace(".", "_")
+    out = folder / f"{cell.name}.mcap"
+    port = free_tcp_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    net = ["--run", run, "--expect", "world,agents,record"]
+    realtime = ["--realtime"] if cell.clock_offset else []
+    r = Run(folder, cell.name)
+    fault_tick = int(FAULT_AT * csc.ticks)
+    notes: list[str] = []
+    t0 = time.monotonic()
+    try:
+        launch = ["launch", str(cfg), "-o", str(out), "--json", "--listen", ep, *realtime, *net]
+        if cell.process in ("agent_restart", "agent_freeze"):
+            r.start("launch", launch + ["--only", "world,record,agent:1"])
+            r.start("agent:2", ["agent", str(cfg), "--id", "2", "--connect", ep, "--world-timeout", "15", *net])
+            _wait_tick(ep, run, fault_tick, 300)
+            if cell.process == "agent_restart":
+                r.signal("agent:2", signal.SIGKILL)
+                r.procs["agent:2"].wait()
+                notes.append(f"agent 2 killed at tick {fault_tick}")
+                time.sleep(1.0)
+                r.start("agent:2 (restarted)", ["-v", "agent", str(cfg), "--id", "2", "--connect", ep, "--world-timeout", "15", *net])
+                r.procs.pop("agent:2")
+                r.rcs["agent:2 (killed)"] = -9
+            else:
+                r.signal("agent:2", signal.SIGSTOP)
+                time.sleep(4.0)
+                r.signal("agent:2", signal.SIGCONT)
+                notes.append(f"agent 2 frozen 4 s at tick {fault_tick}")
+        elif cell.process == "recorder_kill":
+            r.start("launch", launch + ["--only", "world,agent:1,agent:2"])
+            r.start("record", ["record", str(cfg), "-o", str(out), "--connect", ep, *net])
+            _wait_tick(ep, run, fault_tick, 300)
+            r.signal("record", signal.SIGKILL)
+            r.procs.pop("record").wait()
+            r.rcs["record (killed)"] = -9
+        elif cell.process == "world_restart":
+            r.start("launch", launch + ["--only", "record,agent:1,agent:2"])
+            world = ["world", str(cfg), "--listen", ep, "--wait-for", "agents,record", "--run", run, "--expect", net[3]]
+            r.start("world", world)
+            _wait_tick(ep, run, fault_tick, 300)
+            r.signal("world", signal.SIGKILL)
+            r.procs.pop("world").wait()
+            r.rcs["world (killed)"] = -9
+            notes.append(f"world killed at tick {fault_tick}, restarted after 3 s")
+            time.sleep(3.0)
+            r.start("world (restarted)", world)
+        else:
+            r.start("launch", launch)
+        r.finish(timeout=max(120.0, 2 * csc.duration))
+    finally:
+        r.kill_all()
+    wall = time.monotonic() - t0
+    complete = True
+    try:
+        check_file(out)
+    except ConfigError:
+        complete = False
+    path = out
+    if not complete and out.exists():
+        rec = recover(out, folder / f"{cell.name}.recovered.mcap")
+        path = folder / f"{cell.name}.recovered.mcap"
+        notes.append(f"recording cut off; recovered {rec.messages} messages")
+    summary: dict[str, Any] | None = None
+    if path.exists():
+        try:
+            rsc, tr = load_recording(path)
+            summary = summarize(rsc, tr)
+        except ConfigError as exc:
+            notes.append(f"no metrics: {exc}")
+    return {"cell": cell.name, "what": cell.what, "bound": cell.bound, "rcs": r.rcs, "complete": complete, "wall_s": wall,
+            "summary": summary, "notes": notes, "logs": str(folder)}
+
+
+def row(res: dict[str, Any]) -> list[Any]:
+    s = res["summary"] or {}
+    ok = [k for k, v in res["rcs"].items() if v == 0]
+    killed = [k for k, v in res["rcs"].items() if v == -9 and "killed" in k]
+    bad = [f"{k}={v}" for k, v in res["rcs"].items() if v not in (0,) and k not in killed]
+    taus = [x for x in s.get("tau_decision_s", []) if x is not None]
+    bound = s.get("tau_bound_s")
+    if taus:
+        within = sum(1 for x in taus if x < bound)
+        tau = f"{min(taus):.2f} / {statistics.median(taus):.2f} / {max(taus):.2f} ({within}/{len(taus)} < {bound:.2f})"
+    else:
+        tau = f"no role change ({s.get('role_changes', 0)})" if s else "—"
+    cont = " / ".join(f"{100 * m['continuity']:.1f}%" for m in s.get("uav", {}).values()) or "—"
+    err = " / ".join(f"{m['max_error_after_convergence_m']:.1f}" for m in s.get("uav", {}).values()) or "—"
+    phase = f"{s['final_phase_error_deg']:.1f}" if "final_phase_error_deg" in s else "—"
+    drops = f"{s.get('messages_dropped_by_link', 0)}/{s.get('tuples_discarded', 0)}" if s else "—"
+    alive = f"{len(ok)} ok" + (f", {len(killed)} killed by the test" if killed else "") + (f", FAILED {', '.join(bad)}" if bad else "")
+    return [res["cell"], res["what"], alive, tau, res["bound"], cont, err, phase, drops,
+            "yes" if res["complete"] else "no (recovered)", "; ".join(res["notes"]) or ""]
+
+
+HEADERS = ["cell", "fault", "processes", "tau min / median / max [s]", "bound should", "continuity", "max |r-R| [m]",
+           "final phase err [deg]", "dropped/discarded", "recording complete", "notes"]
+
+
+def markdown(results: list[dict[str, Any]], command: str, sc: Scenario, wall: float) -> str:
+    L = ["# Fault matrix\n",
+         f"Generated by `{command}` on {time.strftime('%Y-%m-%d')}, {platform.machine()}, {os.cpu_count()} cores, "
+         f"Python {platform.python_version()}; {wall:.0f} s wall. Scenario `{sc.name}` (seed {sc.seed}), separate processes "
+         "over Zenoh, lockstep except the clock-offset cells (real time). Link faults apply to both directions between "
+         "the agents. tau = the decision delay of each role change (bound 2 T_pub + dt_sync). *bound should*: "
+         "`holds` where SPEC's bound is guaranteed, `no guarantee` where messages are lost, `must not hold` where every "
+         "tuple fails dt_sync (no decision is valid, so the roles stay as they were). Max |r-R| is after convergence; "
+         "dropped/discarded counts peer messages lost on the emulated links and tuples failing dt_sync.\n",
+         "| " + " | ".join(HEADERS) + " |", "|" + "---|" * len(HEADERS)]
+    for res in results:
+        L.append("| " + " | ".join(str(x) for x in row(res)) + " |")
+    L.append("")
+    return "\n".join(L)
+
+
+def main(args: argparse.Namespace) -> int:
+    sc = load_scenario(args.config)
+    duration = args.duration or sc.duration
+    all_cells = cells(sc)
+    names = [c.name for c in all_cells]
+    if args.only:
+        want = [x.strip() for x in args.only.split(",") if x.strip()]
+        bad = [w for w in want if w not in names]
+        if bad:
+            raise ValueError(f"--only: unknown cell(s) {bad}; the cells are {', '.join(names)}")
+        all_cells = [c for c in all_cells if c.name in want]
+    folder = Path(args.workdir or tempfile.mkdtemp(prefix="standoff-faults-"))
+    folder.mkdir(parents=True, exist_ok=True)
+    configs = {c.name: cell_config(sc, c, min(duration, REALTIME_SPAN) if c.clock_offset else duration, folder) for c in all_cells}
+    progress = Progress("faults")
+    results = []
+    t0 = time.monotonic()
+    for n, c in enumerate(all_cells):
+        progress(n, len(all_cells))
+        log.info("cell %s: %s", c.name, c.what)
+        results.append(run_cell(sc, c, configs[c.name], folder))
+    progress(len(all_cells), len(all_cells))
+    wall = time.monotonic() - t0
+    command = "standoff faults " + " ".join(sys.argv[sys.argv.index("faults") + 1:]) if "faults" in sys.argv else "standoff faults"
+    if args.json:
+        print(json.dumps(results, indent=2, default=str))
+    else:
+        print(table(HEADERS[:10], [row(r)[:10] for r in results]))
+    if args.output:
+        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.output).write_text(markdown(results, command, sc, wall))
+        if not args.json:
+            print(f"\nwrote {args.output} (logs and recordings in {folder})")
+    failed = [r["cell"] for r in results if any(v not in (0, -9) for v in r["rcs"].values())]
+    return 1 if failed else 0
+
+
+__all__ = ["main", "cells", "Cell"]
