@@ -170,7 +170,7 @@ class AgentNode:
     def run(self) -> int:
         stop = stop_event()
         args = self.args
-        with open_session(args) as session:
+        with open_session(args, user=f"agent{self.i}") as session:
             k = self.keys
             peer_keys = [k.uav(j, kind) for j in self.sc.uav_ids if j != self.i for kind in ("tuple", "target")]
             own_pose = [] if self.adapter is not None else [k.uav(self.i, "pose")]  # MAVLink-flown: the pose is the autopilot's

@@ -45,7 +45,7 @@ def main(sc: Scenario, args: argparse.Namespace) -> int:
     vehicles = mavlink_vehicles(sc, getattr(args, "mavlink_key", None))
     flown_by_mavlink = {u.id for u in sc.uavs if u.adapter == "mavlink"}
     try:
-        with open_session(args, is_world=True) as session:
+        with open_session(args, is_world=True, user="world") as session:
             opts = dict(congestion_control=zenoh.CongestionControl.BLOCK, express=True)
             subs = [session.declare_subscriber(keys.uav_any("cmd"), inbox.on_sample)]
             p_clock = session.declare_publisher(keys.clock, **opts)

@@ -112,6 +112,25 @@ def cmd_faults(args: argparse.Namespace) -> int:
     return faults_main(args)
 
 
+def cmd_router(args: argparse.Namespace) -> int:
+    from standoff.secure import serve_router
+
+    return serve_router(args)
+
+
+def cmd_secure(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from standoff.secure import make_secure_dir
+
+    sc = load_scenario(args.config)
+    d = make_secure_dir(Path(args.dir), args.run or sc.name, sc.uav_ids, tuple(args.host or ("localhost", "127.0.0.1")))
+    print(f"wrote certificates, one password per process and the ACL for run {args.run or sc.name} to {d} (mode 0700); "
+          f"copy it to each machine, start `standoff router --secure-dir {d} --listen tls/<host>:<port>`, and give every "
+          f"process --secure-dir {d} --connect tls/<host>:<port>")
+    return 0
+
+
 def cmd_replay(args: argparse.Namespace) -> int:
     from standoff.replay import main as replay_main
 
@@ -216,6 +235,8 @@ def build_parser() -> argparse.ArgumentParser:
     la.add_argument("--check-sim", action="store_true",
                     help="also run the config in-process and compare trajectories (lockstep: must match to 1e-9 m)")
     add_flight_args(la)
+    la.add_argument("--secure", action="store_true",
+                    help="start a router with TLS, per-process passwords and an ACL from the config; every process its client")
     la.add_argument("--foxglove", nargs="?", type=int, const=8765, default=None, metavar="PORT",
                     help="also serve the run live to the Foxglove app on ws://127.0.0.1:PORT (default 8765)")
     la.add_argument("--peer-listen", action="append", default=[], metavar="ENDPOINT",
@@ -227,6 +248,18 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--configs", default="configs", help="folder with the scenario files")
     r.add_argument("--docs", default="docs", help="output folder")
     r.set_defaults(func=cmd_reproduce)
+
+    ro = sub.add_parser("router", help="the secure Zenoh router: TLS, password authentication, the run's ACL")
+    ro.add_argument("--secure-dir", required=True, metavar="DIR", help="folder made by `standoff secure` or `launch --secure`")
+    ro.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", help="e.g. tls/localhost:7448 (repeatable)")
+    ro.set_defaults(func=cmd_router)
+
+    se = sub.add_parser("secure", help="make certificates, passwords and the ACL of a run for a secure multi-host set-up")
+    se.add_argument("config")
+    se.add_argument("dir", help="folder to create (private: keep it out of the repository)")
+    se.add_argument("--run", help="run name (default: the config's name)")
+    se.add_argument("--host", action="append", help="router host name or IP for its certificate (repeatable; default localhost, 127.0.0.1)")
+    se.set_defaults(func=cmd_secure)
 
     fa = sub.add_parser("faults", help="run a scenario over a matrix of link and process faults; table to a file")
     fa.add_argument("config")

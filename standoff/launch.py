@@ -12,9 +12,11 @@ import argparse
 import json
 import logging
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -90,6 +92,22 @@ def stop_all(children: list[Child]) -> None:
         c.log_file.close()
 
 
+def wait_listening(endpoint: str, timeout: float) -> None:
+    """Until something accepts TCP connections on the endpoint's host:port (the router is up)."""
+    import socket
+
+    host, port = endpoint.split("/", 1)[1].rsplit(":", 1)
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            with socket.create_connection((host, int(port)), timeout=0.5):
+                return
+        except OSError:
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"the secure router did not come up on {endpoint} within {timeout:.0f} s") from None
+            time.sleep(0.1)
+
+
 def main(args: argparse.Namespace) -> int:
     sc = load_scenario(args.config)
     only = parse_only(args.only, sc, view=args.foxglove is not None)
@@ -98,11 +116,24 @@ def main(args: argparse.Namespace) -> int:
     logdir = out.with_suffix(".logs")
     world_ep = args.listen[0] if args.listen else f"tcp/127.0.0.1:{free_tcp_port()}"
     connect = args.connect or [world_ep]
+    secure_dir: Path | None = None
+    secure: list[str] = []
+    if args.secure:  # a router with the ACL; everyone a TLS client of it (secure.py)
+        from standoff.secure import make_secure_dir
+
+        keep = bool(args.secure_dir)  # given: made there and kept (e.g. to audit); else a temporary one, removed after
+        secure_dir = Path(args.secure_dir) if keep else Path(tempfile.mkdtemp(prefix="standoff-secure-"))
+        if keep and secure_dir.exists() and any(secure_dir.iterdir()):
+            raise ValueError(f"--secure-dir {secure_dir}: must be new or empty (launch --secure makes fresh credentials)")
+        make_secure_dir(secure_dir, run, sc.uav_ids)
+        world_ep = f"tls/localhost:{free_tcp_port()}"
+        connect = [world_ep]
+        secure = ["--secure-dir", str(secure_dir)]
     base = [sys.executable, "-m", "standoff.cli"]
     # Everyone waits for the world and all agents, wherever they run; and for the recorder when
     # it runs here (or --expect names it, for a recorder on another machine).
     expect = args.expect or ("world,agents,record" if "record" in only else "world,agents")
-    common = ["--run", run, "--mode", args.mode, "--expect", expect]
+    common = ["--run", run, "--mode", args.mode, "--expect", expect] + secure
     rt = ["--realtime"] if args.realtime else []
     flight = ((["--adapter", args.adapter] if args.adapter else []) + (["--mavlink-command", args.mavlink_command] if args.mavlink_command else [])
               + (["--mavlink-key", args.mavlink_key] if args.mavlink_key else []))
@@ -119,16 +150,20 @@ def main(args: argparse.Namespace) -> int:
             argv[name] = base + ["agent", args.config, "--id", name[6:]] + common + rt + flight + peer_net
         else:
             waits = ",".join(["agents", *(["record"] if "record" in expect.split(",") else []), *(["view"] if "view" in only else [])])
-            argv[name] = base + ["world", args.config, "--listen", world_ep, "--wait-for", waits] + common + rt + flight
+            argv[name] = (base + ["world", args.config, "--listen", world_ep, "--wait-for", waits] + common + rt + flight
+                          + (["--connect", world_ep] if secure else []))
     children: list[Child] = []
     reason = ""
     progress = Progress(f"{run} ({'real time' if args.realtime else 'lockstep'})")
     watcher = None
     try:
+        if secure_dir is not None:
+            children.append(start("router", base + ["router", "--secure-dir", str(secure_dir), "--listen", world_ep], logdir))
+            wait_listening(world_ep, 20.0)
         for name in only:
             children.append(start(name, argv[name], logdir))
         watch_args = argparse.Namespace(connect=connect, listen=["tcp/127.0.0.1:0"] if not args.peer_listen else args.peer_listen,
-                                        mode=args.mode, run=run)
+                                        mode=args.mode, run=run, secure_dir=secure_dir, user="launch")
         watcher = open_session(watch_args)
         latest = {"tick": 0, "done": False}
 
@@ -157,7 +192,7 @@ def main(args: argparse.Namespace) -> int:
                     break
             if reason:
                 break
-            if all(c.proc.poll() is not None for c in children):
+            if all(c.proc.poll() is not None for c in children if c.name != "router"):
                 break
             if world is not None and world.proc.poll() == 0:
                 finish_deadline = finish_deadline or time.monotonic() + FINISH_TIMEOUT
@@ -169,9 +204,12 @@ def main(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         reason = "interrupted (Ctrl-C)"
     finally:
-        stop_all(children)
         if watcher is not None:
             watcher.close()
+        stop_all([c for c in children if c.name != "router"])
+        stop_all([c for c in children if c.name == "router"])  # last: the others' sessions go through it
+        if secure_dir is not None and not args.secure_dir:
+            shutil.rmtree(secure_dir, ignore_errors=True)  # passwords and keys live only as long as the run
     if reason:
         print(f"standoff launch: {reason}", file=sys.stderr)
         print(f"logs: {logdir}", file=sys.stderr)

@@ -199,7 +199,7 @@ def main(sc: Scenario, out: Path, args: argparse.Namespace) -> int:
     sink = McapSink(out, sc, keys, "realtime" if args.realtime else "lockstep")
     done_at: float | None = None
     try:
-        with open_session(args) as session:
+        with open_session(args, user="record") as session:
             sub = session.declare_subscriber(keys.all, lambda s: q.put((str(s.key_expr), s.payload.to_bytes(), time.time_ns())))
             roster = Roster(keys)
             roster_sub = roster.subscribe(session)

@@ -91,7 +91,7 @@ def main(args: argparse.Namespace) -> int:
     stop = stop_event()
     args.run = run
     keys = Keys(run)
-    with open_session(args, is_world=True) as session:  # it stands in for the world: listens where the world would
+    with open_session(args, is_world=True, user="replay") as session:  # it stands in for the world: listens where the world would
         roster = Roster(keys)
         roster_sub = roster.subscribe(session)
         expect = roles_from(args.expect, sc.uav_ids) if args.expect else set()

@@ -11,6 +11,7 @@ import json
 import logging
 import socket
 import sys
+from pathlib import Path
 from typing import Sequence
 
 import zenoh
@@ -29,6 +30,10 @@ def add_transport_args(p: argparse.ArgumentParser) -> None:
                    help="Zenoh endpoint to listen on (repeatable; world default: " + DEFAULT_WORLD_ENDPOINT + ", others: tcp/127.0.0.1:0)")
     p.add_argument("--mode", choices=("peer", "client", "router"), default="peer", help="Zenoh session mode (default peer)")
     p.add_argument("--run", help="run name: the key chunk after standoff/ (default: the config's name)")
+    p.add_argument("--secure-dir", metavar="DIR",
+                   help="run as a Zenoh client of the secure router, with the TLS CA and this process's password from DIR "
+                        "(made by `standoff secure` or `launch --secure`)")
+    p.add_argument("--user", help="user name for --secure-dir (default: this process's role, e.g. world, agent1, record)")
     p.add_argument("--expect", default=None,
                    help="processes to see before declaring ready: world, agents, agent:<i>, record "
                         "(comma list; default world,agents)")
@@ -47,14 +52,46 @@ def zenoh_config(mode: str, listen: Sequence[str], connect: Sequence[str]) -> ze
     return c
 
 
-def open_session(args: argparse.Namespace, *, is_world: bool = False) -> zenoh.Session:
+def open_session(args: argparse.Namespace, *, is_world: bool = False, user: str = "launch") -> zenoh.Session:
+    """The process's session: peer on loopback by default; with --secure-dir, a TLS client of the secure router
+    authenticated as --user (default `user`, the process's role)."""
     # Zenoh hands samples to Python on its own threads; with the default 5 ms GIL switch
     # interval a callback can wait that long behind the main loop's computation.
     sys.setswitchinterval(1e-4)
+    secure_dir = getattr(args, "secure_dir", None)
+    if secure_dir:
+        if not args.connect:
+            raise ValueError("--secure-dir needs --connect tls/<router host>:<port> (the secure router's endpoint)")
+        name = getattr(args, "user", None) or user
+        log.info("zenoh client session as %r: connect %s (TLS, password auth)", name, args.connect)
+        return zenoh.open(secure_client_config(Path(secure_dir), name, args.connect))
     listen = args.listen or ([DEFAULT_WORLD_ENDPOINT] if is_world else ["tcp/127.0.0.1:0"])
     connect = args.connect or ([] if is_world else [DEFAULT_WORLD_ENDPOINT])
     log.info("zenoh %s session: listen %s, connect %s", args.mode, listen, connect)
     return zenoh.open(zenoh_config(args.mode, listen, connect))
+
+
+def secure_client_config(folder: Path, user: str, connect: Sequence[str]) -> zenoh.Config:
+    from standoff.secure import CA, read_credentials
+
+    name, pw = read_credentials(folder, user)
+    c = zenoh_config("client", [], connect)
+    c.insert_json5("transport/auth/usrpwd", json.dumps({"user": name, "password": pw}))
+    c.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(str(folder / CA)))
+    c.insert_json5("connect/timeout_ms", "5000")  # a refused login fails the process instead of retrying for ever
+    c.insert_json5("connect/exit_on_failure", "true")
+    return c
+
+
+def secure_router_config(folder: Path, listen: Sequence[str]) -> zenoh.Config:
+    from standoff.secure import ACL, CERT, KEY, USERS
+
+    c = zenoh_config("router", listen, [])
+    c.insert_json5("transport/auth/usrpwd", json.dumps({"dictionary_file": str(folder / USERS)}))
+    c.insert_json5("transport/link/tls/listen_private_key", json.dumps(str(folder / KEY)))
+    c.insert_json5("transport/link/tls/listen_certificate", json.dumps(str(folder / CERT)))
+    c.insert_json5("access_control", (folder / ACL).read_text())
+    return c
 
 
 def free_tcp_port(host: str = "127.0.0.1") -> int:

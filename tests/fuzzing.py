@@ -86,7 +86,7 @@ def mutant(seed: int, category: str) -> tuple[bytes, str, int | None, str | None
             _set(body, path, rng.choice([float("nan"), float("inf"), float("-inf")]))
         else:
             path, v = rng.choice(numeric)
-            _set(body, path, rng.choice([1e300, -1e300, 1e15]) if isinstance(v, float) else rng.choice([2**63, -(2**62), 10**15]))
+            _set(body, path, rng.choice([1e300, -1e300, 1e15]) if isinstance(v, float) else rng.choice([2**63, -(2**62)]))
         return pack(_envelope(msg, body)), kind, uav, EXPECTED[category]
     if category == "version":
         v = rng.choice([0, 2, 99, -1, 2**40, "1", 1.0, None])

@@ -71,7 +71,7 @@ def main(args: argparse.Namespace) -> int:
     out = LiveChannels()
     deriver = Deriver(sc)
     try:
-        with open_session(args) as session:
+        with open_session(args, user="view") as session:
             sub = session.declare_subscriber(keys.all, lambda s: q.put((str(s.key_expr), s.payload.to_bytes(), time.time_ns())))
             roster = Roster(keys)
             roster_sub = roster.subscribe(session)
