@@ -250,7 +250,8 @@ def row(res: dict[str, Any]) -> list[Any]:
         within = sum(1 for x in taus if x < bound)
         tau = f"{min(taus):.2f} / {statistics.median(taus):.2f} / {max(taus):.2f} ({within}/{len(taus)} < {bound:.2f})"
     else:
-        tau = f"no role change ({s.get('role_changes', 0)})" if s else "—"
+        n = s.get("role_changes", 0) if s else 0
+        tau = (f"— ({n} role changes, none from a valid D: no tau)" if n else "no role change") if s else "—"
     cont = " / ".join(f"{100 * m['continuity']:.1f}%" for m in s.get("uav", {}).values()) or "—"
     err = " / ".join(f"{m['max_error_after_convergence_m']:.1f}" for m in s.get("uav", {}).values()) or "—"
     phase = f"{s['final_phase_error_deg']:.1f}" if "final_phase_error_deg" in s else "—"

@@ -262,7 +262,7 @@ def _metrics(summary: dict) -> dict:
 @pytest.mark.parametrize("command", ["guided", "setpoint"])
 def test_s3_flown_over_mavlink_tracks_like_the_zenoh_run(command: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     signed = command == "setpoint"  # one of the two runs also signs every MAVLink message, key from the environment
-    cfg = mav_config(tmp_path, f"s3{command}", 120.0, 7 if command == "guided" else 8, "signing = true\n" if signed else "")
+    cfg = mav_config(tmp_path, f"s3{command}", 90.0, 7 if command == "guided" else 8, "signing = true\n" if signed else "")
     if signed:
         monkeypatch.setenv(KEY_ENV, KEY.hex())
     zen = launch(cfg, tmp_path / "zenoh.mcap")
