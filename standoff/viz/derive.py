@@ -28,6 +28,7 @@ from agents.geometry import range_and_los
 from protocol.messages import Clock, Command, Status, Truth
 from standoff.config import Scenario
 from standoff.metrics import phase_error
+from standoff.trace import MODE_CODES, ROLE_CODES
 from standoff.viz import foxglove as fx
 from standoff.viz.foxglove import Doc
 
@@ -57,8 +58,6 @@ PLOT_SCHEMA: Doc = {
     "properties": {k: {"type": tp, "description": d} for k, (tp, d) in PLOT_FIELDS.items()},
     "required": list(PLOT_FIELDS),
 }
-ROLE_CODE = {"none": 0, "master": 1, "slave": 2}
-MODE_CODE = {"none": 0, "single": 1, "dual": 2}
 
 GREEN, RED = fx.color(0.15, 0.8, 0.25, 0.9), fx.color(0.95, 0.15, 0.1, 0.9)
 UAV_COLORS = [fx.color(0.12, 0.47, 0.71), fx.color(1.0, 0.5, 0.05), fx.color(0.17, 0.63, 0.17), fx.color(0.58, 0.4, 0.74)]
@@ -246,8 +245,8 @@ class Deriver:
             "cmd_speed": c.speed if c else 0.0,
             "cmd_yaw_rate_deg": math.degrees(c.yaw_rate) if c else 0.0,
             "speed": me.speed,
-            "role": st.role, "role_code": ROLE_CODE.get(st.role, 0), "master": st.master,
-            "mode": st.mode, "mode_code": MODE_CODE.get(st.mode, 0),
+            "role": st.role, "role_code": ROLE_CODES.get(st.role, 0), "master": st.master,
+            "mode": st.mode, "mode_code": MODE_CODES.get(st.mode, 0),
             "visible": me.visible, "target_source": st.target_source, "target_age": min(st.target_age, 1e9),
             "tuples_discarded": st.tuples_discarded,
         }
