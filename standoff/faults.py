@@ -304,7 +304,11 @@ def main(args: argparse.Namespace) -> int:
         results.append(run_cell(sc, c, configs[c.name], folder))
     progress(len(all_cells), len(all_cells))
     wall = time.monotonic() - t0
-    command = "standoff faults " + " ".join(sys.argv[sys.argv.index("faults") + 1:]) if "faults" in sys.argv else "standoff faults"
+    argv = sys.argv[sys.argv.index("faults") + 1:] if "faults" in sys.argv else []
+    if "--workdir" in argv:  # where the logs went is not part of the result (and is a machine path)
+        i = argv.index("--workdir")
+        argv = argv[:i] + argv[i + 2:]
+    command = " ".join(["standoff faults", *argv])
     if args.json:
         print(json.dumps(results, indent=2, default=str))
     else:
