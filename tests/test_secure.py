@@ -2,8 +2,8 @@
 
 What is shown here: a wrong password cannot join; with agent 2's valid credentials nothing can be
 published on agent 1's command key; an agent cannot read the ground truth; the world's poses and
-the agents' commands flow where the ACL says. (`launch --secure` for a whole run is not finished:
-see docs/DESIGN.md.)
+the agents' commands flow where the ACL says; a whole `launch --secure` run equals the open run and
+leaves no password in its recording or logs.
 """
 from __future__ import annotations
 
