@@ -63,6 +63,9 @@ class MavlinkAdapter:
         self.counters = AdapterCounters()
         self.lock = threading.Lock()
         self.cond = threading.Condition(self.lock)
+        # Heartbeats go out from the reader thread, commands from the agent's: one send at a time, so signed
+        # messages leave in timestamp order (a signed receiver drops one older than any it has seen).
+        self.send_lock = threading.Lock()
         self.last_heartbeat: float | None = None  # [s, monotonic] of the vehicle's last heartbeat
         self.link_ok = False
         self.acks: dict[int, int] = {}  # command id -> result of its latest ack
@@ -111,9 +114,10 @@ class MavlinkAdapter:
             with self.lock:
                 self.echo_ms = -1
             vn, ve = speed * math.sin(heading), speed * math.cos(heading)  # along the current course, NED
-            self.conn.mav.set_position_target_local_ned_send(
-                ms, self.uav, AUTOPILOT_COMPONENT, mav.MAV_FRAME_LOCAL_NED, VELOCITY_YAW_RATE_MASK,
-                0.0, 0.0, 0.0, vn, ve, 0.0, 0.0, 0.0, 0.0, 0.0, yaw_rate_enu_to_ned(yaw_rate))
+            with self.send_lock:
+                self.conn.mav.set_position_target_local_ned_send(
+                    ms, self.uav, AUTOPILOT_COMPONENT, mav.MAV_FRAME_LOCAL_NED, VELOCITY_YAW_RATE_MASK,
+                    0.0, 0.0, 0.0, vn, ve, 0.0, 0.0, 0.0, 0.0, 0.0, yaw_rate_enu_to_ned(yaw_rate))
             self._sent()
             return self._wait(lambda: self.echo_ms == ms) if confirm else True
         lead = math.copysign(min(abs(yaw_rate) * TURN_LEAD, math.pi / 2), yaw_rate)  # [rad]
@@ -122,10 +126,11 @@ class MavlinkAdapter:
         with self.lock:
             self.acks.pop(mav.MAV_CMD_GUIDED_CHANGE_SPEED, None)
             self.acks.pop(mav.MAV_CMD_GUIDED_CHANGE_HEADING, None)
-        self.conn.mav.command_long_send(self.uav, AUTOPILOT_COMPONENT, mav.MAV_CMD_GUIDED_CHANGE_SPEED, 0,
-                                        mav.SPEED_TYPE_AIRSPEED, speed, 0.0, 0, 0, 0, 0)
-        self.conn.mav.command_long_send(self.uav, AUTOPILOT_COMPONENT, mav.MAV_CMD_GUIDED_CHANGE_HEADING, 0,
-                                        mav.HEADING_TYPE_COURSE_OVER_GROUND, course_deg, accel, 0, 0, 0, 0)
+        with self.send_lock:
+            self.conn.mav.command_long_send(self.uav, AUTOPILOT_COMPONENT, mav.MAV_CMD_GUIDED_CHANGE_SPEED, 0,
+                                            mav.SPEED_TYPE_AIRSPEED, speed, 0.0, 0, 0, 0, 0)
+            self.conn.mav.command_long_send(self.uav, AUTOPILOT_COMPONENT, mav.MAV_CMD_GUIDED_CHANGE_HEADING, 0,
+                                            mav.HEADING_TYPE_COURSE_OVER_GROUND, course_deg, accel, 0, 0, 0, 0)
         self._sent(2)
         if not confirm:
             return True
@@ -155,7 +160,8 @@ class MavlinkAdapter:
 
     # ---- telemetry
     def _send_heartbeat(self) -> None:
-        self.conn.mav.heartbeat_send(mav.MAV_TYPE_ONBOARD_CONTROLLER, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE)
+        with self.send_lock:
+            self.conn.mav.heartbeat_send(mav.MAV_TYPE_ONBOARD_CONTROLLER, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE)
 
     def _read(self) -> None:
         next_hb = time.monotonic() + HEARTBEAT_PERIOD

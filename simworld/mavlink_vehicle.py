@@ -144,14 +144,16 @@ class MavlinkVehicle:
         with self.lock:
             for addr in [a for a, seen in self.clients.items() if now - seen > CLIENT_TTL]:
                 del self.clients[addr]
-            clients = list(self.clients)
-            data = [m.pack(self.mav) for m in msgs]  # packing advances the sequence number and the signing timestamp
-        for addr in clients:
-            for b in data:
-                try:
-                    self.sock.sendto(b, addr)
-                except OSError:
-                    pass
+            # Pack *and* send under the lock: packing advances the signing timestamp, and a signed receiver drops
+            # any message older than one it has seen, so the telemetry (world loop) and the acks and echoes (this
+            # vehicle's thread) must leave in the order they were packed.
+            data = [m.pack(self.mav) for m in msgs]
+            for addr in list(self.clients):
+                for b in data:
+                    try:
+                        self.sock.sendto(b, addr)
+                    except OSError:
+                        pass
 
     def _heartbeat(self) -> None:
         self._send([self.mav.heartbeat_encode(mav.MAV_TYPE_FIXED_WING, mav.MAV_AUTOPILOT_ARDUPILOTMEGA, BASE_MODE,
@@ -202,7 +204,7 @@ class MavlinkVehicle:
                 else:
                     self.counters.acks_refused += 1
                 ack = self.mav.command_ack_encode(m.command, result, 0, 0, m.get_srcSystem(), m.get_srcComponent()).pack(self.mav)
-            self.sock.sendto(ack, addr)
+                self.sock.sendto(ack, addr)  # under the lock: see _send
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
             if m.target_system not in (0, self.uav) or not self.accept_commands:
                 return
@@ -214,7 +216,7 @@ class MavlinkVehicle:
                 self.counters.setpoints += 1
                 echo = self.mav.position_target_local_ned_encode(
                     m.time_boot_ms, m.coordinate_frame, m.type_mask, 0, 0, 0, m.vx, m.vy, m.vz, 0, 0, 0, 0, m.yaw_rate).pack(self.mav)
-            self.sock.sendto(echo, addr)
+                self.sock.sendto(echo, addr)  # under the lock: see _send
 
     def _command(self, m: Any) -> int:
         p1, p2, p3 = m.param1, m.param2, m.param3
