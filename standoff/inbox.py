@@ -46,16 +46,17 @@ class Inbox:
 
     def on_sample(self, sample: Any) -> None:
         key = str(sample.key_expr)
+        payload = sample.payload.to_bytes()  # one copy out of Zenoh, for the decoder and the replay check
         try:
             kind, uav = self.keys.parse(key)
-            env = decode(sample.payload.to_bytes(), expect_kind=kind, expect_uav=uav)
+            env = decode(payload, expect_kind=kind, expect_uav=uav)
         except DecodeError as exc:
             self._reject(exc.reason, key, exc.detail)
             return
         except ValueError as exc:
             self._reject("bad_key", key, str(exc))
             return
-        h = hash(sample.payload.to_bytes())
+        h = hash(payload)
         with self._lock:
             seen = self.recent.setdefault(key, {})
             replay = h in seen

@@ -250,10 +250,21 @@ def test_live_server_advertises_the_channels_and_streams_messages(tmp_path: Path
         with ws:
             assert ws.subprotocol == "foxglove.sdk.v1"
             subs: dict[int, str] = {}
+            pending: dict[int, float] = {}  # advertised channel id -> when
             end = time.monotonic() + 25
             while time.monotonic() < end and launcher.poll() is None:
+                # Subscribe a moment after the advertisement: foxglove-sdk 0.30 can answer a subscription sent
+                # at once with "unknown channel" (its per-client channel map is filled after the advertise is sent).
+                due = [cid for cid, at in pending.items() if time.monotonic() - at > 0.3]
+                if due:
+                    new = []
+                    for cid in due:
+                        del pending[cid]
+                        subs[len(subs) + 1] = topics[cid][0]
+                        new.append({"id": len(subs), "channelId": cid})
+                    ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
                 try:
-                    m = ws.recv(timeout=0.5)
+                    m = ws.recv(timeout=0.1)
                 except TimeoutError:
                     continue
                 except Exception:  # noqa: BLE001 - the server closes when the run is over
@@ -261,12 +272,9 @@ def test_live_server_advertises_the_channels_and_streams_messages(tmp_path: Path
                 if isinstance(m, str):
                     d = json.loads(m)
                     if d["op"] == "advertise":
-                        new = []
                         for c in d["channels"]:
                             topics[c["id"]] = (c["topic"], c["schemaName"])
-                            subs[len(subs) + 1] = c["topic"]
-                            new.append({"id": len(subs), "channelId": c["id"]})
-                        ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+                            pending[c["id"]] = time.monotonic()
                 elif m[0] == 1:  # message data: opcode, subscription id (u32), log time (u64), payload
                     (sid,) = struct.unpack_from("<I", m, 1)
                     got[subs[sid]].append(m[13:])
