@@ -14,6 +14,7 @@ import numpy as np
 
 from agents.decision.roles import DecisionLayer, DecisionParams
 from agents.decision.targets import TargetStore
+from agents.estimation import FilteredTarget, FilterParams
 from agents.geometry import dead_reckon
 from agents.guidance import GuidanceInput, GuidanceParams, guidance_step
 from protocol.messages import (
@@ -37,6 +38,8 @@ class AgentConfig:
     guidance: GuidanceParams
     decision: DecisionParams = field(default_factory=DecisionParams)
     dt: float = 0.05  # [s] guidance period
+    target_filter: FilterParams = field(default_factory=FilterParams)
+    neighbours: tuple[int, ...] | None = None  # whose phase the consensus uses (a_ij = 1); None: every peer
 
     def peers(self) -> tuple[int, ...]:
         return tuple(j for j in self.uav_ids if j != self.uav_id)
@@ -56,7 +59,9 @@ class Agent:
         self.cfg = cfg
         self.peers = cfg.peers()
         self.decision = DecisionLayer(cfg.uav_id, self.peers, cfg.decision)
-        self.targets = TargetStore()
+        self.targets: TargetStore | FilteredTarget = (
+            FilteredTarget(cfg.uav_id, cfg.target_filter) if cfg.target_filter.filtered else TargetStore())
+        self.neighbours = set(self.peers if cfg.neighbours is None else cfg.neighbours)
         self.integral = np.array(0.0)  # [m s] PI state of the guidance law
         self.pub_every = max(1, round(cfg.decision.t_pub / cfg.dt))
         self.share_seq = 0
@@ -77,8 +82,10 @@ class Agent:
         if tick % self.pub_every == 0:
             outbox.append(dec.decision_tick(t, pose.x, pose.y, pose.heading, pose.speed))
         if sensor is not None and dec.should_share(t):
-            self.share_seq += 1
-            outbox.append(TargetShare(self.cfg.uav_id, self.share_seq, t, sensor.target))
+            shared = self.targets.share(t) if isinstance(self.targets, FilteredTarget) else sensor.target
+            if shared is not None:
+                self.share_seq += 1
+                outbox.append(TargetShare(self.cfg.uav_id, self.share_seq, t, shared))
 
         est, source, age = self.targets.select(t, dec.params.obs_timeout, dec.master)
         g = self.cfg.guidance
@@ -124,6 +131,9 @@ class Agent:
             decisions_invalid=c.decisions_invalid,
             role_changes=c.role_changes,
             peer_alive=dec.peer_alive(t),
+            target_x=0.0 if est is None else est.x,
+            target_y=0.0 if est is None else est.y,
+            target_sigma=self.targets.sigma(t) if isinstance(self.targets, FilteredTarget) else 0.0,
         )
         return AgentOutput(cmd, tuple(outbox), status)
 
@@ -135,10 +145,12 @@ class Agent:
         """Peers' LOS angles theta_j on *our* target estimate, from their last valid tuples.
 
         Each peer's position is predicted forward by its tuple's age along its heading.
-        The communication graph is complete: a_ij = 1 for every peer heard, 0 for a silent one.
+        a_ij = 1 for every neighbour of the configured graph that is heard, 0 otherwise.
         """
         theta, off = [], []
         for j in self.decision.alive_peers(t):
+            if j not in self.neighbours:
+                continue
             tup = self.decision.peer_tuples[j]
             xj, yj = dead_reckon(tup.x, tup.y, tup.speed, tup.heading, t - tup.t_send)
             theta.append(math.atan2(yt - yj, xt - xj))

@@ -37,3 +37,29 @@ def unit(angle: ArrayLike) -> Array:
     """Unit vector(s) [cos a, sin a] with shape (..., 2)."""
     a = np.asarray(angle, dtype=float)
     return np.stack([np.cos(a), np.sin(a)], axis=-1)
+
+
+def sum_last(x: ArrayLike) -> Array:
+    """Sum over a short last axis (the UAVs of a formation), left to right.
+
+    numpy's reductions over a last axis of 2-4 elements cost far more than the additions
+    (~20x on (1000, 2, 2) arrays); this is the same sum, in the same order, by slices.
+    """
+    a = np.asarray(x)
+    if a.shape[-1] == 0:
+        return np.zeros(a.shape[:-1], dtype=a.dtype if a.dtype != bool else np.int64)
+    acc = a[..., 0] if a.dtype != bool else a[..., 0].astype(np.int64)
+    for j in range(1, a.shape[-1]):
+        acc = acc + a[..., j]
+    return acc
+
+
+def any_last(x: ArrayLike) -> NDArray[np.bool_]:
+    """np.any over a short last axis, by slices (see sum_last)."""
+    a = np.asarray(x, dtype=bool)
+    if a.shape[-1] == 0:
+        return np.zeros(a.shape[:-1], dtype=bool)
+    acc = a[..., 0]
+    for j in range(1, a.shape[-1]):
+        acc = acc | a[..., j]
+    return acc

@@ -36,7 +36,8 @@ class TargetState:
     y: float  # [m]
     speed: float  # [m/s]
     heading: float  # [rad]
-    source: int  # id of the UAV whose sensor produced it
+    source: int  # id of the UAV whose sensor produced it (a filter's estimate: the UAV whose filter)
+    cov: tuple[float, ...] = ()  # 4x4 covariance of [x, y, vx, vy], upper triangle by rows (10 values); () for a raw measurement
 
 
 @dataclass(frozen=True)
@@ -61,6 +62,7 @@ class StateTuple:
     y: float  # [m]
     heading: float  # [rad]
     speed: float  # [m/s]
+    streak: int = 0  # consecutive decision ticks with s = 1 up to t_send (priority arbitration, n > 2)
 
 
 @dataclass(frozen=True)
@@ -108,7 +110,7 @@ class Status:
     role: str
     master: int  # current Master id, 0 if none decided yet
     mode: str
-    decision: int  # last D(Phi) evaluated (1, 2, 0, -1; 0 also before the first decision)
+    decision: int  # last decision: the Master id it named, 0 keep, -1 undecidable (n = 2: D(Phi) itself)
     s_now: int
     s_prev: int
     target_source: str
@@ -120,6 +122,9 @@ class Status:
     decisions_invalid: int  # D = -1 (or undecidable: peer silent)
     role_changes: int
     peer_alive: bool
+    target_x: float = 0.0  # [m] the target estimate guidance steers on (0 if none yet)
+    target_y: float = 0.0  # [m]
+    target_sigma: float = 0.0  # [m] its 1-sigma position uncertainty (0: raw measurements, no covariance)
     link_offered: int = 0  # peer messages offered to the emulated links into this UAV
     link_dropped: int = 0  # peer messages lost by the emulated links into this UAV
     link_delayed: int = 0  # peer messages the emulated links delayed

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from agents.geometry import Array
+from agents.geometry import Array, any_last
 
 
 @dataclass(frozen=True)
@@ -23,15 +23,17 @@ class Obstacle:
 
 def segment_disc_distance(a: ArrayLike, b: ArrayLike, centers: ArrayLike) -> Array:
     """Distance [m] from each disc centre (k, 2) to the segment a -> b ((..., 2) each); shape (..., k)."""
-    a = np.asarray(a, dtype=float)[..., None, :]
-    b = np.asarray(b, dtype=float)[..., None, :]
+    # Written by components: reductions over a last axis of length 2 cost more than the arithmetic.
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
     c = np.asarray(centers, dtype=float)
-    ab = b - a
-    L2 = np.sum(ab * ab, axis=-1)
-    t = np.where(L2 > 0, np.sum((c - a) * ab, axis=-1) / np.where(L2 > 0, L2, 1.0), 0.0)
+    ax, ay = a[..., 0, None], a[..., 1, None]
+    abx, aby = b[..., 0, None] - ax, b[..., 1, None] - ay
+    cx, cy = c[:, 0] - ax, c[:, 1] - ay  # centre relative to a
+    L2 = abx * abx + aby * aby
+    t = np.where(L2 > 0, (cx * abx + cy * aby) / np.where(L2 > 0, L2, 1.0), 0.0)
     t = np.clip(t, 0.0, 1.0)
-    closest = a + t[..., None] * ab
-    return np.linalg.norm(c - closest, axis=-1)
+    return np.hypot(cx - t * abx, cy - t * aby)
 
 
 def line_of_sight(p_uav: ArrayLike, p_target: ArrayLike, obstacles: tuple[Obstacle, ...]) -> Array:
@@ -42,4 +44,4 @@ def line_of_sight(p_uav: ArrayLike, p_target: ArrayLike, obstacles: tuple[Obstac
     centers = np.array([o.center for o in obstacles], dtype=float)
     radii = np.array([o.radius for o in obstacles], dtype=float)
     dist = segment_disc_distance(p_uav, p_target, centers)
-    return ~np.any(dist < radii, axis=-1)
+    return ~any_last(dist < radii)

@@ -3,9 +3,12 @@ from __future__ import annotations
 
 import itertools
 
+import numpy as np
 import pytest
 
 from agents.decision import D_TABLE, DecisionLayer, DecisionParams, decide
+from agents.decision.priority import arbitrate
+from agents.decision.table import master_of
 from protocol.messages import StateTuple
 
 # SPEC sect. 3, written out independently of the implementation's table.
@@ -18,6 +21,82 @@ EXPECTED = {
 @pytest.mark.parametrize("phi", list(itertools.product((0, 1), repeat=4)))
 def test_all_16_combinations(phi: tuple[int, int, int, int]) -> None:
     assert decide(phi) == EXPECTED.get(phi, -1)
+
+
+@pytest.mark.parametrize("phi", list(itertools.product((0, 1), repeat=4)))
+@pytest.mark.parametrize("master", [0, 1, 2])
+@pytest.mark.parametrize("streaks", [(0, 0), (5, 1), (1, 9)])
+def test_priority_rule_for_two_uavs_is_the_table(phi: tuple[int, int, int, int], master: int,
+                                                  streaks: tuple[int, int]) -> None:
+    """The n-UAV priority rule, at n = 2, decides exactly what SPEC's table decides, whatever the
+    current Master and whatever the observability histories (streaks) carried by the tuples."""
+    expected = EXPECTED.get(phi, -1)
+    want = master_of(expected, 1, 2) if expected > 0 else expected
+    st = [min(streaks[0], phi[0] * 99), min(streaks[1], phi[2] * 99)]  # a streak is 0 while not seeing
+    got = arbitrate([phi[0], phi[2]], [phi[1], phi[3]], st, [1, 2], [True, True], master)
+    assert int(got) == want
+
+
+def test_priority_rule_vectorised_equals_one_by_one() -> None:
+    """One call over a batch of (runs x deciders) gives what the per-decision calls give."""
+    rng = np.random.default_rng(1)
+    s_now, s_prev = rng.integers(0, 2, (500, 4)), rng.integers(0, 2, (500, 4))
+    streak = s_now * rng.integers(0, 5, (500, 4))
+    heard = rng.random((500, 4)) < 0.9
+    master = rng.integers(0, 5, 500)
+    batch = arbitrate(s_now, s_prev, streak, [1, 2, 3, 4], heard, master)
+    one = [int(arbitrate(s_now[k], s_prev[k], streak[k], [1, 2, 3, 4], heard[k], master[k])) for k in range(500)]
+    assert batch.tolist() == one
+    assert set(one) >= {-1, 0, 1, 2, 3, 4}  # every outcome is exercised
+
+
+@pytest.mark.parametrize(
+    ("s_now", "s_prev", "streak", "master", "want"),
+    [
+        ((1, 1, 1), (1, 1, 1), (3, 9, 9), 1, 0),  # the Master still sees continuously: keep
+        ((0, 1, 1), (1, 1, 1), (0, 9, 9), 1, 2),  # Master lost it: longest streak, then lowest id
+        ((0, 1, 1), (1, 1, 1), (0, 4, 9), 1, 3),  # ... the longest streak wins over the lower id
+        ((0, 1, 1), (1, 1, 0), (0, 4, 1), 1, 2),  # only one continuous observer
+        ((0, 0, 1), (1, 0, 0), (0, 0, 1), 1, 3),  # Master lost it, UAV 3 just acquired: hand over
+        ((0, 1, 1), (1, 0, 0), (0, 1, 1), 1, 2),  # two just acquired: equal streaks, lowest id
+        ((0, 0, 1), (0, 0, 0), (0, 0, 1), 1, -1),  # acquired with nobody losing: wait a tick (as n = 2)
+        ((0, 0, 0), (0, 0, 1), (0, 0, 0), 3, -1),  # nobody sees: undecidable, the last decision stays
+    ],
+)
+def test_priority_rule_three_uavs(s_now: tuple[int, ...], s_prev: tuple[int, ...], streak: tuple[int, ...],
+                                  master: int, want: int) -> None:
+    assert int(arbitrate(s_now, s_prev, streak, [1, 2, 3], [True] * 3, master)) == want
+
+
+def test_silent_uavs_take_no_part_and_one_heard_is_undecidable() -> None:
+    # UAV 2 (longest streak) is silent: UAV 3 is chosen among those heard.
+    assert int(arbitrate((0, 1, 1), (1, 1, 1), (0, 50, 3), [1, 2, 3], [True, False, True], 1)) == 3
+    assert int(arbitrate((1, 1, 1), (1, 1, 1), (5, 5, 5), [1, 2, 3], [True, False, False], 0)) == -1
+
+
+def test_three_layers_agree_and_hand_over_by_priority() -> None:
+    """Three decision layers exchanging tuples (one tick late) agree on one Master, and when it
+    loses sight the role goes to the UAV that has observed continuously the longest."""
+    params = DecisionParams(t_pub=0.1, dt_sync=0.3, obs_timeout=0.25, peer_timeout=1.0)
+    ids = (1, 2, 3)
+    layers = {i: DecisionLayer(i, tuple(j for j in ids if j != i), params) for i in ids}
+    sees = {1: lambda t: t < 3.0, 2: lambda t: t >= 1.0, 3: lambda t: t >= 0.5}  # 3 acquires before 2
+    pending: list[StateTuple] = []
+    for n in range(60):
+        t = round(0.1 * n, 3)
+        for tp in pending:
+            for i, d in layers.items():
+                if tp.uav != i:
+                    assert d.receive_tuple(tp, t)
+        pending = []
+        for i, d in layers.items():
+            if sees[i](t):
+                d.note_observation(t)
+            pending.append(d.decision_tick(t, 0, 0, 0, 15))
+        if t == 2.9:
+            assert {d.master for d in layers.values()} == {1}  # 1 sees all along: it keeps the role
+    assert {d.master for d in layers.values()} == {3}  # 1 lost sight at 3 s; 3's streak is longer than 2's
+    assert all(d.counters.role_changes == 1 for d in layers.values())
 
 
 def test_table_is_identity_independent() -> None:

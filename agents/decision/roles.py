@@ -23,7 +23,8 @@ import math
 from collections import deque
 from dataclasses import dataclass, field
 
-from agents.decision.table import INVALID, KEEP, bootstrap_master, decide, master_of
+from agents.decision.priority import INVALID, KEEP, arbitrate
+from agents.decision.table import bootstrap_master
 from protocol.messages import (
     MODE_DUAL,
     MODE_NONE,
@@ -67,7 +68,8 @@ class DecisionLayer:
     peer_tuples: dict[int, StateTuple] = field(default_factory=dict)  # newest valid tuple per peer
     peer_rx_time: dict[int, float] = field(default_factory=dict)  # [s] own clock, when it arrived
     counters: DecisionCounters = field(default_factory=DecisionCounters)
-    history: deque[tuple[float, int, int]] = field(default_factory=lambda: deque(maxlen=64))  # own (t, s_now, s_prev)
+    streak: int = 0  # consecutive decision ticks with s = 1 (the observability history a tuple carries)
+    history: deque[tuple[float, int, int, int]] = field(default_factory=lambda: deque(maxlen=64))  # own (t, s_now, s_prev, streak)
 
     def note_observation(self, t_obs: float) -> None:
         """The own sensor delivered a target state measured at t_obs [s]."""
@@ -107,16 +109,15 @@ class DecisionLayer:
     def decision_tick(self, now: float, x: float, y: float, heading: float, speed: float) -> StateTuple:
         """Update s, evaluate the role decision, and return the tuple to publish."""
         self.s_prev, self.s_now = self.s_now, self.observable(now)
-        self.history.append((now, self.s_now, self.s_prev))
+        self.streak = self.streak + 1 if self.s_now else 0
+        self.history.append((now, self.s_now, self.s_prev, self.streak))
         self.seq += 1
-        out = StateTuple(self.uav_id, self.seq, now, self.s_now, self.s_prev, x, y, heading, speed)
+        out = StateTuple(self.uav_id, self.seq, now, self.s_now, self.s_prev, x, y, heading, speed, self.streak)
         if not self.peer_ids:
-            d = 1 if self.s_now else KEEP  # alone: nothing to arbitrate
-            new_master = self.uav_id if d == 1 else 0
-        elif len(self.peer_ids) == 1:
-            d, new_master = self._decide_pair(now)
+            d = self.uav_id if self.s_now else KEEP  # alone: nothing to arbitrate
         else:
-            d, new_master = self._decide_priority(now)
+            d = self._decide(now)
+        new_master = d if d > 0 else 0
         self.last_decision = d
         if d == INVALID:
             self.counters.decisions_invalid += 1
@@ -127,41 +128,33 @@ class DecisionLayer:
             self._set_master(self._bootstrap_master(now), count=False)  # bootstrap corrections are not role changes
         return out
 
-    def _decide_pair(self, now: float) -> tuple[int, int]:
-        """D(Phi) of SPEC sect. 3 on the time-aligned Phi; (D, new Master or 0)."""
-        (j,) = self.peer_ids
-        tup = self.peer_tuples.get(j)
-        if tup is None or j not in self.alive_peers(now):
-            return INVALID, 0
-        mine = self._own_at(tup.t_send)
-        theirs = (tup.s_now, tup.s_prev)
-        phi = mine + theirs if self.uav_id < j else theirs + mine  # table slots: lower id first
-        d = decide(phi)
-        return d, master_of(d, min(self.uav_id, j), max(self.uav_id, j))
+    def _decide(self, now: float) -> int:
+        """The priority rule (agents/decision/priority.py; D(Phi) for n = 2) on time-aligned states.
 
-    def _decide_priority(self, now: float) -> tuple[int, int]:
-        """n > 2, interim rule (a later issue generalises D): among UAVs heard on this tick, the lowest
-        id with continuous observation (s(t) = s(t-1) = 1) is Master. A Master that still sees keeps the
-        role (like D's "keep"); nobody continuously observing, or a silent peer: undecidable (-1)."""
+        Every heard peer's newest tuple is paired with *our own* state of the decision tick
+        it was sent on (the earliest send time if the peers' tuples differ), so all UAVs
+        evaluate the same Phi, one link latency apart. Returns the Master id, KEEP or INVALID.
+        """
         alive = self.alive_peers(now)
-        if len(alive) < len(self.peer_ids):
-            return INVALID, 0
-        states = {self.uav_id: self._own_at(min(self.peer_tuples[j].t_send for j in alive))}
-        states.update({j: (self.peer_tuples[j].s_now, self.peer_tuples[j].s_prev) for j in alive})
-        if self.master in states and states[self.master][0] == 1:
-            return KEEP, 0
-        steady = sorted(u for u, s in states.items() if s == (1, 1))
-        return (1, steady[0]) if steady else (INVALID, 0)
+        if not alive:
+            return INVALID
+        tups = [self.peer_tuples[j] for j in alive]
+        mine = self._own_at(min(tp.t_send for tp in tups))
+        ids = [self.uav_id, *alive]
+        s_now = [mine[0], *(tp.s_now for tp in tups)]
+        s_prev = [mine[1], *(tp.s_prev for tp in tups)]
+        streak = [mine[2], *(tp.streak for tp in tups)]
+        return int(arbitrate(s_now, s_prev, streak, ids, [True] * len(ids), self.master))
 
-    def _own_at(self, t: float) -> tuple[int, int]:
-        """Own (s(t), s(t-1)) of the newest decision tick not after t (the oldest kept if none)."""
+    def _own_at(self, t: float) -> tuple[int, int, int]:
+        """Own (s(t), s(t-1), streak) of the newest decision tick not after t (the oldest kept if none)."""
         best = self.history[0]
         for h in self.history:
             if h[0] <= t + 1e-9:
                 best = h
             else:
                 break
-        return best[1], best[2]
+        return best[1], best[2], best[3]
 
     def _bootstrap_master(self, now: float) -> int:
         seers = [self.uav_id] if self.s_now else []

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.geometry import Array, wrap
+from agents.geometry import Array, sum_last, wrap
 from agents.guidance.params import GuidanceParams
 
 
@@ -45,14 +45,14 @@ def paper_lambda(e: Array, mu: float) -> Array:
 def consensus_omega(theta: Array, theta_peers: Array, adj: Array, delta: Array) -> Array:
     """Phase consensus omega_c,i = -sum_j a_ij sin(theta_i - theta_j - Delta_ij) [-]."""
     err = theta[..., None] - theta_peers - delta
-    return -np.sum(adj * np.sin(err), axis=-1)
+    return -sum_last(adj * np.sin(err))
 
 
 def phase_errors(theta: Array, theta_peers: Array, adj: Array, delta: Array) -> Array:
     """Adjacency-weighted mean wrapped phase error to the neighbours [rad] (0 when alone)."""
     err = wrap(theta[..., None] - theta_peers - delta)
-    deg = np.sum(adj, axis=-1)
-    return np.where(deg > 0, np.sum(adj * err, axis=-1) / np.maximum(deg, 1e-12), 0.0)
+    deg = sum_last(adj)
+    return np.where(deg > 0, sum_last(adj * err) / np.maximum(deg, 1e-12), 0.0)
 
 
 def holdable_circling_speed(target_speed: Array, p: GuidanceParams) -> Array:
@@ -106,7 +106,10 @@ def vvf_velocity(
     * v_c: k_coord * lambda * omega_c * r, saturated smoothly at vc_max; its sign follows the
       circling direction so the phase error is driven to 0 for CW and CCW alike.
     """
-    r, theta, los, circ = los_frame(rel, p.direction)
+    # los_frame by components (the same arithmetic, without building the (..., 2) unit vectors)
+    r = np.hypot(rel[..., 0], rel[..., 1])
+    theta = np.arctan2(-rel[..., 1], -rel[..., 0])
+    cs, sn = np.cos(theta), np.sin(theta)
     e = r - p.radius
     lam = smoothing_lambda(e, p.mu)
     v_pi = p.va_max * np.tanh((p.kp * e + p.ki * integral) / p.va_max)
@@ -126,7 +129,9 @@ def vvf_velocity(
     v_c_raw = p.direction * p.k_coord * lam * w_c * r
     v_c = p.vc_max * np.tanh(v_c_raw / p.vc_max)
 
-    return vel_t + v_a[..., None] * los + (v_e + v_c)[..., None] * circ
+    w = v_e + v_c
+    # = vel_t + v_a LOS + w CIRC, LOS = [cos, sin], CIRC = direction [sin, -cos]
+    return np.stack([vel_t[..., 0] + v_a * cs + w * (p.direction * sn), vel_t[..., 1] + v_a * sn + w * (p.direction * -cs)], axis=-1)
 
 
 def paper_velocity(

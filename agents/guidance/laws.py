@@ -68,7 +68,8 @@ def guidance_step(g: GuidanceInput, p: GuidanceParams, dt: float) -> GuidanceOut
     """
     lim = p.limits
     rel = g.position - g.target_position
-    r, theta, _, _ = fields.los_frame(rel, p.direction)
+    r = np.hypot(rel[..., 0], rel[..., 1])  # as fields.los_frame, without its unit vectors
+    theta = np.arctan2(-rel[..., 1], -rel[..., 0])
     e = r - p.radius
     if p.law == "vvf":
         # Field turn rate seen by the UAV moving with its actual velocity relative to the target,

@@ -1,0 +1,7 @@
+"""Target estimation: a constant-velocity Kalman filter per agent, fused with peers by covariance intersection."""
+from agents.estimation.cv import FilterParams, cv_predict, initial_state, kf_update_position, position_sigma
+from agents.estimation.fusion import covariance_intersection, pack_cov, unpack_cov
+from agents.estimation.tracker import FilteredTarget
+
+__all__ = ["FilterParams", "cv_predict", "initial_state", "kf_update_position", "position_sigma",
+           "covariance_intersection", "pack_cov", "unpack_cov", "FilteredTarget"]

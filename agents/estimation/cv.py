@@ -1,0 +1,91 @@
+"""Constant-velocity target model: pure functions, vectorised over leading dimensions.
+
+State x = [px, py, vx, vy] (..., 4) [m, m/s, world frame]; covariance P (..., 4, 4).
+Process noise: white acceleration of power spectral density q [m^2/s^3] per axis.
+Measurements are positions (H = [I 0]): the sensor's speed and heading are biased near
+standstill (speed is clipped at 0), so velocity comes from the track, and the measured
+velocity only seeds a new track.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from agents.geometry import Array
+
+MODELS = ("raw", "cv")
+
+
+@dataclass(frozen=True)
+class FilterParams:
+    """[target_filter]: how an agent turns measurements and peers' shares into the state it steers on."""
+
+    model: str = "raw"  # raw: the newest measurement dead-reckoned (the paper); cv: this filter
+    accel_psd: float = 0.02  # [m^2/s^3] q, white-acceleration noise of the target model
+    sigma_pos: float = 1.0  # [m] measurement noise per axis the filter assumes
+    sigma_vel0: float = 3.0  # [m/s] std of the velocity a new track starts with
+    gate: float = 100.0  # [-] squared Mahalanobis distance of a measurement beyond which the track restarts
+
+    @property
+    def filtered(self) -> bool:
+        return self.model != "raw"
+
+
+_SHIFT = np.zeros((4, 4))
+_SHIFT[0, 2] = _SHIFT[1, 3] = 1.0  # F = I + dt _SHIFT
+_Q3 = np.diag([1.0, 1.0, 0.0, 0.0]) / 3.0  # Q = q (dt^3 _Q3 + dt^2 _Q2 + dt _Q1)
+_Q2 = (_SHIFT + _SHIFT.T) / 2.0
+_Q1 = np.diag([0.0, 0.0, 1.0, 1.0])
+_EYE4 = np.eye(4)
+
+
+def cv_predict(x: Array, P: Array, dt: Array, q: float) -> tuple[Array, Array]:
+    """Predict (x, P) forward by dt [s] (..., broadcast); dt = 0 leaves them unchanged."""
+    d = np.asarray(dt, dtype=float)[..., None, None]
+    F = _EYE4 + d * _SHIFT
+    Q = q * (d * d * d * _Q3 + d * d * _Q2 + d * _Q1)
+    xp = np.einsum("...ij,...j->...i", F, x)
+    return xp, F @ P @ np.swapaxes(F, -1, -2) + Q
+
+
+def _inv2(S: Array) -> Array:
+    """Inverse of (..., 2, 2) matrices in closed form."""
+    a, b, c, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 0], S[..., 1, 1]
+    det = a * d - b * c
+    inv = np.stack([np.stack([d, -b], -1), np.stack([-c, a], -1)], -2)
+    return inv / det[..., None, None]
+
+
+def kf_update_position(x: Array, P: Array, z: Array, sigma: float) -> tuple[Array, Array, Array]:
+    """Kalman update with a position measurement z (..., 2) of noise sigma [m] per axis.
+
+    Returns (x, P, d2) with d2 the squared Mahalanobis distance of the innovation (for gating).
+    Joseph form, so P stays symmetric positive definite whatever the rounding.
+    """
+    Rm = sigma * sigma * _EYE4[:2, :2]
+    S = P[..., :2, :2] + Rm
+    Si = _inv2(S)
+    innov = z - x[..., :2]
+    d2 = np.einsum("...i,...ij,...j->...", innov, Si, innov)
+    K = P[..., :, :2] @ Si  # (..., 4, 2)
+    xn = x + np.einsum("...ij,...j->...i", K, innov)
+    IKH = _EYE4 - np.concatenate([K, np.zeros(K.shape[:-1] + (2,))], axis=-1)
+    Pn = IKH @ P @ np.swapaxes(IKH, -1, -2) + K @ Rm @ np.swapaxes(K, -1, -2)
+    return xn, 0.5 * (Pn + np.swapaxes(Pn, -1, -2)), d2
+
+
+def initial_state(z: Array, speed: Array, heading: Array, p: FilterParams) -> tuple[Array, Array]:
+    """A new track at a measurement: position z (..., 2), velocity from the measured speed/heading."""
+    speed, heading = np.asarray(speed, float), np.asarray(heading, float)
+    x = np.concatenate([z, np.stack([speed * np.cos(heading), speed * np.sin(heading)], -1)], -1)
+    diag = np.array([p.sigma_pos ** 2, p.sigma_pos ** 2, p.sigma_vel0 ** 2, p.sigma_vel0 ** 2])
+    P = np.broadcast_to(np.diag(diag), x.shape[:-1] + (4, 4)).copy()
+    return x, P
+
+
+def position_sigma(P: Array) -> Array:
+    """1-sigma position uncertainty [m]: sqrt of the larger eigenvalue of the position block."""
+    a, b, d = P[..., 0, 0], P[..., 0, 1], P[..., 1, 1]
+    half_tr, det = 0.5 * (a + d), a * d - b * b
+    return np.sqrt(np.maximum(half_tr + np.sqrt(np.maximum(half_tr * half_tr - det, 0.0)), 0.0))
