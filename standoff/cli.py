@@ -7,6 +7,7 @@ import logging
 import sys
 from typing import Any, Sequence
 
+from agents.estimation.cv import MODELS as FILTER_MODELS
 from agents.guidance.params import LAWS
 from standoff.config import ConfigError, load_scenario
 
@@ -39,6 +40,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
     sc = load_scenario(args.config)
     if args.guidance:
         sc = sc.with_law(args.guidance)
+    if args.filter:
+        sc = sc.with_filter(args.filter)
     tr = run_scenario(sc, progress=None if args.json else Progress(sc.name))
     summary = summarize(sc, tr)
     if args.json:
@@ -48,11 +51,30 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_montecarlo(args: argparse.Namespace) -> int:
+    from agents.guidance.params import LAWS as _laws
+    from standoff.montecarlo import main as mc_main
+
+    for law in (args.guidance or "").split(","):
+        if law.strip() and law.strip() not in _laws:
+            raise SystemExit(f"standoff montecarlo: --guidance: unknown law {law.strip()!r}; one of {', '.join(_laws)}")
+    return mc_main(args)
+
+
+def _positive_int(v: str) -> int:
+    n = int(v)
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {v}")
+    return n
+
+
 def scenario_for_flight(args: argparse.Namespace) -> Any:
     """The config, with --adapter / --mavlink-command applied (world and agents must agree: launch passes both)."""
     sc = load_scenario(args.config)
     if args.adapter or args.mavlink_command:
         sc = sc.with_adapter(args.adapter or "mavlink", args.mavlink_command)
+    if args.filter:
+        sc = sc.with_filter(args.filter)
     return sc
 
 
@@ -160,6 +182,7 @@ def add_flight_args(p: argparse.ArgumentParser) -> None:
                    help="fly every UAV through this adapter, overriding the config ('mavlink' enables the world's vehicles)")
     p.add_argument("--mavlink-command", choices=("guided", "setpoint"),
                    help="MAVLink command form: ArduPlane GUIDED_CHANGE_SPEED/HEADING or SET_POSITION_TARGET_LOCAL_NED")
+    p.add_argument("--filter", choices=FILTER_MODELS, help="every agent's target filter, overriding [target_filter] model")
     p.add_argument("--mavlink-key", metavar="FILE",
                    help="MAVLink 2 signing key file (64 hex digits); default $STANDOFF_MAVLINK_KEY")
 
@@ -172,8 +195,23 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("sim", help="run a scenario in-process and print its metrics")
     s.add_argument("config", help="scenario TOML file (configs/*.toml)")
     s.add_argument("--guidance", choices=LAWS, help="fly every UAV with this law instead of the configured one")
+    s.add_argument("--filter", choices=FILTER_MODELS, help="target filter of every agent: raw (the paper) or cv")
     s.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     s.set_defaults(func=cmd_sim)
+
+    mc = sub.add_parser("montecarlo", help="N randomised runs vectorised in numpy: statistics table and histograms")
+    mc.add_argument("config", help="scenario TOML file")
+    mc.add_argument("--runs", type=_positive_int, default=100, help="runs per guidance law (default 100)")
+    mc.add_argument("--guidance", help="law, or laws to compare on identical seeds, comma-separated (e.g. vvf,lvf)")
+    mc.add_argument("--filter", choices=FILTER_MODELS, help="target filter of every agent (default: the config's)")
+    mc.add_argument("--seed", type=int, default=0, help="base seed of the start states and sensor noise")
+    mc.add_argument("--start-jitter", type=float, default=100.0, metavar="M", help="UAV starts drawn in a disc of this radius [m]")
+    mc.add_argument("--heading-jitter", type=float, default=180.0, metavar="DEG", help="start headings within +- this [deg]")
+    mc.add_argument("--duration", type=float, help="simulated seconds per run (default: the config's)")
+    mc.add_argument("--workers", type=int, default=0, help="local processes (default: one per core; 1: none)")
+    mc.add_argument("--chunk", type=int, default=0, help="runs per vectorised batch (default: an even share per worker)")
+    mc.add_argument("-o", "--output", default="recordings/montecarlo", help="folder for montecarlo.json and histograms.png")
+    mc.set_defaults(func=cmd_montecarlo)
 
     from standoff.transport import add_transport_args
 

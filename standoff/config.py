@@ -12,7 +12,10 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from agents import graph as comm_graph
 from agents.decision.roles import DecisionParams
+from agents.estimation.cv import MODELS as FILTER_MODELS
+from agents.estimation.cv import FilterParams
 from agents.guidance.params import LAWS, GuidanceParams, Limits
 from simworld.links import LinkParams
 from simworld.obstacles import Obstacle
@@ -50,6 +53,9 @@ class MetricsParams:
     window_before: float = 0.0  # [s] manoeuvre window starts this long before the manoeuvre
     window_after: float = 50.0  # [s] ... and ends this long after it
     phase_fraction: float = 0.05  # [-] phase converged below this fraction of its initial value
+    phase_band_deg: float = 10.0  # [deg] spacing counts as converged once it stays within this band
+    windows: tuple[tuple[float, float], ...] = ()  # [s] (start, end): max |r - R| reported in each
+    reacquire_after: float = 30.0  # [s] after an all-occluded stretch, how long its error window extends
 
 
 ADAPTERS = ("zenoh", "mavlink")
@@ -89,6 +95,8 @@ class Scenario:
     paper: dict[str, Any] = field(default_factory=dict)  # the paper's figures, for reports
     mavlink: MavlinkParams = MavlinkParams()
     text: str = ""  # the file's text, kept for recordings and reports
+    target_filter: FilterParams = FilterParams()
+    graph: dict[int, tuple[int, ...]] | None = None  # [formation] graph: whom each UAV listens to; None: complete
 
     @property
     def uav_ids(self) -> tuple[int, ...]:
@@ -106,6 +114,12 @@ class Scenario:
             raise ConfigError(self.source, "mavlink.command", f"must be one of {', '.join(MAVLINK_COMMANDS)}, got {command!r}")
         m = replace(self.mavlink, enabled=self.mavlink.enabled or adapter == "mavlink", command=command or self.mavlink.command)
         return replace(self, mavlink=m, uavs=tuple(replace(u, adapter=adapter) for u in self.uavs))
+
+    def with_filter(self, model: str) -> "Scenario":
+        """The scenario with every agent's target filter set to `model` (raw or cv)."""
+        if model not in FILTER_MODELS:
+            raise ConfigError(self.source, "target_filter.model", f"unknown model {model!r}; one of {', '.join(FILTER_MODELS)}")
+        return replace(self, target_filter=replace(self.target_filter, model=model))
 
     def with_law(self, law: str) -> "Scenario":
         """The same scenario with every UAV flying `law`."""
@@ -370,12 +384,26 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
         if mavlink.enabled and mavlink.base_port + u.id > 65535:
             raise ConfigError(source, "mavlink.base_port", f"UAV {u.id} would listen on port {mavlink.base_port + u.id} > 65535")
 
+    ft = top.sub("target_filter")
+    target_filter = FilterParams(
+        model=ft.str_("model", "raw", choices=FILTER_MODELS),
+        accel_psd=ft.num("accel_psd", FilterParams.accel_psd, lo=0.0, lo_open=True),
+        sigma_pos=ft.num("sigma_pos", sensor.sigma_pos if sensor.sigma_pos > 0 else FilterParams.sigma_pos, lo=0.0, lo_open=True),
+        sigma_vel0=ft.num("sigma_vel0", FilterParams.sigma_vel0, lo=0.0, lo_open=True),
+        gate=ft.num("gate", FilterParams.gate, lo=0.0, lo_open=True),
+    )
+    ft.close()
+    graph = _graph(top.sub("formation"), tuple(ids))
+
     mt = top.sub("metrics")
     metrics = MetricsParams(
         band=mt.num("band", 2.0, lo=0.0, lo_open=True),
         window_before=mt.num("window_before", 0.0, lo=0.0),
         window_after=mt.num("window_after", 50.0, lo=0.0, lo_open=True),
         phase_fraction=mt.num("phase_fraction", 0.05, lo=0.0, lo_open=True, hi=1.0),
+        phase_band_deg=mt.num("phase_band_deg", 10.0, lo=0.0, lo_open=True, hi=180.0),
+        windows=mt.windows("windows"),
+        reacquire_after=mt.num("reacquire_after", 30.0, lo=0.0),
     )
     mt.close()
     paper = top.raw("paper", {})
@@ -386,7 +414,33 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
         name=name, source=source, description=description, duration=duration, dt=dt, seed=seed,
         decision=decision, uavs=tuple(uavs), target=target, obstacles=tuple(obstacles),
         metrics=metrics, links=links, paper=paper, text=text, mavlink=mavlink,
+        target_filter=target_filter, graph=graph,
     )
+
+
+def _graph(t: _Table, ids: tuple[int, ...]) -> dict[int, tuple[int, ...]] | None:
+    """[formation] graph = "complete" | "ring" | "edges" (with edges = [[from, to], ...]: `to` listens to `from`)."""
+    kind = t.str_("graph", "complete", choices=("complete", "ring", "edges"))
+    raw_edges = t.raw("edges")
+    if (raw_edges is None) != (kind != "edges"):
+        raise t.err("edges", "give edges exactly when graph = \"edges\"")
+    g: dict[int, tuple[int, ...]] | None = None
+    if kind == "ring":
+        g = comm_graph.ring(ids)
+    elif kind == "edges":
+        if not isinstance(raw_edges, list):
+            raise t.err("edges", f"expected a list of [from, to] pairs, got {raw_edges!r}")
+        edges = []
+        for n, e in enumerate(raw_edges):
+            if (not isinstance(e, list) or len(e) != 2 or any(isinstance(v, bool) or not isinstance(v, int) for v in e)
+                    or e[0] not in ids or e[1] not in ids or e[0] == e[1]):
+                raise ConfigError(t.source, f"{t.key('edges')}[{n}]", f"expected [from, to], two different UAV ids of {list(ids)}, got {e!r}")
+            edges.append((e[0], e[1]))
+        g = comm_graph.from_edges(ids, edges)
+        if not comm_graph.strongly_connected(g):
+            raise t.err("edges", "the graph must be strongly connected (every UAV's phase must reach every other)")
+    t.close()
+    return g
 
 
 def _mavlink(t: _Table) -> MavlinkParams:

@@ -11,7 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from standoff.config import Scenario  # noqa: E402
-from standoff.metrics import phase_error  # noqa: E402
+from standoff.metrics import episodes, estimate_errors, spacing_error  # noqa: E402
 from standoff.trace import Trace  # noqa: E402
 
 COLORS = ["tab:blue", "tab:orange", "tab:green", "tab:purple"]
@@ -69,13 +69,35 @@ def distance_errors(runs: Sequence[tuple[str, Trace]], radius: float, path: Path
 
 
 def phase_errors(runs: Sequence[tuple[str, Trace]], path: Path, title: str) -> Path:
+    """Phase-spacing error (metrics.spacing_error: for two UAVs wrap(theta1 - theta2 - pi), for more the worst pair)."""
     fig, ax = plt.subplots(figsize=(8, 3.5))
-    for law, tr in runs:
+    sizes = {len(tr.uav_ids) for _, tr in runs}
+    for label, tr in runs:
         _, th = tr.range_and_los()
-        ax.plot(tr.t, np.degrees(phase_error(th[0], th[1])), LAW_STYLE.get(law, "-"), lw=1.0, label=law)
+        name = label if len(sizes) == 1 else f"{label} ({len(tr.uav_ids)} UAVs)"
+        ax.plot(tr.t, np.degrees(spacing_error(th, tr.uav_ids)), LAW_STYLE.get(label, "-"), lw=0.9, label=name)
     ax.axhline(0, color="k", lw=0.5)
     ax.set_xlabel("t [s]")
-    ax.set_ylabel("wrap(theta1 - theta2 - pi) [deg]")
+    ax.set_ylabel("wrap(theta1 - theta2 - pi) [deg]" if sizes == {2} else "worst wrap(theta_i - theta_j - Delta_ij) [deg]")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def estimates(runs: Sequence[tuple[str, Trace]], path: Path, title: str) -> Path:
+    """|estimate - truth| of UAV 1 per run, its filter's 3-sigma, and the stretches where no UAV sees."""
+    fig, ax = plt.subplots(figsize=(8, 3.8))
+    tr0 = runs[0][1]
+    for a, b in episodes(tr0.t, np.all(~tr0.visible, axis=0)):
+        ax.axvspan(a, b, color="0.85", lw=0)
+    for n, (label, tr) in enumerate(runs):
+        ax.plot(tr.t, estimate_errors(tr)[0], "-", color=COLORS[n], lw=0.7, label=f"UAV 1 estimate error, {label}")
+        if tr.sigma is not None and np.nanmax(tr.sigma[0]) > 0:
+            ax.plot(tr.t, 3.0 * tr.sigma[0], "--", color=COLORS[n], lw=0.9, label=f"3 sigma, {label}")
+    ax.set_xlabel("t [s]  (grey: every UAV occluded)")
+    ax.set_ylabel("[m]")
+    ax.set_ylim(0, None)
     ax.set_title(title)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)

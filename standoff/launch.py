@@ -135,7 +135,7 @@ def main(args: argparse.Namespace) -> int:
     expect = args.expect or ("world,agents,record" if "record" in only else "world,agents")
     common = ["--run", run, "--mode", args.mode, "--expect", expect] + secure
     rt = ["--realtime"] if args.realtime else []
-    flight = ((["--adapter", args.adapter] if args.adapter else []) + (["--mavlink-command", args.mavlink_command] if args.mavlink_command else [])
+    flight = ((["--filter", args.filter] if args.filter else []) + (["--adapter", args.adapter] if args.adapter else []) + (["--mavlink-command", args.mavlink_command] if args.mavlink_command else [])
               + (["--mavlink-key", args.mavlink_key] if args.mavlink_key else []))
     if args.verbose:
         base.append("-" + "v" * args.verbose)

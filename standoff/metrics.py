@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.decision.table import bootstrap_master, decide, master_of
+from agents.decision.priority import arbitrate, next_streak
 from agents.geometry import wrap
 from standoff.config import Scenario
 from standoff.trace import Trace
@@ -38,10 +38,25 @@ def phase_error(theta_1: np.ndarray, theta_2: np.ndarray, offset: float = math.p
     return wrap(np.asarray(theta_1) - np.asarray(theta_2) - offset)
 
 
+def spacing_error(thetas: np.ndarray, ids: tuple[int, ...]) -> np.ndarray:
+    """Phase-spacing error of a formation [rad] per tick: of all pairs i < j, the wrapped
+    wrap(theta_i - theta_j - Delta_ij), Delta_ij = (i - j) 2 pi / n, largest in magnitude.
+    thetas: (n, T) LOS angles in the order of `ids`. For two UAVs it is phase_error."""
+    n = len(ids)
+    errs = np.array([phase_error(thetas[a], thetas[b], (ids[a] - ids[b]) * 2.0 * math.pi / n)
+                     for a in range(n) for b in range(a + 1, n)])
+    pick = np.argmax(np.abs(errs), axis=0)
+    return np.take_along_axis(errs, pick[None, :], axis=0)[0]
+
+
 def phase_convergence_time(t: np.ndarray, err: np.ndarray, fraction: float = 0.05) -> float | None:
     """First time after which |phase error| <= fraction * |initial phase error| [s]."""
-    limit = fraction * abs(float(err[0]))
-    above = np.nonzero(np.abs(err) > limit)[0]
+    return band_convergence_time(t, err, fraction * abs(float(err[0])))
+
+
+def band_convergence_time(t: np.ndarray, err: np.ndarray, band: float) -> float | None:
+    """First time after which |err| <= band for the rest of the run [s]; None if never."""
+    above = np.nonzero(np.abs(err) > band)[0]
     if above.size == 0:
         return float(t[0])
     last = int(above[-1])
@@ -71,6 +86,40 @@ def episodes(t: np.ndarray, flag: np.ndarray) -> list[tuple[float, float]]:
     return [(float(t[a]), float(t[b - 1]) + dt) for a, b in zip(starts, ends)]
 
 
+def window_errors(t: np.ndarray, r: np.ndarray, radius: float, windows: tuple[tuple[float, float], ...]) -> dict[str, float]:
+    """Max |r - R| [m] in each [start, end] window, keyed "start-end"."""
+    out = {}
+    for a, b in windows:
+        m = (t >= a) & (t <= b)
+        out[f"{a:g}-{b:g}"] = float(np.max(np.abs(r[m] - radius))) if m.any() else math.nan
+    return out
+
+
+def estimate_errors(tr: Trace) -> np.ndarray:
+    """|estimate - true target position| [m] per UAV and tick (n, K); nan where no estimate."""
+    if tr.estimate is None:
+        return np.full(tr.visible.shape, np.nan)
+    return np.hypot(tr.estimate[..., 0] - tr.target[None, :, 0], tr.estimate[..., 1] - tr.target[None, :, 1])
+
+
+def blind_tracking(tr: Trace, radius: float, after: float) -> list[dict[str, Any]]:
+    """For each stretch where *no* UAV sees the target: its span, the worst true range error of
+    any UAV from its start to `after` s past its end, the worst estimate error over the stretch,
+    and the estimate error when the first LOS clears (re-acquisition)."""
+    r, _ = tr.range_and_los()
+    est = estimate_errors(tr)
+    out = []
+    for a, b in episodes(tr.t, np.all(~tr.visible, axis=0)):
+        m = (tr.t >= a) & (tr.t < b)
+        w = (tr.t >= a) & (tr.t <= b + after)
+        k_end = min(int(np.searchsorted(tr.t, b)), len(tr.t) - 1)
+        out.append({"span_s": [round(a, 2), round(b, 2)],
+                    "max_range_error_m": float(np.max(np.abs(r[:, w] - radius))),
+                    "max_estimate_error_m": float(np.nanmax(est[:, m])) if m.any() else math.nan,
+                    "estimate_error_at_reacquisition_m": float(np.nanmax(est[:, k_end]))})
+    return out
+
+
 @dataclass(frozen=True)
 class RoleChange:
     tick: int  # decision tick on which the observability change happened
@@ -79,41 +128,78 @@ class RoleChange:
     tau: float | None  # [s] until every UAV holds new_master; None if it never happened
 
 
+def _filter_of(sc: Scenario, tr: Trace) -> str:
+    """The target filter the agents ran: a covariance in their statuses means a filter, whatever the
+    config says (a recording embeds the config file, not a --filter given to the agents)."""
+    if tr.sigma is not None and np.any(np.nan_to_num(tr.sigma) > 0.0):
+        return sc.target_filter.model if sc.target_filter.filtered else "cv"
+    return "raw"
+
+
+def _nanmean(x: np.ndarray) -> float | None:
+    return float(np.nanmean(x)) if np.any(np.isfinite(x)) else None
+
+
+def _nanmax(x: np.ndarray) -> float | None:
+    return float(np.nanmax(x)) if np.any(np.isfinite(x)) else None
+
+
+def ideal_masters(s: np.ndarray, ids: tuple[int, ...]) -> np.ndarray:
+    """The Master the priority rule names from the true s values, with last-valid retention.
+
+    s: (..., n, K) each UAV's s on K decision ticks (any leading run dimensions); returns
+    (..., K) the ideal Master after each tick (0 before any), bootstrapping like the agents.
+    """
+    lead, (n, K) = s.shape[:-2], s.shape[-2:]
+    ids_a = np.asarray(ids, dtype=np.int64)
+    ideal = np.zeros(lead, dtype=np.int64)
+    valid = np.zeros(lead, dtype=bool)
+    prev = np.zeros(lead + (n,), dtype=np.int64)
+    streak = np.zeros(lead + (n,), dtype=np.int64)
+    heard = np.ones(n, dtype=bool)
+    out = np.zeros(lead + (K,), dtype=np.int64)
+    for k in range(K):
+        cur = s[..., k].astype(np.int64)
+        streak = next_streak(streak, cur)
+        d = arbitrate(cur, prev, streak, ids_a, heard, ideal) if n > 1 else np.full(lead, -1)
+        prev = cur
+        m = np.where(d > 0, d, 0)
+        valid |= m > 0
+        sees = cur == 1
+        boot = np.where(np.any(sees, axis=-1), ids_a[np.argmax(sees, axis=-1)], ideal)  # bootstrap_master: lowest id seeing
+        m = np.where(m > 0, m, np.where(valid, 0, boot))
+        ideal = np.where(m > 0, m, ideal)
+        out[..., k] = ideal
+    return out
+
+
+def changes_of(t: np.ndarray, ticks: np.ndarray, ideal: np.ndarray, master: np.ndarray) -> list[RoleChange]:
+    """Role changes of one run from its ideal Master per decision tick, with tau to agreement.
+
+    t (K,) [s]; ticks (Kd,) the decision ticks; ideal (Kd,); master (n, K) what each UAV held.
+    """
+    prev = np.concatenate([[0], ideal[:-1]])
+    at = np.nonzero((ideal != prev) & (prev != 0))[0]
+    out = []
+    for n, a in enumerate(at):
+        k0, m = int(ticks[a]), int(ideal[a])
+        k_end = int(ticks[at[n + 1]]) if n + 1 < len(at) else len(t)
+        agree = np.nonzero(np.all(master[:, k0:k_end] == m, axis=0))[0]
+        tau = float(t[k0 + agree[0]] - t[k0]) if agree.size else None
+        out.append(RoleChange(k0, float(t[k0]), m, tau))
+    return out
+
+
 def role_changes(tr: Trace, decision_every: int) -> list[RoleChange]:
     """Role changes implied by the UAVs' own observability, and how long until all agreed.
 
-    The ideal Master is D(Phi) evaluated on the s values every UAV really had on each
-    decision tick (with last-valid retention). For each change of it, tau_decision is the
-    time from that tick to the first tick on which *every* UAV holds the new Master. Only
-    defined for two UAVs (D's domain).
+    The ideal Master is the priority rule (D(Phi) for two UAVs) evaluated on the s values
+    every UAV really had on each decision tick, with last-valid retention. For each change
+    of it, tau_decision is the time from that tick to the first tick on which *every* UAV
+    holds the new Master.
     """
-    if len(tr.uav_ids) != 2:
-        return []
     ticks = np.arange(0, len(tr.t), decision_every)
-    s = tr.s_now
-    ideal, valid, changes = 0, False, []
-    prev = (0, 0)
-    for k in ticks:
-        cur = (int(s[0, k]), int(s[1, k]))
-        d = decide((cur[0], prev[0], cur[1], prev[1]))
-        prev = cur
-        m = master_of(d, *tr.uav_ids)
-        if m:
-            valid = True
-        elif not valid:
-            m = bootstrap_master((u for u, s_u in zip(tr.uav_ids, cur) if s_u), ideal)  # as the agents do
-        if not m:
-            continue
-        if ideal != 0 and m != ideal:
-            changes.append((int(k), m))
-        ideal = m
-    out = []
-    for n, (k0, m) in enumerate(changes):
-        k_end = changes[n + 1][0] if n + 1 < len(changes) else len(tr.t)
-        agree = np.nonzero(np.all(tr.master[:, k0:k_end] == m, axis=0))[0]
-        tau = float(tr.t[k0 + agree[0]] - tr.t[k0]) if agree.size else None
-        out.append(RoleChange(k0, float(tr.t[k0]), m, tau))
-    return out
+    return changes_of(tr.t, ticks, ideal_masters(tr.s_now[:, ticks], tr.uav_ids), tr.master)
 
 
 def summarize(sc: Scenario, tr: Trace) -> dict[str, Any]:
@@ -136,6 +222,9 @@ def summarize(sc: Scenario, tr: Trace) -> dict[str, Any]:
             "final_range_m": float(r[-1]),
             "max_error_after_convergence_m": float(np.max(np.abs(r[after] - R))),
             "manoeuvre_error_m": manoeuvre_errors(tr.t, r, R, times, mp.window_before, mp.window_after),
+            "window_error_m": window_errors(tr.t, r, R, mp.windows),
+            "estimate_error_mean_m": _nanmean(estimate_errors(tr)[i]),
+            "estimate_error_max_m": _nanmax(estimate_errors(tr)[i]),
             "continuity": continuity(tr.target_age[i], dp.obs_timeout),
             "occlusions": len(occl),
             "occlusion_episodes_s": [[round(a, 2), round(b, 2)] for a, b in occl],
@@ -144,15 +233,21 @@ def summarize(sc: Scenario, tr: Trace) -> dict[str, Any]:
             "max_abs_yaw_rate_dps": float(np.degrees(np.nanmax(np.abs(tr.yaw_rate[i])))),
             "counters": tr.counters.get(u, {}),
         }
-    out: dict[str, Any] = {"scenario": sc.name, "duration_s": sc.duration, "seed": sc.seed, "uav": per_uav}
-    if len(tr.uav_ids) == 2:
-        err = phase_error(thetas[0], thetas[1])
+    out: dict[str, Any] = {"scenario": sc.name, "duration_s": sc.duration, "seed": sc.seed,
+                           "target_filter": _filter_of(sc, tr), "uav": per_uav,
+                           "blind_tracking": blind_tracking(tr, R, mp.reacquire_after)}
+    if len(tr.uav_ids) >= 2:
+        err = spacing_error(thetas, tr.uav_ids)
         decision_every = max(1, round(dp.t_pub / sc.dt))
         changes = role_changes(tr, decision_every)
         taus = [c.tau for c in changes]
-        both_occluded = ~tr.visible[0] & ~tr.visible[1]
+        both_occluded = np.all(~tr.visible, axis=0)  # every UAV at once
+        band = math.radians(mp.phase_band_deg)
+        t_band = band_convergence_time(tr.t, err, band)
         out.update({
             "phase_convergence_time_s": phase_convergence_time(tr.t, err, mp.phase_fraction),
+            "spacing_converged_s": t_band,
+            "max_spacing_error_after_deg": None if t_band is None else float(np.degrees(np.max(np.abs(err[tr.t >= t_band])))),
             "initial_phase_error_deg": float(np.degrees(err[0])),
             "final_phase_error_deg": float(np.degrees(err[-1])),
             "role_changes": len(changes),

@@ -37,7 +37,8 @@ def build_world(sc: Scenario) -> World:
 
 def agent_config(sc: Scenario, uav_id: int) -> AgentConfig:
     spec = next(u for u in sc.uavs if u.id == uav_id)
-    return AgentConfig(uav_id=uav_id, uav_ids=sc.uav_ids, guidance=spec.guidance, decision=sc.decision, dt=sc.dt)
+    return AgentConfig(uav_id=uav_id, uav_ids=sc.uav_ids, guidance=spec.guidance, decision=sc.decision, dt=sc.dt,
+                       target_filter=sc.target_filter, neighbours=None if sc.graph is None else sc.graph[uav_id])
 
 
 def link_emulators(sc: Scenario, dst: int) -> dict[int, LinkEmulator]:

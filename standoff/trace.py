@@ -50,6 +50,8 @@ class Trace:
     s_now: np.ndarray  # (n, K)
     source: np.ndarray  # (n, K) SOURCE_CODES
     target_age: np.ndarray  # (n, K) [s]
+    estimate: np.ndarray | None = None  # (n, K, 2) [m] target position each agent steered on (nan: none)
+    sigma: np.ndarray | None = None  # (n, K) [m] its 1-sigma uncertainty (0: raw measurements)
     counters: dict[int, dict[str, int]] = field(default_factory=dict)  # final counters per UAV
 
     def range_and_los(self) -> tuple[np.ndarray, np.ndarray]:
@@ -72,6 +74,7 @@ class TraceBuilder:
             heading=f(), speed=f(), yaw_rate=f(), visible=np.zeros((n, K), dtype=bool),
             cmd_speed=f(), cmd_yaw_rate=f(), master=z(), role=z(), mode=z(), decision=z(),
             s_now=z(), source=z(), target_age=np.full((n, K), np.inf),
+            estimate=np.full((n, K, 2), np.nan), sigma=f(),
         )
 
     def add(self, truth: Truth, commands: dict[int, Command | None], statuses: dict[int, Status | None]) -> None:
@@ -96,6 +99,9 @@ class TraceBuilder:
                 tr.s_now[i, k] = s.s_now
                 tr.source[i, k] = SOURCE_CODES[s.target_source]
                 tr.target_age[i, k] = s.target_age
+                if s.target_source != SOURCE_NONE:
+                    tr.estimate[i, k] = (s.target_x, s.target_y)  # type: ignore[index]
+                tr.sigma[i, k] = s.target_sigma  # type: ignore[index]
                 tr.counters[u.uav] = {
                     "tuples_received": s.tuples_received,
                     "tuples_discarded": s.tuples_discarded,

@@ -17,14 +17,15 @@ CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
 
 @functools.lru_cache(maxsize=None)
-def scenario(name: str, law: str | None = None) -> Scenario:
+def scenario(name: str, law: str | None = None, target_filter: str | None = None) -> Scenario:
     sc = load_scenario(CONFIGS / f"{name}.toml")
-    return sc.with_law(law) if law else sc
+    sc = sc.with_law(law) if law else sc
+    return sc.with_filter(target_filter) if target_filter else sc
 
 
 @functools.lru_cache(maxsize=None)
-def run(name: str, law: str | None = None) -> tuple[Trace, dict[str, Any]]:
-    sc = scenario(name, law)
+def run(name: str, law: str | None = None, target_filter: str | None = None) -> tuple[Trace, dict[str, Any]]:
+    sc = scenario(name, law, target_filter)
     tr = run_scenario(sc)
     return tr, summarize(sc, tr)
 

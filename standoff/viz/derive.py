@@ -51,6 +51,8 @@ PLOT_FIELDS: dict[str, tuple[str, str]] = {  # name -> (JSON type, meaning [unit
     "visible": ("boolean", "LOS to the target clear (truth)"),
     "target_source": ("string", "none | own | shared | predicted"),
     "target_age": ("number", "age of the target state steered on [s]"),
+    "estimate_error": ("number", "|estimate - true target position| [m] (0 before any estimate)"),
+    "target_sigma": ("number", "1-sigma position uncertainty of the filter's estimate [m] (0: raw measurements)"),
     "tuples_discarded": ("integer", "state tuples failing dt_sync, so far"),
 }
 PLOT_SCHEMA: Doc = {
@@ -158,9 +160,22 @@ class Deriver:
         return tfs
 
     def _los(self, ns: int, tr: Truth) -> list[Doc]:
-        return [fx.entity(ns, WORLD, f"los{u.uav}", lines=[fx.line(
+        """LOS lines, and each filter's estimate with its 3-sigma circle (raw measurements have none)."""
+        ents = [fx.entity(ns, WORLD, f"los{u.uav}", lines=[fx.line(
             [(u.x, u.y, 1.0), (tr.target_x, tr.target_y, 1.0)], GREEN if u.visible else RED, 2.0)],
             metadata=[{"key": "visible", "value": str(u.visible).lower()}]) for u in tr.uavs]
+        for n, uid in enumerate(self.ids):
+            st = self.status.get(uid)
+            if st is None or st.target_sigma <= 0.0:
+                continue
+            c = {**UAV_COLORS[n % len(UAV_COLORS)], "a": 0.8}
+            r3 = 3.0 * st.target_sigma
+            ring = [(st.target_x + r3 * math.cos(a), st.target_y + r3 * math.sin(a), 0.3)
+                    for a in np.linspace(0, 2 * math.pi, 36, endpoint=False)]
+            ents.append(fx.entity(ns, WORLD, f"estimate{uid}", spheres=[fx.sphere(5.0, c, fx.pose(st.target_x, st.target_y, 0.3))],
+                                  lines=[fx.line(ring, c, 1.0, fx.LINE_LOOP)],
+                                  metadata=[{"key": "sigma_m", "value": f"{st.target_sigma:.2f}"}]))
+        return ents
 
     def _full(self, ns: int, tr: Truth) -> list[Doc]:
         ents: list[Doc] = []
@@ -248,5 +263,7 @@ class Deriver:
             "role": st.role, "role_code": ROLE_CODES.get(st.role, 0), "master": st.master,
             "mode": st.mode, "mode_code": MODE_CODES.get(st.mode, 0),
             "visible": me.visible, "target_source": st.target_source, "target_age": min(st.target_age, 1e9),
+            "estimate_error": 0.0 if st.target_source == "none" else math.hypot(st.target_x - tr.target_x, st.target_y - tr.target_y),
+            "target_sigma": st.target_sigma,
             "tuples_discarded": st.tuples_discarded,
         }
