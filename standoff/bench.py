@@ -73,6 +73,22 @@ def bench_batch(batch: int = 4096, steps: int = 200) -> float:
     return batch * steps / (time.perf_counter() - t0)
 
 
+def bench_montecarlo(runs: int, n_uavs: int = 2, seconds: float | None = None, workers: int = 0) -> dict[str, float]:
+    """Wall time and UAV-steps/s of `standoff montecarlo` (batch runner + per-run metrics) on S3."""
+    from standoff.montecarlo import montecarlo
+
+    sc = load_scenario(CONFIGS / "s3_occlusion.toml")
+    if n_uavs != 2:
+        sc = with_n_uavs(sc, n_uavs)
+    if seconds is not None:
+        sc = replace(sc, duration=seconds)
+    t0 = time.perf_counter()
+    montecarlo(sc, runs, 0, workers=workers)
+    wall = time.perf_counter() - t0
+    return {"runs": runs, "uavs": n_uavs, "simulated_s": sc.duration, "wall_s": wall,
+            "uav_steps_per_s": runs * n_uavs * sc.ticks / wall}
+
+
 def echo(endpoint: str, n: int) -> None:
     """Child process of bench_latency: answer every ping on bench/ping with a pong."""
     q: queue.Queue[bytes] = queue.Queue()
@@ -143,6 +159,10 @@ def main(args: argparse.Namespace) -> int:
     lat = bench_latency()
     s3 = bench_lockstep(2, 200.0)
     scaling = {n: bench_lockstep(n, 30.0) for n in (2, 4, 8)}
+    mc_s3 = bench_montecarlo(1000)
+    mc_n = [bench_montecarlo(r, 2, 30.0) for r in (50, 200, 1000, 4000)]
+    mc_uavs = [bench_montecarlo(1000, n, 30.0) for n in (2, 3, 4, 8)]
+    mc_one = bench_montecarlo(2000, 2, 30.0, workers=1)
     res: dict[str, Any] = {
         **runner,
         "lockstep_speed_factor": s3["speed_factor"],
@@ -151,6 +171,7 @@ def main(args: argparse.Namespace) -> int:
         "agent_tick_us": bench_agent_tick(),
         "batch_uav_steps_per_s": bench_batch(),
         "lockstep_scaling": {str(n): v for n, v in scaling.items()},
+        "montecarlo_s3_1000": mc_s3, "montecarlo_by_runs": mc_n, "montecarlo_by_uavs": mc_uavs, "montecarlo_one_worker": mc_one,
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}",
         "date": _dt.date.today().isoformat(),
     }
@@ -175,6 +196,22 @@ def main(args: argparse.Namespace) -> int:
         + "".join(f"| {n} | {v['speed_factor']:.1f} | {v['tick_ms']:.2f} |\n" for n, v in res["lockstep_scaling"].items())
         + "\nAll processes share the machine's 2 cores; each agent costs a Python process doing ~0.2 ms of\n"
         "guidance per tick plus message encoding, and the world waits for the slowest agent every tick.\n"
+        "\n## Monte Carlo batch runner (`standoff montecarlo`, standoff/batch.py)\n\n"
+        "Whole runs: world (target, LOS, sensor noise), decision, guidance and vehicle vectorised over runs x UAVs, "
+        "plus the per-run metrics; one worker process per core, an even share of the runs each. Goals: >= 1e6 "
+        "UAV-steps/s, 1000 runs of S3 in < 120 s.\n\n"
+        f"| **1000 runs of S3** (800 s each, 2 UAVs, 20 Hz: {mc_s3['runs'] * 2 * 16000:.3g} UAV-steps) | "
+        f"**{mc_s3['wall_s']:.1f} s** ({mc_s3['uav_steps_per_s']:.3g} UAV-steps/s) |\n|---|---|\n"
+        f"| one worker, 2000 runs x 2 UAVs, 30 s | {mc_one['uav_steps_per_s']:.3g} UAV-steps/s |\n\n"
+        "Cost with the number of runs N (S3, 2 UAVs, 30 s simulated, all workers):\n\n"
+        "| runs | wall [s] | UAV-steps/s |\n|---|---|---|\n"
+        + "".join(f"| {m['runs']} | {m['wall_s']:.2f} | {m['uav_steps_per_s']:.3g} |\n" for m in mc_n)
+        + "\nCost with the number of UAVs n (S3 target and obstacles, 1000 runs, 30 s, all workers; the consensus and "
+        "the arbitration are (n x n) per run):\n\n"
+        "| UAVs | wall [s] | UAV-steps/s |\n|---|---|---|\n"
+        + "".join(f"| {m['uavs']} | {m['wall_s']:.2f} | {m['uav_steps_per_s']:.3g} |\n" for m in mc_uavs)
+        + "\nSmall batches pay numpy's per-call cost (~1 us per array operation, a few hundred per step); from ~1000 "
+        "UAVs per worker the cost per UAV-step is flat until the (n x n) terms grow.\n"
     )
     if not args.json:
         print(out.read_text())

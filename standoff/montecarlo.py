@@ -1,0 +1,219 @@
+"""`standoff montecarlo`: N seeded, randomised runs of a scenario, statistics and histograms.
+
+Runs are cut into chunks; each chunk is one call of the vectorised batch runner
+(standoff/batch.py). Random draws come from one generator per block of 50 runs, so run r
+does not depend on the chunking, the number of workers or the guidance law: VVF and Frew
+are compared on identical start states and identical sensor noise. Per-run metrics are the ones of
+standoff/metrics.py, computed on the batch's arrays.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from standoff.batch import BLOCK, BatchTrace, Randomise, run_batch, target_track
+from standoff.config import Scenario
+from standoff.metrics import changes_of, convergence_time, ideal_masters, phase_convergence_time, steady_state_error
+
+MAX_CHUNK_ELEMENTS = 25_000_000  # runs x UAVs x ticks of one chunk (float32 range + angle: ~0.2 GB)
+
+# metric -> (label, unit); the order of the table and the histograms
+METRICS: dict[str, tuple[str, str]] = {
+    "convergence_time_s": ("convergence (slowest UAV)", "s"),
+    "steady_state_error_m": ("steady-state error (mean of UAVs)", "m"),
+    "max_error_after_convergence_m": ("max error after convergence", "m"),
+    "phase_convergence_time_s": ("phase-spacing convergence", "s"),
+    "final_spacing_error_deg": ("final spacing error", "deg"),
+    "role_changes": ("role changes", "-"),
+    "tau_max_s": ("worst tau_decision", "s"),
+    "continuity": ("tracking continuity (worst UAV)", "%"),
+    "all_occluded_s": ("all UAVs occluded", "s"),
+    "estimate_error_max_m": ("max estimate error", "m"),
+}
+
+
+def run_metrics(sc: Scenario, b: BatchTrace) -> list[dict[str, float | None]]:
+    """Per-run metrics of a batch (None where a run never converged)."""
+    mp, R = sc.metrics, sc.uavs[0].guidance.radius
+    N, n, K = b.r.shape
+    t = b.t
+    ticks = np.arange(0, K, b.decision_every)
+    ideal = ideal_masters(b.s_dec.astype(np.int64), b.uav_ids) if n > 1 else None
+    all_occ = np.sum(np.all(~b.visible, axis=1), axis=-1) * sc.dt
+    out = []
+    for k in range(N):
+        r = b.r[k].astype(float)
+        tcs = [convergence_time(t, r[i], mp.band) for i in range(n)]
+        conv = None if any(x is None for x in tcs) else max(tcs)  # type: ignore[type-var]
+        sse = [steady_state_error(t, r[i], R, tcs[i]) for i in range(n)]
+        after = [np.max(np.abs(r[i][t >= tcs[i]] - R)) for i in range(n) if tcs[i] is not None]
+        m: dict[str, float | None] = {
+            "convergence_time_s": conv,
+            "steady_state_error_m": None if any(x is None for x in sse) else float(np.mean(sse)),  # type: ignore[arg-type]
+            "max_error_after_convergence_m": float(max(after)) if len(after) == n else None,
+            "continuity": float(100.0 * b.fresh[k].min() / K),
+            "all_occluded_s": float(all_occ[k]),
+            "estimate_error_max_m": float(b.est_err[k].max()),
+        }
+        if n > 1 and ideal is not None:
+            sp = b.spacing[k].astype(float)
+            m["phase_convergence_time_s"] = phase_convergence_time(t, sp, mp.phase_fraction)
+            m["final_spacing_error_deg"] = float(abs(math.degrees(sp[-1])))
+            ch = changes_of(t, ticks, ideal[k], b.master[k].astype(np.int64))
+            m["role_changes"] = float(len(ch))
+            taus = [c.tau for c in ch]
+            m["tau_max_s"] = None if not ch or any(x is None for x in taus) else float(max(taus))  # type: ignore[type-var]
+        out.append(m)
+    return out
+
+
+def _chunk(sc: Scenario, law: str | None, model: str | None, first: int, runs: int, seed: int,
+           rnd: dict[str, float]) -> list[dict[str, float | None]]:
+    """One chunk, in a worker process or in this one."""
+    if law:
+        sc = sc.with_law(law)
+    if model:
+        sc = sc.with_filter(model)
+    return run_metrics(sc, run_batch(sc, runs, seed, Randomise(**rnd), track=target_track(sc), first_run=first))
+
+
+def montecarlo(sc: Scenario, runs: int, seed: int = 0, law: str | None = None, model: str | None = None,
+               rnd: Randomise = Randomise(), workers: int = 0, chunk: int = 0,
+               progress: Callable[[int, int], None] | None = None) -> list[dict[str, float | None]]:
+    """Per-run metrics of `runs` runs (in run order); workers 0: one per core, 1: in this process.
+
+    chunk 0: an even share per worker (big batches amortise numpy's per-call cost), capped so a
+    chunk's stored arrays stay near 0.2 GB. Chunks are whole blocks of random streams
+    (batch.BLOCK runs), so run r is the same whatever the chunk size or the number of workers.
+    """
+    cores = workers or os.cpu_count() or 1
+    if not chunk:
+        cap = max(1, MAX_CHUNK_ELEMENTS // (len(sc.uav_ids) * sc.ticks))
+        chunk = min(math.ceil(runs / cores), cap)
+    chunk = BLOCK * max(1, math.ceil(chunk / BLOCK))
+    starts = list(range(0, runs, chunk))
+    sizes = [min(chunk, runs - a) for a in starts]
+    model = model or sc.target_filter.model
+    jobs = [(sc, law, model, a, m, seed, asdict(rnd)) for a, m in zip(starts, sizes)]
+    workers = workers or min(os.cpu_count() or 1, len(jobs))
+    results: list[list[dict[str, float | None]]] = [[] for _ in jobs]
+    done = 0
+    if workers <= 1:
+        for c, job in enumerate(jobs):
+            results[c] = _chunk(*job)
+            done += sizes[c]
+            if progress:
+                progress(done, runs)
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futs = {pool.submit(_chunk, *job): c for c, job in enumerate(jobs)}
+            for f in as_completed(futs):
+                c = futs[f]
+                results[c] = f.result()
+                done += sizes[c]
+                if progress:
+                    progress(done, runs)
+    return [m for chunk_res in results for m in chunk_res]
+
+
+def statistics(per_run: list[dict[str, float | None]]) -> dict[str, dict[str, float | int | None]]:
+    """Mean, median, p5/p95, std and a 95 % confidence interval of the mean (normal approximation)
+    for each metric; `n` counts the runs where it is defined (e.g. the run converged)."""
+    out: dict[str, dict[str, float | int | None]] = {}
+    for key in METRICS:
+        vals = np.array([m[key] for m in per_run if m.get(key) is not None], dtype=float)
+        if vals.size == 0:
+            out[key] = {"n": 0, "of": len(per_run)}
+            continue
+        mean, sd = float(vals.mean()), float(vals.std(ddof=1)) if vals.size > 1 else 0.0
+        half = 1.96 * sd / math.sqrt(vals.size)
+        out[key] = {"n": int(vals.size), "of": len(per_run), "mean": mean, "median": float(np.median(vals)),
+                    "p5": float(np.percentile(vals, 5)), "p95": float(np.percentile(vals, 95)), "std": sd,
+                    "ci95": [mean - half, mean + half], "min": float(vals.min()), "max": float(vals.max())}
+    return out
+
+
+def stats_table(stats_by_law: dict[str, dict[str, dict[str, Any]]]) -> str:
+    """One row per metric and law: mean, median, p5, p95, 95 % CI, defined-in."""
+    from standoff.tables import table
+
+    rows = []
+    for key, (label, unit) in METRICS.items():
+        for law, st in stats_by_law.items():
+            s = st[key]
+            if not s["n"]:
+                rows.append([f"{label} [{unit}]", law, "—", "—", "—", "—", "—", f"0/{s['of']}"])
+                continue
+            rows.append([f"{label} [{unit}]", law, f"{s['mean']:.3g}", f"{s['median']:.3g}", f"{s['p5']:.3g}",
+                         f"{s['p95']:.3g}", f"{s['ci95'][0]:.3g} .. {s['ci95'][1]:.3g}", f"{s['n']}/{s['of']}"])
+    return table(["metric", "law", "mean", "median", "p5", "p95", "95% CI of mean", "runs"], rows)
+
+
+def histograms(per_run_by_law: dict[str, list[dict[str, float | None]]], path: Path, title: str) -> Path:
+    """One panel per metric, the laws overlaid on common bins."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = [k for k in METRICS if any(m.get(k) is not None for pr in per_run_by_law.values() for m in pr)]
+    cols = 3
+    rows = math.ceil(len(keys) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.0 * rows), squeeze=False)
+    for ax, key in zip(axes.flat, keys):
+        data = {law: np.array([m[key] for m in pr if m.get(key) is not None], dtype=float) for law, pr in per_run_by_law.items()}
+        allv = np.concatenate([v for v in data.values() if v.size])
+        lo, hi = float(allv.min()), float(allv.max())
+        bins = np.linspace(lo, hi if hi > lo else lo + 1.0, 31)
+        for law, v in data.items():
+            if v.size:
+                ax.hist(v, bins=bins, alpha=0.55, label=f"{law} (n={v.size})")
+        label, unit = METRICS[key]
+        ax.set_title(label, fontsize=9)
+        ax.set_xlabel(unit, fontsize=8)
+        ax.legend(fontsize=7)
+    for ax in list(axes.flat)[len(keys):]:
+        ax.axis("off")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def main(args: Any) -> int:
+    """CLI entry: run every requested law on the same seeds, print the table, write JSON + PNG."""
+    from standoff.config import load_scenario
+    from standoff.tables import Progress
+
+    sc = load_scenario(args.config)
+    if args.filter:
+        sc = sc.with_filter(args.filter)
+    laws = [x.strip() for x in args.guidance.split(",")] if args.guidance else [sc.uavs[0].guidance.law]
+    rnd = Randomise(start_jitter=args.start_jitter, heading_jitter=math.radians(args.heading_jitter))
+    if args.duration:
+        sc = replace(sc, duration=args.duration)
+    per_run: dict[str, list[dict[str, float | None]]] = {}
+    for law in laws:
+        per_run[law] = montecarlo(sc, args.runs, args.seed, law, args.filter, rnd,
+                                  args.workers, args.chunk, Progress(f"{sc.name} {law} x{args.runs}"))
+    stats = {law: statistics(pr) for law, pr in per_run.items()}
+    print(f"{sc.name}: {args.runs} runs per law, seed {args.seed}, start jitter {rnd.start_jitter:g} m, "
+          f"heading jitter +-{args.heading_jitter:g} deg, filter {sc.target_filter.model}\n")
+    print(stats_table(stats))
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "montecarlo.json").write_text(json.dumps(
+        {"scenario": sc.name, "runs": args.runs, "seed": args.seed, "randomise": asdict(rnd),
+         "target_filter": sc.target_filter.model, "statistics": stats, "per_run": per_run}, indent=1))
+    png = histograms(per_run, out / "histograms.png", f"{sc.name}: {args.runs} runs per law")
+    print(f"\nwrote {out / 'montecarlo.json'} and {png}")
+    return 0
