@@ -160,9 +160,9 @@ def main(args: argparse.Namespace) -> int:
     s3 = bench_lockstep(2, 200.0)
     scaling = {n: bench_lockstep(n, 30.0) for n in (2, 4, 8)}
     mc_s3 = bench_montecarlo(1000)
-    mc_n = [bench_montecarlo(r, 2, 30.0) for r in (50, 200, 1000, 4000)]
-    mc_uavs = [bench_montecarlo(1000, n, 30.0) for n in (2, 3, 4, 8)]
-    mc_one = bench_montecarlo(2000, 2, 30.0, workers=1)
+    mc_n = [bench_montecarlo(r, 2, 120.0) for r in (50, 200, 1000, 4000)]
+    mc_uavs = [bench_montecarlo(1000, n, 60.0) for n in (2, 3, 4, 8)]
+    mc_one = bench_montecarlo(2000, 2, 120.0, workers=1)
     res: dict[str, Any] = {
         **runner,
         "lockstep_speed_factor": s3["speed_factor"],
@@ -202,11 +202,13 @@ def main(args: argparse.Namespace) -> int:
         "UAV-steps/s, 1000 runs of S3 in < 120 s.\n\n"
         f"| **1000 runs of S3** (800 s each, 2 UAVs, 20 Hz: {mc_s3['runs'] * 2 * 16000:.3g} UAV-steps) | "
         f"**{mc_s3['wall_s']:.1f} s** ({mc_s3['uav_steps_per_s']:.3g} UAV-steps/s) |\n|---|---|\n"
-        f"| one worker, 2000 runs x 2 UAVs, 30 s | {mc_one['uav_steps_per_s']:.3g} UAV-steps/s |\n\n"
-        "Cost with the number of runs N (S3, 2 UAVs, 30 s simulated, all workers):\n\n"
+        f"| one worker, 2000 runs x 2 UAVs, 120 s | {mc_one['uav_steps_per_s']:.3g} UAV-steps/s |\n"
+        f"| best of the sweep below (all workers) | **{max(m['uav_steps_per_s'] for m in mc_n):.3g} UAV-steps/s** |\n\n"
+        "Cost with the number of runs N (S3, 2 UAVs, 120 s simulated, all workers; wall time includes starting the "
+        "workers and the per-run metrics):\n\n"
         "| runs | wall [s] | UAV-steps/s |\n|---|---|---|\n"
         + "".join(f"| {m['runs']} | {m['wall_s']:.2f} | {m['uav_steps_per_s']:.3g} |\n" for m in mc_n)
-        + "\nCost with the number of UAVs n (S3 target and obstacles, 1000 runs, 30 s, all workers; the consensus and "
+        + "\nCost with the number of UAVs n (S3 target and obstacles, 1000 runs, 60 s, all workers; the consensus and "
         "the arbitration are (n x n) per run):\n\n"
         "| UAVs | wall [s] | UAV-steps/s |\n|---|---|---|\n"
         + "".join(f"| {m['uavs']} | {m['wall_s']:.2f} | {m['uav_steps_per_s']:.3g} |\n" for m in mc_uavs)

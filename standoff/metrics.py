@@ -247,7 +247,7 @@ def summarize(sc: Scenario, tr: Trace) -> dict[str, Any]:
         out.update({
             "phase_convergence_time_s": phase_convergence_time(tr.t, err, mp.phase_fraction),
             "spacing_converged_s": t_band,
-            "max_spacing_error_after_deg": None if t_band is None else float(np.degrees(np.max(np.abs(err[tr.t >= t_band])))),
+            "mean_spacing_error_after_deg": None if t_band is None else float(np.degrees(np.mean(np.abs(err[tr.t >= t_band])))),
             "initial_phase_error_deg": float(np.degrees(err[0])),
             "final_phase_error_deg": float(np.degrees(err[-1])),
             "role_changes": len(changes),

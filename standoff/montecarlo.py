@@ -25,7 +25,10 @@ from standoff.metrics import changes_of, convergence_time, ideal_masters, phase_
 MAX_CHUNK_ELEMENTS = 25_000_000  # runs x UAVs x ticks of one chunk (float32 range + angle: ~0.2 GB)
 
 # metric -> (label, unit); the order of the table and the histograms
+APPROACH_BAND = 5.0  # [m] a UAV has arrived once |r - R| first drops below this
+
 METRICS: dict[str, tuple[str, str]] = {
+    "approach_time_s": (f"approach to within {APPROACH_BAND:g} m of R (slowest UAV)", "s"),
     "convergence_time_s": ("convergence (slowest UAV)", "s"),
     "steady_state_error_m": ("steady-state error (mean of UAVs)", "m"),
     "max_error_after_convergence_m": ("max error after convergence", "m"),
@@ -54,7 +57,9 @@ def run_metrics(sc: Scenario, b: BatchTrace) -> list[dict[str, float | None]]:
         conv = None if any(x is None for x in tcs) else max(tcs)  # type: ignore[type-var]
         sse = [steady_state_error(t, r[i], R, tcs[i]) for i in range(n)]
         after = [np.max(np.abs(r[i][t >= tcs[i]] - R)) for i in range(n) if tcs[i] is not None]
+        near = np.abs(r - R) <= APPROACH_BAND
         m: dict[str, float | None] = {
+            "approach_time_s": float(max(t[np.argmax(near[i])] for i in range(n))) if near.any(axis=1).all() else None,
             "convergence_time_s": conv,
             "steady_state_error_m": None if any(x is None for x in sse) else float(np.mean(sse)),  # type: ignore[arg-type]
             "max_error_after_convergence_m": float(max(after)) if len(after) == n else None,
@@ -123,20 +128,31 @@ def montecarlo(sc: Scenario, runs: int, seed: int = 0, law: str | None = None, m
     return [m for chunk_res in results for m in chunk_res]
 
 
-def statistics(per_run: list[dict[str, float | None]]) -> dict[str, dict[str, float | int | None]]:
-    """Mean, median, p5/p95, std and a 95 % confidence interval of the mean (normal approximation)
-    for each metric; `n` counts the runs where it is defined (e.g. the run converged)."""
-    out: dict[str, dict[str, float | int | None]] = {}
+BOOTSTRAP = 2000  # resamples for the confidence interval of the mean
+
+
+def mean_ci95(vals: np.ndarray, seed: int = 0) -> tuple[float, float]:
+    """95 % percentile-bootstrap confidence interval of the mean (stays inside the data's range,
+    unlike the normal approximation for skewed metrics such as occluded time)."""
+    rng = np.random.default_rng(seed)
+    means = vals[rng.integers(0, vals.size, (BOOTSTRAP, vals.size))].mean(axis=1)
+    lo, hi = np.percentile(means, [2.5, 97.5])
+    return float(lo), float(hi)
+
+
+def statistics(per_run: list[dict[str, float | None]]) -> dict[str, dict[str, Any]]:
+    """Mean, median, p5/p95, std and a 95 % bootstrap confidence interval of the mean for each
+    metric; `n` counts the runs where it is defined (e.g. the run converged)."""
+    out: dict[str, dict[str, Any]] = {}
     for key in METRICS:
         vals = np.array([m[key] for m in per_run if m.get(key) is not None], dtype=float)
         if vals.size == 0:
             out[key] = {"n": 0, "of": len(per_run)}
             continue
-        mean, sd = float(vals.mean()), float(vals.std(ddof=1)) if vals.size > 1 else 0.0
-        half = 1.96 * sd / math.sqrt(vals.size)
-        out[key] = {"n": int(vals.size), "of": len(per_run), "mean": mean, "median": float(np.median(vals)),
-                    "p5": float(np.percentile(vals, 5)), "p95": float(np.percentile(vals, 95)), "std": sd,
-                    "ci95": [mean - half, mean + half], "min": float(vals.min()), "max": float(vals.max())}
+        out[key] = {"n": int(vals.size), "of": len(per_run), "mean": float(vals.mean()), "median": float(np.median(vals)),
+                    "p5": float(np.percentile(vals, 5)), "p95": float(np.percentile(vals, 95)),
+                    "std": float(vals.std(ddof=1)) if vals.size > 1 else 0.0,
+                    "ci95": list(mean_ci95(vals)), "min": float(vals.min()), "max": float(vals.max())}
     return out
 
 

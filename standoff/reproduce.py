@@ -20,6 +20,7 @@ import numpy as np
 from standoff import figures
 from standoff.config import load_scenario
 from standoff.metrics import summarize
+from standoff.montecarlo import histograms, montecarlo, statistics, stats_table
 from standoff.report import scenario_figures
 from standoff.runner import run_scenario
 from standoff.tables import Progress, fmt
@@ -30,9 +31,18 @@ LAWS = ("vvf", "lvf", "paper_literal")
 SWEEP_SPEEDS = (0.0, 1.0, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0)  # [m/s]
 
 
-def _run(job: tuple[str, str, str]) -> tuple[str, str, dict[str, Any], Trace]:
-    folder, name, law = job
+BEYOND: tuple[tuple[str, ...], ...] = (  # (scenario, law[, target filter: labelled law+filter])
+    ("s4_noisy", "vvf", "cv"), ("s5_dual_occlusion", "vvf", "cv"), ("s5_dual_occlusion", "vvf", "raw"),
+    ("s6_three_uavs", "vvf"), ("s7_four_uavs_ring", "vvf"))
+MC_RUNS = 200  # Monte Carlo runs per law in the report
+
+
+def _run(job: tuple[str, str, str] | tuple[str, str, str, str]) -> tuple[str, str, dict[str, Any], Trace]:
+    folder, name, law = job[:3]
     sc = load_scenario(Path(folder) / f"{name}.toml").with_law(law)
+    if len(job) == 4:
+        sc = sc.with_filter(job[3])  # type: ignore[misc]
+        law = f"{law}+{job[3]}"
     tr = run_scenario(sc)
     return name, law, summarize(sc, tr), tr
 
@@ -52,10 +62,100 @@ def _window_max(tr: Trace, radius: float, a: float, b: float) -> float:
     return float(np.max(np.abs(tr.range_and_los()[0][:, m] - radius)))
 
 
+def beyond(w: Any, sc: dict[str, Any], S: Any, T: Any, R: float, mc: dict[str, list[dict[str, Any]]], figdir: Path) -> None:
+    """The sections past the paper: the target filter, dual occlusion, n UAVs, Monte Carlo."""
+    f = figures
+    w("# Beyond the paper\n")
+    w("## S4 with the target filter\n")
+    s4r, s4c = S("s4_noisy", "vvf"), S("s4_noisy", "vvf+cv")
+    p4 = sc["s4_noisy"].paper
+    w("Same run, same noise, same dropouts; `vvf` steers on raw measurements (the paper), `vvf+cv` on each agent's "
+      "constant-velocity filter fused with the peer's shared estimate by covariance intersection "
+      "(`standoff sim configs/s4_noisy.toml --filter cv`). Goal: <= 24 m over 250-350 s and <= 8 m over 800-1000 s.\n")
+    w("| | UAV | raw (paper's method) | filter | paper (HIL) | goal |")
+    w("|---|---|---|---|---|---|")
+    for win, paper, goal in (("250-350", f"~{p4['max_error_250_350_m']}", "<= 24"),
+                             ("800-1000", f"{p4['error_800_1000_m'][0]}-{p4['error_800_1000_m'][1]}", "<= 8")):
+        for u in s4r["uav"]:
+            w(f"| max \\|r-R\\| over {win} s [m] | {u} | {s4r['uav'][u]['window_error_m'][win]:.1f} | "
+              f"{s4c['uav'][u]['window_error_m'][win]:.1f} | {paper} | {goal} |")
+    for u in s4r["uav"]:
+        w(f"| mean \\|estimate - truth\\| [m] | {u} | {s4r['uav'][u]['estimate_error_mean_m']:.2f} | "
+          f"{s4c['uav'][u]['estimate_error_mean_m']:.2f} | | |")
+    w(f"| role changes at [s] | | {', '.join(f'{x:g}' for x in s4r['role_change_times_s'])} | "
+      f"{', '.join(f'{x:g}' for x in s4c['role_change_times_s'])} | {', '.join(str(x) for x in p4['role_swaps_at_s'])} | |")
+    w("")
+    f.distance_errors([("raw", T("s4_noisy", "vvf")), ("filter", T("s4_noisy", "vvf+cv"))], R,
+                      figdir / "s4_filter_distance_error.png", "S4: r - R, raw measurements vs filter", ylim=30)
+    w("![S4 filter vs raw](figures/s4_filter_distance_error.png)\n")
+
+    w("## S5 — the target hidden from both UAVs at once\n")
+    w("The paper's method needs one UAV to see the target. In S5 the target drives under three canopies (from inside "
+      "a disc every line of sight is blocked), with S4's noise. Each row is one stretch where no UAV sees it; the "
+      "range error is the worst of both UAVs from its start to 30 s after it ends.\n")
+    w("| all occluded [s] | max \\|r-R\\| raw [m] | max \\|r-R\\| filter [m] | max estimate error raw [m] | filter [m] | "
+      "estimate error at re-acquisition raw [m] | filter [m] |")
+    w("|---|---|---|---|---|---|---|")
+    raw5, cv5 = S("s5_dual_occlusion", "vvf+raw")["blind_tracking"], S("s5_dual_occlusion", "vvf+cv")["blind_tracking"]
+    for b in cv5:
+        r = min(raw5, key=lambda x: abs(x["span_s"][0] - b["span_s"][0]))
+        w(f"| {b['span_s'][0]:.1f}-{b['span_s'][1]:.1f} | {r['max_range_error_m']:.1f} | {b['max_range_error_m']:.1f} | "
+          f"{r['max_estimate_error_m']:.1f} | {b['max_estimate_error_m']:.1f} | {r['estimate_error_at_reacquisition_m']:.1f} | "
+          f"{b['estimate_error_at_reacquisition_m']:.1f} |")
+    w("")
+    w("On straight stretches the filter's velocity (from the track, not the sensor's noisy speed and heading) carries "
+      "the orbit through the blind stretch and the UAVs stay on the circle. Under canopy C the target turns right "
+      "at 1.5 deg/s while hidden: a constant-velocity model cannot predict that, and neither can the raw state; "
+      "a coordinated-turn or IMM model is the next step there.\n")
+    f.estimates([("filter", T("s5_dual_occlusion", "vvf+cv")), ("raw", T("s5_dual_occlusion", "vvf+raw"))],
+                figdir / "s5_estimate_error.png", "S5: UAV 1's target estimate error; grey: no UAV sees the target")
+    f.distance_errors([("raw", T("s5_dual_occlusion", "vvf+raw")), ("filter", T("s5_dual_occlusion", "vvf+cv"))], R,
+                      figdir / "s5_distance_error.png", "S5: r - R through three dual occlusions", ylim=60)
+    f.trajectories(sc["s5_dual_occlusion"], T("s5_dual_occlusion", "vvf+cv"), figdir / "s5_trajectory.png", "S5 trajectories (filter)")
+    w("![S5 estimate error](figures/s5_estimate_error.png)\n")
+    w("![S5 distance error](figures/s5_distance_error.png)\n")
+    w("![S5 trajectories](figures/s5_trajectory.png)\n")
+
+    w("## n UAVs: S6 (three, complete graph) and S7 (four, ring graph)\n")
+    w("Spacing 2 pi / n; the Master is chosen by the priority rule (longest continuous observation, then lowest id; "
+      "exactly D(Phi) for two UAVs). Spacing converged: the time after which the worst pair stays within 10 deg.\n")
+    w("| | UAVs | spacing converged [s] | mean \\|spacing error\\| after [deg] | role changes | tau_decision [s] | bound [s] | "
+      "continuity | max \\|r-R\\| after convergence [m] |")
+    w("|---|---|---|---|---|---|---|---|---|")
+    for name in ("s3_occlusion", "s6_three_uavs", "s7_four_uavs_ring"):
+        s = S(name, "vvf")
+        taus = [x for x in s["tau_decision_s"] if x is not None]
+        w(f"| {name} | {len(s['uav'])} | {fmt(s['spacing_converged_s'], 1)} | {fmt(s['mean_spacing_error_after_deg'], 2)} | "
+          f"{s['role_changes']} | {fmt(min(taus), 2) if taus else '—'}-{fmt(max(taus), 2) if taus else '—'} | {s['tau_bound_s']:.2f} | "
+          f"{min(m['continuity'] for m in s['uav'].values()) * 100:.1f} % | "
+          f"{max(m['max_error_after_convergence_m'] for m in s['uav'].values()):.2f} |")
+    w("")
+    f.phase_errors([("S3", T("s3_occlusion", "vvf")), ("S6", T("s6_three_uavs", "vvf")), ("S7 ring", T("s7_four_uavs_ring", "vvf"))],
+                     figdir / "n_uav_spacing.png", "Phase-spacing error, 2, 3 and 4 UAVs")
+    f.trajectories(sc["s7_four_uavs_ring"], T("s7_four_uavs_ring", "vvf"), figdir / "s7_trajectory.png", "S7: four UAVs, ring graph")
+    f.roles(T("s6_three_uavs", "vvf"), figdir / "s6_roles.png", "S6: Master held by each of three UAVs")
+    w("![spacing](figures/n_uav_spacing.png)\n")
+    w("![S6 roles](figures/s6_roles.png)\n")
+    w("![S7 trajectories](figures/s7_trajectory.png)\n")
+
+    w(f"## Monte Carlo: S3, {MC_RUNS} randomised runs, VVF vs Frew on identical seeds\n")
+    w("`standoff montecarlo configs/s3_occlusion.toml --runs 200 --guidance vvf,lvf`: UAV starts drawn in a 100 m disc "
+      "around the configured ones, headings uniform; the runs are vectorised in numpy (standoff/batch.py).\n")
+    w("```")
+    w(stats_table({law: statistics(pr) for law, pr in mc.items()}))
+    w("```\n")
+    w("Convergence (SPEC's definition) is the last time a UAV leaves a ±2 m band around its *final* range: Frew's field "
+      "settles ~14 m outside R and stays there, while the VVF holds R to ~2 m, so a late manoeuvre excursion just past "
+      "2 m (S3's acceleration at 650 s) re-opens its band and pushes its 'convergence' late in some runs. The approach "
+      "row (first time every UAV is within 5 m of R) and the error rows show the two laws as they fly.\n")
+    histograms(mc, figdir / "montecarlo_s3.png", f"S3: {MC_RUNS} runs per law")
+    w("![Monte Carlo S3](figures/montecarlo_s3.png)\n")
+
+
 def main(args: argparse.Namespace) -> int:
     folder, docs = str(args.configs), Path(args.docs)
     figdir = docs / "figures"
-    jobs = [(folder, n, law) for n in SCENARIOS for law in LAWS]
+    jobs: list[Any] = [(folder, n, law) for n in SCENARIOS for law in LAWS] + [(folder, *b) for b in BEYOND]
     sweep_jobs = [(folder, law, w) for law in ("vvf", "lvf") for w in SWEEP_SPEEDS]
     t0 = time.monotonic()
     res: dict[tuple[str, str], tuple[dict[str, Any], Trace]] = {}
@@ -72,9 +172,11 @@ def main(args: argparse.Namespace) -> int:
             sweep.append(row)
             done += 1
             progress(done, total)
+    mc_sc = load_scenario(Path(folder) / "s3_occlusion.toml")
+    mc = {law: montecarlo(mc_sc, MC_RUNS, 0, law) for law in ("vvf", "lvf")}
     elapsed = time.monotonic() - t0
 
-    sc = {n: load_scenario(Path(folder) / f"{n}.toml") for n in SCENARIOS}
+    sc = {n: load_scenario(Path(folder) / f"{n}.toml") for n in SCENARIOS + tuple(b[0] for b in BEYOND)}
     R = sc["s1_stationary"].uavs[0].guidance.radius
     S = lambda n, law: res[(n, law)][0]  # noqa: E731
     T = lambda n, law: res[(n, law)][1]  # noqa: E731
@@ -208,10 +310,12 @@ def main(args: argparse.Namespace) -> int:
     w(f"| tau_decision [s] | {', '.join(fmt(x, 2) for x in s4v['tau_decision_s'])} | {', '.join(fmt(x, 2) for x in s4l['tau_decision_s'])} | |")
     w("")
     w("The role swaps follow the Master's dropouts by the 0.5 s observability timeout plus tau; a dropout of the Slave "
-      "(UAV 2 at 325.6 s while UAV 1 is Master) changes nothing, as in the paper. Guidance steers on raw noisy "
-      "measurements here; a target filter is a later issue.\n")
+      "(UAV 2 at 325.6 s while UAV 1 is Master) changes nothing, as in the paper. Guidance steers on the raw noisy "
+      "measurements here, as in the paper; the filter is compared below.\n")
     w("![S4 distance error](figures/s4_noisy_distance_error.png)\n")
     w("![S4 roles](figures/s4_noisy_roles_vvf.png)\n")
+
+    beyond(w, sc, S, T, R, mc, figdir)
 
     w("## paper_literal on every scenario\n")
     w("| scenario | max \\|r-R\\| in the last 20% of the run [m] |")

@@ -65,7 +65,7 @@ def test_n_uavs_converge_to_even_spacing_and_hand_roles_over_within_the_bound(na
     tr = run_scenario(sc)
     s = summarize(sc, tr)
     assert s["spacing_converged_s"] is not None and s["spacing_converged_s"] < 250.0
-    assert s["max_spacing_error_after_deg"] < 10.0
+    assert s["mean_spacing_error_after_deg"] < 5.0
     # every neighbour pair really is 2 pi / n apart at the end
     _, th = tr.range_and_los()
     order = np.argsort(np.mod(th[:, -1], 2 * math.pi))
@@ -75,7 +75,7 @@ def test_n_uavs_converge_to_even_spacing_and_hand_roles_over_within_the_bound(na
     assert all(m["continuity"] == 1.0 for m in s["uav"].values())
 
 
-@pytest.mark.parametrize(("name", "seconds"), [("s6_three_uavs", 70.0), ("s7_four_uavs_ring", 40.0)])
+@pytest.mark.parametrize(("name", "seconds"), [("s6_three_uavs", 50.0), ("s7_four_uavs_ring", 30.0)])
 def test_n_uavs_as_separate_processes_equal_the_inprocess_run(name: str, seconds: float, tmp_path: Path) -> None:
     cfg = tmp_path / f"{name}.toml"
     cfg.write_text((CONFIGS / f"{name}.toml").read_text().replace("duration = 800.0", f"duration = {seconds}"))

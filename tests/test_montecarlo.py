@@ -80,8 +80,10 @@ def test_statistics_of_known_values() -> None:
     c = s["convergence_time_s"]
     assert c["n"] == 100 and c["mean"] == pytest.approx(50.5) and c["median"] == pytest.approx(50.5)
     assert c["p5"] == pytest.approx(5.95) and c["p95"] == pytest.approx(95.05)
-    half = 1.96 * np.std(np.arange(1, 101), ddof=1) / 10.0
-    assert c["ci95"] == pytest.approx([50.5 - half, 50.5 + half])
+    half = 1.96 * np.std(np.arange(1, 101), ddof=1) / 10.0  # the normal approximation, for scale
+    assert c["ci95"] == pytest.approx([50.5 - half, 50.5 + half], abs=0.15 * half)
+    skewed = statistics([{"all_occluded_s": 0.0}] * 95 + [{"all_occluded_s": 10.0}] * 5)["all_occluded_s"]
+    assert 0.0 <= skewed["ci95"][0] < 0.5 < skewed["ci95"][1]  # a mean of 0.5 s; never a negative bound
     assert s["role_changes"] == {"n": 0, "of": 100}  # never defined: no made-up numbers
 
 
