@@ -19,8 +19,9 @@ $(STAMP): requirements.lock pyproject.toml
 demo: $(STAMP)
 	$(BIN)/standoff launch configs/s3_occlusion.toml --check-sim
 
+# Two workers, one test file each at a time (a file's process runs share ports and fixtures).
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 bench: $(STAMP)
 	$(BIN)/standoff bench -o docs/BENCHMARKS.md
