@@ -19,9 +19,11 @@ $(STAMP): requirements.lock pyproject.toml
 demo: $(STAMP)
 	$(BIN)/standoff launch configs/s3_occlusion.toml --check-sim
 
-# Two workers, one test file each at a time (a file's process runs share ports and fixtures).
+# Two workers, one test file each at a time (a file's process runs share ports and fixtures);
+# then, alone, the few tests that assert on wall-clock timing (real-time runs, lease detection).
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n 2 --dist loadfile
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "not serial"
+	$(BIN)/python -m pytest -q -m serial
 
 bench: $(STAMP)
 	$(BIN)/standoff bench -o docs/BENCHMARKS.md

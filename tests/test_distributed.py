@@ -166,6 +166,7 @@ def test_malformed_payloads_on_every_key_change_nothing_but_the_counters(tmp_pat
     assert all("stale" in procs.log(n) for n in ("agent1", "agent2"))  # the replays were seen and refused by name
 
 
+@pytest.mark.serial  # wall-clock timing: run alone, after the parallel phase
 def test_realtime_run_and_clock_offset_exercises_dt_sync(tmp_path: Path) -> None:
     short = {"duration = 100.0": "duration = 12.0"}
     base = with_text(ROLES, tmp_path / "rt.toml", short)
@@ -178,6 +179,7 @@ def test_realtime_run_and_clock_offset_exercises_dt_sync(tmp_path: Path) -> None
     assert all(m["counters"]["decisions_invalid"] > 50 for m in s1["uav"].values())
 
 
+@pytest.mark.serial  # wall-clock timing: run alone, after the parallel phase
 def test_a_hung_agent_is_declared_gone_within_the_lease_and_the_run_goes_on(tmp_path: Path, procs: Procs) -> None:
     import signal
 

@@ -282,6 +282,7 @@ def test_s3_flown_over_mavlink_tracks_like_the_zenoh_run(command: str, tmp_path:
     assert np.max(np.abs(tz.pos - tm.pos)) < 1.0  # float32 commands: the same flight to well under a metre
 
 
+@pytest.mark.serial  # wall-clock timing: run alone, after the parallel phase
 def test_realtime_mavlink_flight_streams_commands(tmp_path: Path) -> None:
     cfg = mav_config(tmp_path, "rt", 6.0, 9)
     launch(cfg, tmp_path / "rt.mcap", "--realtime", "--adapter", "mavlink")
