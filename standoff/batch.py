@@ -17,13 +17,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Callable
 
 import numpy as np
 
 from agents.decision.priority import INVALID, arbitrate, next_streak
-from agents.estimation.cv import cv_predict, initial_state, kf_update_position
-from agents.estimation.fusion import covariance_intersection
+from agents.estimation.cv import cv_predict
+from agents.estimation.update import fuse_share, own_update
 from agents.geometry import any_last, sum_last, wrap
 from agents.guidance import GuidanceInput, guidance_step
 from simworld.obstacles import line_of_sight
@@ -176,7 +176,10 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
                 for j in range(n):
                     recv = sent[:, j][:, None] & not_self[:, j][None, :]  # (N, n) receivers of sender j
                     if recv.any():
-                        fx, fP, f_t, used = _fuse_share(fx, fP, f_t, last_own, sx[:, j], sP[:, j], recv, fp)
+                        x2 = np.broadcast_to(sx[:, j, None, :4], fx.shape)
+                        P2 = np.broadcast_to(sP[:, j, None], fP.shape)
+                        t2 = np.broadcast_to(sx[:, j, None, 4], f_t.shape)
+                        fx, fP, f_t, used = fuse_share(fx, fP, f_t, last_own, x2, P2, t2, recv, fp)
                         last_shared = np.where(used, np.maximum(last_shared, sx[:, j, 4][:, None]), last_shared)
             else:
                 shared = np.where(sent[..., None], sx, shared)
@@ -193,7 +196,7 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
             mh = wrap(tgt[k, 2] + noise[..., 3])
             last_obs = np.where(meas_ok, t, last_obs)
             if filtered:
-                fx, fP, f_t = _own_update(fx, fP, f_t, meas_ok, t, mx, my, ms, mh, fp)
+                fx, fP, f_t, _ = own_update(fx, fP, f_t, meas_ok, t, np.stack([mx, my], -1), ms, mh, fp)
                 last_own = np.where(meas_ok, t, last_own)
             else:
                 own = np.where(meas_ok[..., None], np.stack([np.full((N, n), t), mx, my, ms, mh], -1), own)
@@ -289,42 +292,6 @@ def _spacing(theta: np.ndarray, ids: np.ndarray, n: int) -> np.ndarray:
     errs = wrap(th[:, a] - th[:, b] - ((ids[a] - ids[b]) * 2.0 * math.pi / n)[None, :, None])  # (N, pairs, K)
     pick = np.argmax(np.abs(errs), axis=1)
     return np.take_along_axis(errs, pick[:, None, :], 1)[:, 0]
-
-
-def _own_update(fx: np.ndarray, fP: np.ndarray, f_t: np.ndarray, ok: np.ndarray, t: float, mx: np.ndarray,
-                my: np.ndarray, ms: np.ndarray, mh: np.ndarray, fp: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """FilteredTarget.put_own over (N, n): start a track, or predict + update (restart outside the gate)."""
-    z = np.stack([mx, my], -1)
-    x0, P0 = initial_state(z, ms, mh, fp)
-    has = np.isfinite(f_t)
-    xp, Pp = cv_predict(fx, fP, np.where(has, np.maximum(t - f_t, 0.0), 0.0), fp.accel_psd)
-    xu, Pu, d2 = kf_update_position(xp, Pp, z, fp.sigma_pos)
-    restart = ~has | (d2 > fp.gate)
-    xn = np.where(restart[..., None], x0, xu)
-    Pn = np.where(restart[..., None, None], P0, Pu)
-    return (np.where(ok[..., None], xn, fx), np.where(ok[..., None, None], Pn, fP), np.where(ok, t, f_t))
-
-
-def _fuse_share(fx: np.ndarray, fP: np.ndarray, f_t: np.ndarray, last_own: np.ndarray, sx: np.ndarray, sP: np.ndarray,
-                recv: np.ndarray, fp: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """FilteredTarget.put_shared over (N, n) receivers of one sender's share (sx: (N, 5) state + time, sP: (N, 4, 4))."""
-    ts = sx[:, 4][:, None]  # (N, 1)
-    has = np.isfinite(f_t)
-    tc = np.where(has, np.maximum(f_t, ts), ts)
-    x2, P2 = cv_predict(np.broadcast_to(sx[:, None, :4], fx.shape), np.broadcast_to(sP[:, None], fP.shape), tc - ts, fp.accel_psd)
-    x1, P1 = cv_predict(fx, fP, np.where(has, tc - f_t, 0.0), fp.accel_psd)
-    x1 = np.where(has[..., None], x1, x2)
-    P1 = np.where(has[..., None, None], P1, P2)
-    xc, Pc, _ = covariance_intersection(x1, P1, x2, P2)
-    innov = x2[..., :2] - x1[..., :2]
-    S = P1[..., :2, :2] + P2[..., :2, :2]
-    d2 = np.einsum("...i,...ij,...j->...", innov, np.linalg.inv(S), innov)
-    far = d2 > fp.gate
-    take = ~has | (far & (tc - last_own > 1.0))
-    xn = np.where(take[..., None], x2, np.where(far[..., None], x1, xc))
-    Pn = np.where(take[..., None, None], P2, np.where(far[..., None, None], P1, Pc))
-    use = recv & (take | ~far)
-    return (np.where(use[..., None], xn, fx), np.where(use[..., None, None], Pn, fP), np.where(use, tc, f_t), use)
 
 
 def _select_raw(own: np.ndarray, shared: np.ndarray, not_self: np.ndarray, master: np.ndarray, ids: np.ndarray,

@@ -102,12 +102,11 @@ def estimate_errors(tr: Trace) -> np.ndarray:
     return np.hypot(tr.estimate[..., 0] - tr.target[None, :, 0], tr.estimate[..., 1] - tr.target[None, :, 1])
 
 
-def blind_tracking(tr: Trace, radius: float, after: float) -> list[dict[str, Any]]:
+def blind_tracking(tr: Trace, r: np.ndarray, est: np.ndarray, radius: float, after: float) -> list[dict[str, Any]]:
     """For each stretch where *no* UAV sees the target: its span, the worst true range error of
     any UAV from its start to `after` s past its end, the worst estimate error over the stretch,
-    and the estimate error when the first LOS clears (re-acquisition)."""
-    r, _ = tr.range_and_los()
-    est = estimate_errors(tr)
+    and the estimate error when the first LOS clears (re-acquisition).
+    r: (n, K) true ranges [m]; est: (n, K) estimate errors [m] (estimate_errors)."""
     out = []
     for a, b in episodes(tr.t, np.all(~tr.visible, axis=0)):
         m = (tr.t >= a) & (tr.t < b)
@@ -210,6 +209,7 @@ def summarize(sc: Scenario, tr: Trace) -> dict[str, Any]:
     times = [m.at for m in sc.target.manoeuvres]
     per_uav: dict[str, Any] = {}
     ranges, thetas = tr.range_and_los()
+    est_err = estimate_errors(tr)
     for i, u in enumerate(tr.uav_ids):
         r = ranges[i]
         tc = convergence_time(tr.t, r, mp.band)
@@ -223,8 +223,8 @@ def summarize(sc: Scenario, tr: Trace) -> dict[str, Any]:
             "max_error_after_convergence_m": float(np.max(np.abs(r[after] - R))),
             "manoeuvre_error_m": manoeuvre_errors(tr.t, r, R, times, mp.window_before, mp.window_after),
             "window_error_m": window_errors(tr.t, r, R, mp.windows),
-            "estimate_error_mean_m": _nanmean(estimate_errors(tr)[i]),
-            "estimate_error_max_m": _nanmax(estimate_errors(tr)[i]),
+            "estimate_error_mean_m": _nanmean(est_err[i]),
+            "estimate_error_max_m": _nanmax(est_err[i]),
             "continuity": continuity(tr.target_age[i], dp.obs_timeout),
             "occlusions": len(occl),
             "occlusion_episodes_s": [[round(a, 2), round(b, 2)] for a, b in occl],
@@ -235,7 +235,7 @@ def summarize(sc: Scenario, tr: Trace) -> dict[str, Any]:
         }
     out: dict[str, Any] = {"scenario": sc.name, "duration_s": sc.duration, "seed": sc.seed,
                            "target_filter": _filter_of(sc, tr), "uav": per_uav,
-                           "blind_tracking": blind_tracking(tr, R, mp.reacquire_after)}
+                           "blind_tracking": blind_tracking(tr, ranges, est_err, R, mp.reacquire_after)}
     if len(tr.uav_ids) >= 2:
         err = spacing_error(thetas, tr.uav_ids)
         decision_every = max(1, round(dp.t_pub / sc.dt))

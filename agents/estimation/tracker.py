@@ -12,8 +12,9 @@ import math
 
 import numpy as np
 
-from agents.estimation.cv import FilterParams, cv_predict, initial_state, kf_update_position, position_sigma
-from agents.estimation.fusion import covariance_intersection, pack_cov, unpack_cov
+from agents.estimation.cv import FilterParams, cv_predict, initial_state, position_sigma
+from agents.estimation.fusion import pack_cov, unpack_cov
+from agents.estimation.update import fuse_share, own_update
 from agents.geometry import Array
 from protocol.messages import SOURCE_NONE, SOURCE_OWN, SOURCE_PREDICTED, SOURCE_SHARED, TargetState
 
@@ -39,20 +40,18 @@ class FilteredTarget:
             self._memo = (key, cv_predict(self.x, self.P, np.array(max(t - self.t, 0.0)), self.p.accel_psd))
         return self._memo[1]
 
+    def _state(self) -> tuple[Array, Array]:
+        """The track for the pure updates (any placeholder while there is none: t = -inf marks it)."""
+        return (self.x, self.P) if self.x is not None and self.P is not None else (np.zeros(4), np.eye(4))
+
     def put_own(self, ts: TargetState) -> None:
-        z = np.array([ts.x, ts.y])
-        if self.x is None:
-            self.x, self.P = initial_state(z, ts.speed, ts.heading, self.p)
-        else:
-            if ts.t < self.t:
-                return  # older than what the filter holds: nothing to add
-            x, P = self._at(ts.t)
-            xn, Pn, d2 = kf_update_position(x, P, z, self.p.sigma_pos)
-            if float(d2) > self.p.gate:
-                self.restarts += 1
-                xn, Pn = initial_state(z, ts.speed, ts.heading, self.p)
-            self.x, self.P = xn, Pn
-        self.t = ts.t
+        if self.x is not None and ts.t < self.t:
+            return  # older than what the filter holds: nothing to add
+        x, P = self._state()
+        self.x, self.P, t_f, restarted = own_update(x, P, np.array(self.t), np.array(True), ts.t, np.array([ts.x, ts.y]),
+                                                    np.array(ts.speed), np.array(ts.heading), self.p)
+        self.restarts += int(restarted)
+        self.t = float(t_f)
         self._version += 1
         self.last_own = max(self.last_own, ts.t)
 
@@ -66,22 +65,13 @@ class FilteredTarget:
             x2 = np.array([ts.x, ts.y, ts.speed * math.cos(ts.heading), ts.speed * math.sin(ts.heading)])
         else:
             x2, P2 = initial_state(np.array([ts.x, ts.y]), ts.speed, ts.heading, self.p)
-        tc = max(self.t, ts.t)
-        x2, P2 = cv_predict(x2, P2, np.array(tc - ts.t), self.p.accel_psd)
-        if self.x is None:
-            self.x, self.P = x2, P2
-        else:
-            x1, P1 = self._at(tc)
-            innov = x2[:2] - x1[:2]
-            d2 = float(innov @ np.linalg.solve(P1[:2, :2] + P2[:2, :2], innov))
-            if d2 > self.p.gate:
-                if tc - self.last_own <= 1.0:
-                    self.shares_rejected += 1  # we see it ourselves and the share disagrees: trust our sensor
-                    return False
-                self.x, self.P = x2, P2  # our own track is stale: take the peer's
-            else:
-                self.x, self.P, _ = covariance_intersection(x1, P1, x2, P2)
-        self.t = tc
+        x, P = self._state()
+        xn, Pn, t_f, used = fuse_share(x, P, np.array(self.t), np.array(self.last_own), x2, P2, np.array(ts.t),
+                                       np.array(True), self.p)
+        if not used:
+            self.shares_rejected += 1  # outside the gate while we see it ourselves: trust our sensor
+            return False
+        self.x, self.P, self.t = xn, Pn, float(t_f)
         self._version += 1
         self.last_shared = max(self.last_shared, ts.t)
         return True
