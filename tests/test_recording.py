@@ -119,6 +119,32 @@ def test_the_scene_holds_uavs_target_circle_obstacles_and_los_coloured_by_visibi
         assert (c["pose"]["position"]["x"], c["pose"]["position"]["y"]) == o.center and c["size"]["x"] == 2 * o.radius
 
 
+def test_a_status_ahead_of_its_truth_waits_for_it() -> None:
+    """Truth (from the world) and status (from an agent) of one tick can reach the recorder in either
+    order; the plot document pairs the status with the truth of *its* tick, not the newest one."""
+    from protocol.messages import Status, Truth, UavTruth
+    from standoff.config import load_scenario
+    from standoff.viz.derive import Deriver
+
+    d = Deriver(load_scenario(S3))
+
+    def truth(k: int, visible: bool) -> Truth:
+        return Truth(k, 0.05 * k, 460.0, 0.0, 0.0, 2.0, (UavTruth(1, 660.0, 0.0, 0.0, 15.0, 0.0, visible),
+                                                         UavTruth(2, 260.0, 0.0, 0.0, 15.0, 0.0, True)))
+
+    def status(k: int) -> Status:
+        return Status(1, k, 0.05 * k, "master", 1, "dual", 0, 1, 1, "own", 0.0, 0.0, 0.0, 10, 0, 0, 0, True)
+
+    d.feed("truth", None, truth(9, True))
+    early = d.feed("status", 1, status(10))  # tick 10's status before tick 10's truth
+    assert not [x for x in early if x.topic == plot_topic(1)]
+    out = d.feed("truth", None, truth(10, False))
+    plots = [x.doc for x in out if x.topic == plot_topic(1)]
+    assert len(plots) == 1 and plots[0]["t"] == pytest.approx(0.5) and plots[0]["visible"] is False
+    in_order = d.feed("status", 1, status(10))  # once its truth is there, at once
+    assert [x.doc["visible"] for x in in_order if x.topic == plot_topic(1)] == [False]
+
+
 def test_frames_logs_and_plots_carry_the_run(s3) -> None:
     path, summary = s3
     msgs = by_topic(path)

@@ -107,6 +107,7 @@ class Deriver:
         self.labels_changed = True
         self.last_warn: dict[tuple[int, str], float] = {}
         self.pending_warn: dict[tuple[int, str], int] = {}
+        self.held: dict[int, list[tuple[int, Status]]] = {}  # tick -> statuses waiting for that tick's truth
 
     # -- time
     def ns(self, t: float) -> int:
@@ -142,6 +143,9 @@ class Deriver:
             del self.truths[old]
         ns = self.ns(tr.t)
         out = [Derived(TOPIC_TF, fx.TRANSFORMS, {"transforms": self._transforms(ns, tr)}, ns)]
+        # statuses that came before their tick's truth; any whose truth never came go out on the newest one
+        for k in sorted(k for k in self.held if k == tr.tick or k < tr.tick - 5):
+            out += self._plots(self.held.pop(k))
         if tr.t >= self.next_trail_t:
             for u in tr.uavs:
                 self.trails[u.uav].append((u.x, u.y, 0.5))
@@ -228,9 +232,18 @@ class Deriver:
         if prev is not None and st.rejected_payloads > prev.rejected_payloads:
             out += self._warn(uav, "rejected", st.t, lambda n: f"UAV {uav} rejected {n} malformed or invalid payload(s) "
                               f"(total {st.rejected_payloads})", name, st.rejected_payloads - prev.rejected_payloads)
-        plot = self._plot(uav, st)
-        if plot is not None:
-            out.append(Derived(plot_topic(uav), PLOT_SCHEMA_NAME, plot, ns))
+        if st.tick in self.truths:
+            out += self._plots([(uav, st)])
+        else:  # the truth of its tick comes from another process and may still be on the way: pair them then
+            self.held.setdefault(st.tick, []).append((uav, st))
+        return out
+
+    def _plots(self, items: list[tuple[int, Status]]) -> list[Derived]:
+        out = []
+        for uav, st in items:
+            plot = self._plot(uav, st)
+            if plot is not None:
+                out.append(Derived(plot_topic(uav), PLOT_SCHEMA_NAME, plot, self.ns(st.t)))
         return out
 
     def _warn(self, uav: int, what: str, t: float, message: Any, name: str, count: int = 1) -> list[Derived]:
