@@ -30,6 +30,7 @@ from simworld.obstacles import line_of_sight
 from simworld.target import Target
 from simworld.vehicle import VehicleState, step_vehicle
 from standoff.config import Scenario
+from standoff.metrics import spacing_error
 
 
 @dataclass(frozen=True)
@@ -277,21 +278,11 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
         veh = step_vehicle(veh, v_cmd, w_cmd, lim, dt)
         if progress is not None and (k % 200 == 0 or k == K - 1):
             progress(k + 1, K)
-    out.spacing = _spacing(theta_all, ids_a, n).astype(np.float32)
+    if n > 1:  # metrics.spacing_error over all runs at once
+        out.spacing = spacing_error(theta_all.astype(float), ids).astype(np.float32)
     out.est_err = np.sqrt(est_err2)
     out.role_changes = role_changes
     return out
-
-
-def _spacing(theta: np.ndarray, ids: np.ndarray, n: int) -> np.ndarray:
-    """metrics.spacing_error on (N, n, K) angles: per run and tick, the pair error largest in magnitude."""
-    if n < 2:
-        return np.zeros((theta.shape[0], theta.shape[2]))
-    a, b = np.triu_indices(n, 1)
-    th = theta.astype(float)
-    errs = wrap(th[:, a] - th[:, b] - ((ids[a] - ids[b]) * 2.0 * math.pi / n)[None, :, None])  # (N, pairs, K)
-    pick = np.argmax(np.abs(errs), axis=1)
-    return np.take_along_axis(errs, pick[:, None, :], 1)[:, 0]
 
 
 def _select_raw(own: np.ndarray, shared: np.ndarray, not_self: np.ndarray, master: np.ndarray, ids: np.ndarray,

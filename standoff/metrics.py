@@ -41,12 +41,13 @@ def phase_error(theta_1: np.ndarray, theta_2: np.ndarray, offset: float = math.p
 def spacing_error(thetas: np.ndarray, ids: tuple[int, ...]) -> np.ndarray:
     """Phase-spacing error of a formation [rad] per tick: of all pairs i < j, the wrapped
     wrap(theta_i - theta_j - Delta_ij), Delta_ij = (i - j) 2 pi / n, largest in magnitude.
-    thetas: (n, T) LOS angles in the order of `ids`. For two UAVs it is phase_error."""
+    thetas: (..., n, T) LOS angles in the order of `ids` (any leading run dimensions) -> (..., T).
+    For two UAVs it is phase_error."""
     n = len(ids)
-    errs = np.array([phase_error(thetas[a], thetas[b], (ids[a] - ids[b]) * 2.0 * math.pi / n)
+    errs = np.array([phase_error(thetas[..., a, :], thetas[..., b, :], (ids[a] - ids[b]) * 2.0 * math.pi / n)
                      for a in range(n) for b in range(a + 1, n)])
     pick = np.argmax(np.abs(errs), axis=0)
-    return np.take_along_axis(errs, pick[None, :], axis=0)[0]
+    return np.take_along_axis(errs, pick[None], axis=0)[0]
 
 
 def phase_convergence_time(t: np.ndarray, err: np.ndarray, fraction: float = 0.05) -> float | None:
