@@ -17,6 +17,7 @@ from agents.decision.targets import TargetStore
 from agents.estimation import FilteredTarget, FilterParams
 from agents.geometry import dead_reckon
 from agents.guidance import GuidanceInput, GuidanceParams, guidance_step
+from agents.timing import StepTiming
 from protocol.messages import (
     Command,
     PeerMessage,
@@ -64,6 +65,8 @@ class Agent:
         self.neighbours = set(self.peers if cfg.neighbours is None else cfg.neighbours)
         self.integral = np.array(0.0)  # [m s] PI state of the guidance law
         self.pub_every = max(1, round(cfg.decision.t_pub / cfg.dt))
+        self.slot = -1  # decision slot (tick // pub_every) of the last decision tick
+        self.timing = StepTiming(cfg.dt)
         self.share_seq = 0
         n = len(cfg.uav_ids)
         self.offsets = {j: (cfg.uav_id - j) * 2.0 * math.pi / n for j in self.peers}  # Delta_ij [rad]
@@ -79,7 +82,11 @@ class Agent:
         if sensor is not None:
             self.targets.put_own(sensor.target)
             dec.note_observation(sensor.target.t)
-        if tick % self.pub_every == 0:
+        period = self.timing.step(t)
+        # One decision per T_pub slot, on its first step (every pub_every-th tick in lockstep; in real time a
+        # skipped tick does not cost a decision)
+        if tick // self.pub_every != self.slot:
+            self.slot = tick // self.pub_every
             outbox.append(dec.decision_tick(t, pose.x, pose.y, pose.heading, pose.speed))
         if sensor is not None and dec.should_share(t):
             shared = self.targets.share(t) if isinstance(self.targets, FilteredTarget) else sensor.target
@@ -112,6 +119,7 @@ class Agent:
 
         cmd = Command(self.cfg.uav_id, tick, t, v_cmd, w_cmd)
         c = dec.counters
+        heard = [dec.peer_tuples[j] for j in dec.alive_peers(t)]
         status = Status(
             uav=self.cfg.uav_id,
             tick=tick,
@@ -134,6 +142,11 @@ class Agent:
             target_x=0.0 if est is None else est.x,
             target_y=0.0 if est is None else est.y,
             target_sigma=self.targets.sigma(t) if isinstance(self.targets, FilteredTarget) else 0.0,
+            period=period,
+            pose_age=t - pose.t,
+            sensor_age=min(t - dec.last_obs_time, NEVER),
+            tuple_age=max((t - tp.t_send for tp in heard), default=NEVER),
+            deadline_misses=self.timing.deadline_misses,
         )
         return AgentOutput(cmd, tuple(outbox), status)
 

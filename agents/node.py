@@ -8,8 +8,14 @@ Lockstep: tick k is processed once the clock of k, the pose of k, the sensor rea
 k (if the clock announces one) and every peer message sent on tick k-1 (the clock carries
 their count) have arrived. Peer messages then pass the emulated link into this UAV in
 send order, exactly as in the in-process runner, so the run is reproducible bit for bit.
-Real time: every pose triggers a step at the agent's own clock (wall time since the
-world's epoch plus the configured offset); link delays are applied in that time.
+Real time: every new pose triggers a step at the agent's own clock (wall time since the
+world's epoch plus the configured offset), or, if no pose comes, one period late (a deadline
+miss). Every input is kept with its time stamp on that clock (`agents.inputs`): world-stamped
+poses and readings through the measured world clock offset, the MAVLink vehicle's through its
+own; a step takes the newest pose and the freshest reading whatever order they came in. Link
+delays are applied in that time. Peer tuples carry NTP-style echoes, so each peer's clock
+offset is measured (`agents.timing`); with `[decision] clock_correction` their times are
+put on our clock before dt_sync looks at them.
 
 Adapter "mavlink" (per UAV in the config): the pose comes from the vehicle's MAVLink
 telemetry and the command goes to it over MAVLink (`agents.mavlink_adapter`); the Zenoh
@@ -19,7 +25,6 @@ has accepted the command.
 from __future__ import annotations
 
 import argparse
-import heapq
 import logging
 import time
 from collections import defaultdict
@@ -29,10 +34,13 @@ from typing import Any
 import zenoh
 
 from agents.agent import Agent
+from agents.inputs import InputBuffer, TickInputs
+from agents.timing import PeerClocks, SourceClock
 from protocol.codec import encode
 from protocol.keys import Keys
-from protocol.messages import Clock, PeerMessage, Pose, SensorReading, StateTuple
+from protocol.messages import Clock, PeerMessage, StateTuple, TargetShare
 from standoff.config import Scenario
+from standoff.health import HealthSampler
 from standoff.inbox import Inbox, Received
 from standoff.lifecycle import stop_event
 from standoff.roster import Roster, roles_from
@@ -59,13 +67,15 @@ class AgentNode:
         self.adapter = None
         if spec.adapter == "mavlink":
             self.adapter = self._mavlink_adapter()
-        self.poses: dict[int, Pose] = {}
-        self.sensors: dict[int, SensorReading] = {}
+        self.inputs = InputBuffer(sc.decision.obs_timeout)  # what a step takes, by time (lockstep: simulated)
+        self.pose_ticks: set[int] = set()  # lockstep barrier: ticks whose pose / sensor reading has arrived
+        self.sensor_ticks: set[int] = set()
         self.clocks: dict[int, Clock] = {}
         self.peer_raw: dict[tuple[int, int], dict[int, PeerMessage]] = defaultdict(dict)  # (send tick, sender) -> index -> msg
-        self.due: dict[int, list[PeerMessage]] = defaultdict(list)
-        self.rt_due: list[tuple[float, int, PeerMessage]] = []  # real time: (deliver at, order, msg)
-        self.rt_order = 0
+        self.world_clock = SourceClock()  # real time: the world's clock (its stamps) against ours
+        self.vehicle_clock = SourceClock()  # ... and the MAVLink vehicle's (time_boot_ms)
+        self.peer_clocks = PeerClocks(uav_id)
+        self.correct_clocks = sc.decision.clock_correction
         self.epoch: float | None = None  # [s] wall time of the world's tick 0, from the first clock
         self.fresh = True  # the first tick after (re)joining: the peers' messages of the tick before were not ours to see
         self.world_restarted = False
@@ -73,6 +83,7 @@ class AgentNode:
         self.done = False
         self.barrier_timeouts = 0
         self.rejoins = 0
+        self.health = HealthSampler(f"agent{uav_id}")
         # where lockstep wall time goes; compute_s includes step_s (Agent.step) and publish_s
         self.timing = {"wait_world_s": 0.0, "wait_inputs_s": 0.0, "compute_s": 0.0, "step_s": 0.0, "publish_s": 0.0}
 
@@ -105,25 +116,40 @@ class AgentNode:
             return
         assert r.env is not None  # only liveliness samples carry no envelope
         b, tick = r.env.body, r.env.tick
+        rt = self.args.realtime
         if r.kind == "clock":
-            if self.epoch is not None and b.epoch != self.epoch and not self.args.realtime:
+            if self.epoch is not None and b.epoch != self.epoch:
                 self._start_over(b.epoch, b.tick)
             if self.epoch is None:
                 self.epoch = b.epoch
-            if not self.args.realtime:  # real time needs only the epoch; lockstep keeps the open ticks
+            if rt:  # real time needs only the epoch and the world's clock; lockstep keeps the open ticks
+                self.world_clock.observe(b.t, self.own_time(r.rx))
+            else:
                 self.clocks[b.tick] = b
             self.done |= b.done
         elif r.kind == "pose" and r.uav == self.i:
-            self.poses[b.tick] = b
+            if not rt:
+                self.pose_ticks.add(b.tick)
+                self.inputs.add_pose(b)
+            elif self.epoch is not None:  # before the first clock there is no time base to put it on
+                src = self.vehicle_clock if r.key == "mavlink" else self.world_clock
+                rx = self.own_time(r.rx)
+                src.observe(b.t, rx)
+                self.inputs.add_pose(replace(b, t=b.t + src.offset))
         elif r.kind == "sensor" and r.uav == self.i:
-            self.sensors[b.tick] = b
+            if not rt:
+                self.sensor_ticks.add(b.tick)
+                self.inputs.add_sensor(b)
+            elif self.epoch is not None:
+                rx = self.own_time(r.rx)
+                self.world_clock.observe(b.target.t, rx)
+                self.inputs.add_sensor(replace(b, target=replace(b.target, t=b.target.t + self.world_clock.offset)))
         elif r.kind in ("tuple", "target") and r.uav is not None and r.uav != self.i:
-            if self.args.realtime:
-                now = self.now()
-                when = self.links[r.uav].schedule_time(now)
-                if when is not None:
-                    heapq.heappush(self.rt_due, (when, self.rt_order, b))
-                    self.rt_order += 1
+            if rt:
+                if self.epoch is not None:
+                    when = self.links[r.uav].schedule_time(self.own_time(r.rx))
+                    if when is not None:
+                        self.inputs.add_peer(when, b)
             else:
                 self.peer_raw[(tick, r.uav)][r.env.index] = b
 
@@ -133,23 +159,34 @@ class AgentNode:
         self.agent = Agent(agent_config(self.sc, self.i))
         self.links = link_emulators(self.sc, self.i)
         # what already came from the new world (its poses precede its clock) stays; the old world's leftovers go
-        self.poses = {t: p for t, p in self.poses.items() if t <= tick}
-        self.sensors = {t: x for t, x in self.sensors.items() if t <= tick}
+        if self.args.realtime:
+            self.inputs.clear()
+            self.world_clock.reset()
+            self.vehicle_clock.reset()
+            self.peer_clocks = PeerClocks(self.i)
+        else:
+            self.inputs.drop_after(tick * self.sc.dt)
+            self.inputs.due.clear()
+        self.pose_ticks = {t for t in self.pose_ticks if t <= tick}
+        self.sensor_ticks = {t for t in self.sensor_ticks if t <= tick}
         self.peer_raw = defaultdict(dict, {key: m for key, m in self.peer_raw.items() if key[0] <= tick})
         self.clocks.clear()
-        self.due.clear()
         self.epoch, self.fresh, self.world_restarted = epoch, True, True
 
     def now(self) -> float:
         """This agent's clock [s]: wall time since the world's epoch, plus the injected offset."""
-        return time.time() - (self.epoch if self.epoch is not None else time.time()) + self.offset
+        return self.own_time(time.time())
+
+    def own_time(self, wall: float) -> float:
+        """A wall time (time.time()) on this agent's clock [s]."""
+        return wall - (self.epoch if self.epoch is not None else wall) + self.offset
 
     # ---- lockstep
     def ready(self, k: int) -> bool:
         c = self.clocks.get(k)
-        if c is None or k not in self.poses:
+        if c is None or k not in self.pose_ticks:
             return False
-        if self.i in c.sensors and k not in self.sensors:
+        if self.i in c.sensors and k not in self.sensor_ticks:
             return False
         if self.fresh:
             return True
@@ -165,7 +202,7 @@ class AgentNode:
             for idx, msg in sorted(self.peer_raw.pop((send_tick, j), {}).items()):
                 when = self.links[j].schedule_tick(send_tick, t_send, self.sc.dt)
                 if when is not None:
-                    self.due[when].append(msg)
+                    self.inputs.add_peer(when * self.sc.dt, msg)
 
     def run(self) -> int:
         stop = stop_event()
@@ -178,6 +215,7 @@ class AgentNode:
                 k.clock, *own_pose, k.uav(self.i, "sensor"), *peer_keys)]
             opts: dict[str, Any] = dict(congestion_control=zenoh.CongestionControl.BLOCK, express=True)
             pubs = {kind: session.declare_publisher(k.uav(self.i, kind), **opts) for kind in ("cmd", "tuple", "target", "status")}
+            pubs["health"] = session.declare_publisher(k.health(f"agent{self.i}"), **opts)
             roster = Roster(k, on_change=self.inbox.on_presence)
             roster_sub = roster.subscribe(session)
             expect = roles_from(args.expect or DEFAULT_EXPECT, self.sc.uav_ids)
@@ -198,14 +236,24 @@ class AgentNode:
                     log.warning("agent %d rejected payloads: %s", self.i, dict(self.inbox.rejected))
                 del tokens, subs, roster_sub
 
-    def _publish(self, pubs: dict[str, Any], tick: int, out: Any, pose: Pose) -> None:
+    def _publish(self, pubs: dict[str, Any], tick: int, out: Any, heading: float) -> None:
+        rt = self.args.realtime
+        echo = self.peer_clocks.echo() if rt else None
         for n, msg in enumerate(out.outbox):
-            pubs["tuple" if isinstance(msg, StateTuple) else "target"].put(encode(msg, tick, n))
+            if isinstance(msg, StateTuple):
+                if echo is not None:
+                    msg = replace(msg, echo_uav=echo[0], echo_t_send=echo[1], echo_t_rx=echo[2])
+                pubs["tuple"].put(encode(msg, tick, n))
+            else:
+                pubs["target"].put(encode(msg, tick, n))
         status = with_link_counters(out.status, self.links)
-        pubs["status"].put(encode(replace(status, rejected_payloads=self.inbox.rejected_total), tick))
+        offsets = [self.peer_clocks.offset(j) for j in self.sc.uav_ids if j != self.i]
+        status = replace(status, rejected_payloads=self.inbox.rejected_total,
+                         clock_offset=max(offsets, key=abs, default=0.0))
+        pubs["status"].put(encode(status, tick))
         if self.adapter is not None:  # the vehicle takes it first; in lockstep, confirmed before the barrier closes
             c = out.command
-            self.adapter.command(c.t, c.speed, c.yaw_rate, pose.heading, confirm=not self.args.realtime)
+            self.adapter.command(c.t, c.speed, c.yaw_rate, heading, confirm=not rt)
         pubs["cmd"].put(encode(replace(out.command, peer_sent=len(out.outbox)), tick))
 
     def _drain(self, block: float) -> None:
@@ -213,6 +261,41 @@ class AgentNode:
         while r is not None:
             self.handle(r)
             r = self.inbox.get(0.0)
+
+    def _step(self, pubs: dict[str, Any], tick: int, t: float) -> None:
+        """One step at time t [s, own clock]: take the inputs, run Agent.step, publish."""
+        inp: TickInputs = self.inputs.take(t)
+        assert inp.pose is not None
+        peers = self._delivered(inp.peers)
+        t0 = time.monotonic()
+        out = self.agent.step(tick, t, inp.pose, inp.sensor, peers)
+        t1 = time.monotonic()
+        self._publish(pubs, tick, out, inp.pose.heading)
+        self.timing["step_s"] += t1 - t0
+        self.timing["publish_s"] += time.monotonic() - t1
+        self.health.worked(time.monotonic() - t0)
+
+    def queued(self) -> int:
+        """Inputs waiting in this process (a soak checks that this stays bounded)."""
+        return self.inbox.q.qsize() + self.inputs.pending() + len(self.peer_raw) + len(self.clocks)
+
+    def _delivered(self, peers: tuple[tuple[float, PeerMessage], ...]) -> list[PeerMessage]:
+        """Peer messages as the agent sees them: clock offsets measured from the tuples (real time) and,
+        with clock correction, every peer time stamp put on our clock (SPEC sect. 5)."""
+        if not self.args.realtime:
+            return [m for _, m in peers]
+        out: list[PeerMessage] = []
+        for at, m in peers:
+            if isinstance(m, StateTuple):
+                self.peer_clocks.observe(m, at)
+            if self.correct_clocks:
+                off = self.peer_clocks.offset(m.uav)
+                if isinstance(m, StateTuple):
+                    m = replace(m, t_send=m.t_send - off)
+                elif isinstance(m, TargetShare):
+                    m = replace(m, t_send=m.t_send - off, target=replace(m.target, t=m.target.t - off))
+            out.append(m)
+        return out
 
     def _loop_lockstep(self, pubs: dict[str, Any], stop: Any) -> int:
         tick: int | None = None  # next tick to process; the first clock seen sets it
@@ -229,7 +312,7 @@ class AgentNode:
                 log.info("agent %d: run over at tick %d (%d barrier timeouts, %d rejoins); wall time: %s", self.i, tick,
                          self.barrier_timeouts, self.rejoins, ", ".join(f"{k} {v:.2f}" for k, v in self.timing.items()))
                 return 0
-            if (tick not in self.clocks or tick not in self.poses) and self.clocks and max(self.clocks) > tick:
+            if (tick not in self.clocks or tick not in self.pose_ticks) and self.clocks and max(self.clocks) > tick:
                 # (a newer clock means the world is not waiting for us: we are not, or not yet again, in its barrier)
                 # The world moved on without us (we were frozen or cut off and declared gone):
                 # rejoin at the newest tick instead of waiting for ticks that will never come.
@@ -237,10 +320,11 @@ class AgentNode:
                 log.warning("agent %d: world is at tick %d, we were at %d; rejoining there", self.i, newest, tick)
                 self.rejoins += 1
                 self.clocks = {newest: self.clocks[newest]}
-                self.poses = {t: p for t, p in self.poses.items() if t >= newest}
-                self.sensors = {t: x for t, x in self.sensors.items() if t >= newest}
+                self.pose_ticks = {t for t in self.pose_ticks if t >= newest}
+                self.sensor_ticks = {t for t in self.sensor_ticks if t >= newest}
+                self.inputs.drop_before(newest * self.sc.dt)
+                self.inputs.due.clear()
                 self.peer_raw.clear()
-                self.due.clear()
                 self.fresh = True
                 tick = newest
             c = self.clocks.get(tick)
@@ -258,19 +342,15 @@ class AgentNode:
             self.timing["wait_inputs_s"] += time.monotonic() - mark
             mark = time.monotonic()
             if not self.ready(tick):
-                if tick not in self.poses or time.monotonic() - since < BARRIER_TIMEOUT:
+                if tick not in self.pose_ticks or time.monotonic() - since < BARRIER_TIMEOUT:
                     continue
                 self.barrier_timeouts += 1
                 log.warning("agent %d: tick %d inputs incomplete after %.0f s; going on without them", self.i, tick, BARRIER_TIMEOUT)
             self.schedule_peer_messages(tick - 1)
-            t0 = time.monotonic()
-            pose = self.poses.pop(tick)
-            out = self.agent.step(tick, c.t, pose, self.sensors.pop(tick, None), self.due.pop(tick, []))
-            t1 = time.monotonic()
-            self._publish(pubs, tick, out, pose)
-            self.timing["step_s"] += t1 - t0
-            self.timing["publish_s"] += time.monotonic() - t1
+            self._step(pubs, tick, c.t)
             del self.clocks[tick]
+            self.pose_ticks.discard(tick)
+            self.sensor_ticks.discard(tick)
             self.fresh = False
             tick += 1
             since = time.monotonic()
@@ -279,27 +359,39 @@ class AgentNode:
         return 130
 
     def _loop_realtime(self, pubs: dict[str, Any], stop: Any) -> int:
-        last = -1
+        """Step on every new pose; if none comes for two periods, step anyway (a deadline miss).
+
+        The tick of a step is the world's tick nearest to that moment (our clock through the
+        measured world offset), so statuses line up with the world's truth in a recording even
+        when this agent's clock is off. (Nearest, not current: a step follows its pose by a
+        millisecond or so, and the offset estimate carries the transport's latency, so "current"
+        would flip to the tick before at random.)
+        """
+        dt = self.sc.dt
+        last_pose_t: float | None = None  # [s, own clock] of the pose the last step used
+        last_step: float | None = None  # [s, own clock]
         while not stop.is_set():
-            self._drain(0.01)
+            wait = 0.01 if last_step is None else min(0.01, max(0.0, last_step + 2.0 * dt - self.now()))
+            self._drain(wait)
+            if self.world_restarted:
+                last_pose_t = last_step = None
+                self.world_restarted = False
             if self.done:
+                log.info("agent %d: run over (%d deadline misses); wall time: %s", self.i, self.agent.timing.deadline_misses,
+                         ", ".join(f"{k} {v:.2f}" for k, v in self.timing.items()))
                 return 0
-            if self.epoch is None or not self.poses or max(self.poses) == last:
-                continue  # no clock yet (no time base) or nothing new to act on
-            k = max(self.poses)
-            pose = self.poses.pop(k)
-            self.poses.clear()
-            sensor = self.sensors.pop(k, None)
-            self.sensors = {t: s for t, s in self.sensors.items() if t > k}
+            newest = self.inputs.newest_pose_t()
+            if self.epoch is None or newest is None:
+                continue  # no clock yet (no time base) or no pose to act on
             now = self.now()
-            inbox: list[PeerMessage] = []
-            while self.rt_due and self.rt_due[0][0] <= now:
-                inbox.append(heapq.heappop(self.rt_due)[2])
-            if sensor is not None:  # the measurement is time-stamped by the world's clock; re-stamp on ours
-                sensor = replace(sensor, target=replace(sensor.target, t=now))
-            out = self.agent.step(k, now, pose, sensor, inbox)
-            self._publish(pubs, k, out, pose)
-            last = k
+            if last_pose_t is not None and newest <= last_pose_t and now - (last_step or now) < 2.0 * dt:
+                continue  # nothing new, and not overdue
+            tick = round((now - self.world_clock.offset) / dt)
+            self._step(pubs, max(tick, 0), now)
+            last_pose_t, last_step = newest, now
+            h = self.health.sample(now, self.queued())
+            if h is not None:
+                pubs["health"].put(encode(h, max(tick, 0)))
         return 130
 
 

@@ -31,8 +31,11 @@ from protocol.messages import (
     SOURCE_OWN,
     SOURCE_PREDICTED,
     SOURCE_SHARED,
+    EVENTS,
     Clock,
     Command,
+    Event,
+    Health,
     Pose,
     SensorReading,
     StateTuple,
@@ -51,6 +54,8 @@ KINDS: dict[str, type] = {
     "tuple": StateTuple,
     "target": TargetShare,
     "status": Status,
+    "event": Event,
+    "health": Health,
 }
 KIND_OF = {cls: k for k, cls in KINDS.items()}
 REASONS = ("malformed", "unknown_version", "unknown_kind", "bad_field", "non_finite", "out_of_range", "sender_mismatch")
@@ -115,6 +120,11 @@ _RANGES: dict[str, tuple[float, float]] = {
     "tick": (0, MAX_TICK), "seq": (0, 2**62), "s_now": (0, 1), "s_prev": (0, 1), "decision": (-1, MAX_UAV), "streak": (0, 2**40),
     "peer_sent": (0, 10_000), "t": (-1e9, 1e12), "t_send": (-1e9, 1e12), "epoch": (0.0, 1e12),
     "target_age": (0.0, 1e10), "range_error": (-MAX_ABS_COORD, MAX_ABS_COORD),
+    "echo_uav": (1, MAX_UAV), "echo_t_send": (-1e9, 1e12), "echo_t_rx": (-1e9, 1e12),
+    "period": (0.0, 1e10), "pose_age": (-1e10, 1e10), "sensor_age": (-1e10, 1e10), "tuple_age": (-1e10, 1e10),
+    "clock_offset": (-1e9, 1e9),
+    "code": (-255, 255), "rss_mb": (0.0, 1e7), "fds": (0, 1 << 24), "queued": (0, 1 << 40),
+    "work_ms_p50": (0.0, 1e9), "work_ms_max": (0.0, 1e9), "iterations": (0, 1 << 40),
 }
 
 
@@ -124,6 +134,7 @@ MAX_ABS_OTHER = 1e12  # any number without a range of its own (counters, ...): a
 _ENUMS: dict[str, tuple[str, ...]] = {
     "role": (ROLE_NONE, ROLE_MASTER, ROLE_SLAVE), "mode": (MODE_NONE, MODE_SINGLE, MODE_DUAL),
     "target_source": (SOURCE_NONE, SOURCE_OWN, SOURCE_SHARED, SOURCE_PREDICTED),
+    "what": EVENTS,
 }
 
 
@@ -177,7 +188,7 @@ def _value(tp: Any, v: Any, path: str, name: str) -> Any:
         _check_number(name, v)
         return v
     if tp is str:
-        if not isinstance(v, str) or len(v) > 64:
+        if not isinstance(v, str) or len(v) > (240 if name == "detail" else 64):
             raise DecodeError("bad_field", f"{path} must be a short string")
         if name in _ENUMS and v not in _ENUMS[name]:
             raise DecodeError("bad_field", f"{path} = {v!r}, not one of {', '.join(_ENUMS[name])}")

@@ -5,6 +5,7 @@ import re
 from dataclasses import dataclass
 
 _RUN = re.compile(r"^[A-Za-z0-9_\-]+$")
+_PROCESS = re.compile(r"^[A-Za-z0-9]+$")
 
 # message kind carried by each per-UAV key suffix
 UAV_KINDS = ("pose", "sensor", "cmd", "tuple", "target", "status")
@@ -34,6 +35,15 @@ class Keys:
     def truth(self) -> str:
         return f"{self.prefix}/world/truth"
 
+    @property
+    def event(self) -> str:
+        return f"{self.prefix}/launch/event"
+
+    def health(self, process: str) -> str:
+        if not _PROCESS.match(process):
+            raise ValueError(f"process name {process!r} must be letters and digits (a key chunk)")
+        return f"{self.prefix}/health/{process}"
+
     def uav(self, i: int, kind: str) -> str:
         if kind not in UAV_KINDS:
             raise ValueError(f"unknown per-UAV key {kind!r}")
@@ -54,6 +64,10 @@ class Keys:
             return "clock", None
         if rest == ["world", "truth"]:
             return "truth", None
+        if rest == ["launch", "event"]:
+            return "event", None
+        if len(rest) == 2 and rest[0] == "health" and _PROCESS.match(rest[1]):
+            return "health", None
         if len(rest) == 3 and rest[0] == "uav" and rest[1].isdigit() and rest[2] in UAV_KINDS:
             return rest[2], int(rest[1])
         raise ValueError(f"key {key!r} is not a standoff message key")

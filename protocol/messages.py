@@ -63,6 +63,11 @@ class StateTuple:
     heading: float  # [rad]
     speed: float  # [m/s]
     streak: int = 0  # consecutive decision ticks with s = 1 up to t_send (priority arbitration, n > 2)
+    # Clock offsets (real time): for each peer heard, the send time of its newest tuple [s, its clock] and when
+    # that tuple reached us [s, our clock]; the peer adds its own receipt time to estimate the offset NTP style.
+    echo_uav: tuple[int, ...] = ()
+    echo_t_send: tuple[float, ...] = ()
+    echo_t_rx: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -129,6 +134,13 @@ class Status:
     link_dropped: int = 0  # peer messages lost by the emulated links into this UAV
     link_delayed: int = 0  # peer messages the emulated links delayed
     rejected_payloads: int = 0  # payloads this process dropped as malformed / invalid
+    # Timing health, on this agent's clock (lockstep: simulated time, so these are exact there)
+    period: float = 0.0  # [s] since the previous step
+    pose_age: float = 0.0  # [s] age of the pose this step used
+    sensor_age: float = 1e9  # [s] age of the newest own sensor reading (what observability looks at)
+    tuple_age: float = 1e9  # [s] age of the oldest of the peers' newest valid tuples (1e9: none)
+    deadline_misses: int = 0  # steps so far that came more than one period after they were due
+    clock_offset: float = 0.0  # [s] estimated peer clock minus ours, the peer farthest off (0: not measured)
 
 
 PeerMessage = StateTuple | TargetShare
@@ -156,3 +168,32 @@ class Truth:
     target_heading: float  # [rad]
     target_speed: float  # [m/s]
     uavs: tuple[UavTruth, ...]
+
+
+@dataclass(frozen=True)
+class Event:
+    """launch/event: what the launcher did to or saw of a process (a death, a respawn), for the record."""
+
+    t: float  # [s] run time when it happened (the newest world clock the launcher had seen)
+    process: str  # "world", "agent:<i>", "record", ...
+    what: str  # EVENTS
+    code: int  # exit code of the process (negative: killed by that signal); 0 for a respawn
+    detail: str  # one line for people, e.g. "SIGKILL; respawn 1 of 3 in 1.0 s"
+
+
+EVENT_DIED, EVENT_RESPAWNED, EVENT_GAVE_UP = "died", "respawned", "gave_up"
+EVENTS = (EVENT_DIED, EVENT_RESPAWNED, EVENT_GAVE_UP)
+
+
+@dataclass(frozen=True)
+class Health:
+    """health/<process>: a process's resources and loop timing, once a second in real time (soak runs)."""
+
+    process: str  # "world", "agent<i>", "record"
+    t: float  # [s] wall time since the run's epoch (0 until the process has seen a clock)
+    rss_mb: float  # [MiB] resident memory
+    fds: int  # open file descriptors
+    queued: int  # messages and inputs waiting in the process's own queues
+    work_ms_p50: float  # [ms] wall time of one loop iteration's work (step, publish, write), median over the last interval
+    work_ms_max: float  # [ms] its maximum over the interval
+    iterations: int  # loop iterations with work in the interval

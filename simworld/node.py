@@ -23,6 +23,7 @@ from protocol.frames import GeoOrigin
 from protocol.keys import Keys
 from protocol.messages import Clock, Command
 from standoff.config import Scenario
+from standoff.health import HealthSampler
 from standoff.inbox import Inbox
 from standoff.lifecycle import stop_event
 from standoff.roster import Roster, roles_from
@@ -52,6 +53,8 @@ def main(sc: Scenario, args: argparse.Namespace) -> int:
             p_truth = session.declare_publisher(keys.truth, **opts)
             p_pose = {i: session.declare_publisher(keys.uav(i, "pose"), **opts) for i in sc.uav_ids}
             p_sensor = {i: session.declare_publisher(keys.uav(i, "sensor"), **opts) for i in sc.uav_ids}
+            p_health = session.declare_publisher(keys.health("world"), **opts)
+            health = HealthSampler("world")
             roster_sub = roster.subscribe(session)
             token = session.liveliness().declare_token(keys.alive("world"))
             cmds: dict[int, dict[int, Command]] = {}  # tick -> uav -> command
@@ -92,6 +95,7 @@ def main(sc: Scenario, args: argparse.Namespace) -> int:
                     break
                 if not args.realtime and k > 0:  # before this tick's poses, so a returning agent gets all of tick k
                     live = readmit(live, k)
+                t_work = time.monotonic()
                 poses, readings, truth = world.observe(k)
                 for u in truth.uavs:  # before the clock, so a MAVLink-flown agent has its pose when tick k opens
                     if u.uav in vehicles:
@@ -105,6 +109,10 @@ def main(sc: Scenario, args: argparse.Namespace) -> int:
                 sensors = tuple(i for i in sc.uav_ids if readings[i] is not None)
                 p_clock.put(encode(Clock(k, world.time(k), epoch, sensors, prev_sent, tuple(sorted(live))), k))
                 if args.realtime:
+                    health.worked(time.monotonic() - t_work)
+                    h = health.sample(time.time() - epoch, inbox.q.qsize() + sum(len(c) for c in cmds.values()))
+                    if h is not None:
+                        p_health.put(encode(h, k))
                     t_next += sc.dt
                     while True:
                         pump(max(0.0, min(0.005, t_next - time.monotonic())))

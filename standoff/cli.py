@@ -29,6 +29,17 @@ def metrics_table(summary: dict[str, Any]) -> str:
                          [[s["phase_convergence_time_s"], f"{s['initial_phase_error_deg']:.1f} -> {s['final_phase_error_deg']:.2f}",
                            s["role_changes"], s["tau_decision_s"], s["tau_bound_s"], s["both_occluded_s"],
                            f"{s['tuples_received']}/{s['tuples_discarded']}", s["decisions_invalid"]]]))
+    events = summary.get("process_events") or summary.get("launch_events") or []
+    if events:
+        out.append(f"processes ({summary.get('process_deaths', 0)} deaths):\n" + "\n".join(
+            f"  {e.get('t_s', e.get('t', 0.0)):7.1f} s  {e['process']} {e['what'].replace('_', ' ')}: {e['detail']}" for e in events))
+    if summary.get("clock") == "realtime":
+        spread = lambda d: "—" if d.get("p50") is None else f"{d['p50']:.1f} / {d['p99']:.1f} / {d['max']:.1f}"  # noqa: E731
+        rows = [[uid, spread(tm["period_ms"]), spread(tm["pose_age_ms"]), spread(tm["sensor_age_ms"]), spread(tm["tuple_age_ms"]),
+                 tm["deadline_misses"], tm["clock_offset_ms"]]
+                for uid, m in summary["uav"].items() if (tm := m.get("timing"))]
+        out.append("timing health (p50 / p99 / max [ms])\n" + table(
+            ["uav", "loop period", "pose age", "sensor age", "peer tuple age", "deadline misses", "peer clock offset [ms]"], rows))
     return "\n\n".join(out)
 
 
@@ -279,6 +290,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="also serve the run live to the Foxglove app on ws://127.0.0.1:PORT (default 8765)")
     la.add_argument("--peer-listen", action="append", default=[], metavar="ENDPOINT",
                     help="listen endpoint for the non-world processes (default tcp/127.0.0.1:0)")
+    la.add_argument("--respawn", action="store_true",
+                    help="restart an agent (or the world) that dies, with back-off; the others keep flying either way")
+    la.add_argument("--respawn-limit", type=_positive_int, default=3, metavar="N", help="respawns per process at most (default 3)")
+    la.add_argument("--respawn-delay", type=float, default=1.0, metavar="S",
+                    help="first back-off [s] (default 1; doubles with each respawn of that process, at most 30)")
     add_transport_args(la)
     la.set_defaults(func=cmd_launch)
 

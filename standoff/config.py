@@ -172,6 +172,12 @@ class _Table:
             raise self.err(k, f"must be >= {lo}, got {v}")
         return v
 
+    def bool_(self, k: str, default: bool) -> bool:
+        v = self.raw(k, default)
+        if not isinstance(v, bool):
+            raise self.err(k, f"expected true or false, got {v!r}")
+        return v
+
     def str_(self, k: str, default: str | None = None, *, choices: tuple[str, ...] | None = None) -> str:
         v = self.raw(k, default, default is None)
         if not isinstance(v, str):
@@ -299,6 +305,7 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
         dt_sync=dtab.num("dt_sync", DecisionParams.dt_sync, lo=0.0, lo_open=True),
         obs_timeout=dtab.num("obs_timeout", DecisionParams.obs_timeout, lo=0.0, lo_open=True),
         peer_timeout=dtab.num("peer_timeout", DecisionParams.peer_timeout, lo=0.0, lo_open=True),
+        clock_correction=dtab.bool_("clock_correction", DecisionParams.clock_correction),
     )
     dtab.close()
     if decision.t_pub < dt:

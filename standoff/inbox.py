@@ -16,8 +16,9 @@ from __future__ import annotations
 import logging
 import queue
 import threading
+import time
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from protocol.codec import DecodeError, Envelope, decode
@@ -34,6 +35,7 @@ class Received:
     env: Envelope | None
     key: str  # the key it arrived on (for liveliness changes: the role, e.g. "agent/2")
     alive: bool = True  # for liveliness: token appeared (True) or vanished (False)
+    rx: float = field(default_factory=time.time)  # [s] wall time it was received (stamped on the receiving thread)
 
 
 class Inbox:

@@ -1,10 +1,17 @@
 """`standoff launch`: start world, agents and recorder as separate processes, watch, stop, report.
 
 Every child runs in its own process group (so a stop reaches everything it started) with
-its log in `<recording>.logs/<name>.log`. The launcher stops them all — SIGINT, then
-SIGKILL after a grace period — on completion, on Ctrl-C and when one of them dies, and
-exits non-zero with the reason if anything failed. The metrics it prints are computed
-from the recording, with the same metrics module as `standoff sim`.
+its log in `<recording>.logs/<name>.log`. Supervision, as ROS 2 launch does it per node:
+when an agent dies the others keep flying; the death is logged, published on `launch/event`
+(so it is in the recording, in Foxglove's event log and in the summary) and, with
+`--respawn`, the process is started again after a back-off that doubles each time
+(`--respawn-delay`, capped at RESPAWN_CAP), at most `--respawn-limit` times; a returning
+agent rejoins (lockstep: at the world's newest tick). A dead world ends the run unless it is
+respawned (the agents then start over with it); a dead recorder is not respawned (a new one
+would overwrite the file): the run goes on and the cut file is recovered for the metrics.
+Everything is stopped — SIGINT, then SIGKILL after a grace period — on completion and on
+Ctrl-C. The metrics it prints are computed from the recording, with the same metrics module
+as `standoff sim`.
 """
 from __future__ import annotations
 
@@ -22,17 +29,20 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-from protocol.codec import DecodeError, decode
+from protocol.codec import DecodeError, decode, encode
 from protocol.keys import Keys
-from standoff.config import Scenario, load_scenario
+from protocol.messages import EVENT_DIED, EVENT_GAVE_UP, EVENT_RESPAWNED, Event
+from standoff.config import ConfigError, Scenario, load_scenario
 from standoff.metrics import summarize
-from standoff.recording import load_recording
+from standoff.recording import check_file, load_recording, recover
 from standoff.tables import Progress
 from standoff.transport import free_tcp_port, open_session
 
 log = logging.getLogger("standoff.launch")
 GRACE = 5.0  # [s] between SIGINT and SIGKILL when stopping a child
 FINISH_TIMEOUT = 20.0  # [s] for agents and recorder to finish after the world is done
+RESPAWN_CAP = 30.0  # [s] longest back-off before a respawn
+CLEAN_EXIT_GRACE = 2.0  # [s] an agent's clean exit counts as a death only if the run is not over this long after
 
 
 @dataclass
@@ -61,10 +71,10 @@ def parse_only(text: str | None, sc: Scenario, view: bool = False) -> list[str]:
     return [p for p in every if p in want]
 
 
-def start(name: str, argv: list[str], logdir: Path) -> Child:
+def start(name: str, argv: list[str], logdir: Path, append: bool = False) -> Child:
     logdir.mkdir(parents=True, exist_ok=True)
     path = logdir / f"{name.replace(':', '')}.log"
-    f = open(path, "wb")
+    f = open(path, "ab" if append else "wb")  # a respawned process continues its log
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True, env=env)
     log.info("started %s (pid %d): %s", name, proc.pid, " ".join(argv))
@@ -90,6 +100,89 @@ def stop_all(children: list[Child]) -> None:
                 pass
             c.proc.wait()
         c.log_file.close()
+
+
+def exit_text(rc: int) -> str:
+    if rc < 0:
+        try:
+            return f"killed by {signal.Signals(-rc).name}"
+        except ValueError:
+            return f"killed by signal {-rc}"
+    return f"exited with code {rc}"
+
+
+class Supervisor:
+    """Watches the children; reports deaths and respawns as events; restarts with back-off when told to."""
+
+    def __init__(self, children: list[Child], argv: dict[str, list[str]], logdir: Path, args: argparse.Namespace,
+                 publish: Any) -> None:
+        self.children = {c.name: c for c in children}
+        self.argv, self.logdir, self.publish = argv, logdir, publish
+        self.respawn = bool(getattr(args, "respawn", False))
+        self.limit = int(getattr(args, "respawn_limit", 3))
+        self.delay = float(getattr(args, "respawn_delay", 1.0))
+        self.restarts: dict[str, int] = {}
+        self.pending: dict[str, float] = {}  # name -> monotonic time of its respawn
+        self.handled: set[int] = set()  # pids whose end was dealt with
+        self.ended: dict[int, float] = {}  # pid -> [s, monotonic] when its clean exit was first seen
+        self.dead: list[Child] = []  # ended incarnations (their log files are closed at the end)
+        self.events: list[Event] = []
+        self.recorder_died = False
+
+    def _event(self, t: float, name: str, what: str, code: int, detail: str) -> None:
+        ev = Event(t, name, what, code, detail)
+        self.events.append(ev)
+        (log.warning if what != EVENT_RESPAWNED else log.info)("%s %s (%s) at %.1f s", name, what, detail, t)
+        self.publish(ev)
+
+    def poll(self, t: float, run_over: bool) -> str:
+        """Deal with every child that ended; returns the reason the whole run must stop ('' if none)."""
+        for name, c in list(self.children.items()):
+            rc = c.proc.poll()
+            if rc is None or c.proc.pid in self.handled:
+                continue
+            if rc == 0 and (name == "world" or run_over or name in ("record", "view")):
+                self.handled.add(c.proc.pid)
+                continue  # a normal end
+            if rc == 0 and time.monotonic() - self.ended.setdefault(c.proc.pid, time.monotonic()) < CLEAN_EXIT_GRACE:
+                continue  # an agent that saw the final clock a moment before we did: wait and see
+            self.handled.add(c.proc.pid)
+            if name == "router":
+                return f"the secure router {exit_text(rc)}; last log lines:\n{c.tail()}"
+            why = exit_text(rc) if rc != 0 else "exited before the run was over"
+            n = self.restarts.get(name, 0)
+            if self.respawn and name not in ("record", "view") and not run_over and n < self.limit:
+                wait = min(self.delay * 2 ** n, RESPAWN_CAP)
+                self.pending[name] = time.monotonic() + wait
+                self._event(t, name, EVENT_DIED, rc, f"{why}; respawn {n + 1} of {self.limit} in {wait:g} s")
+                continue
+            left = (f"respawned {n} times, the limit" if self.respawn and n >= self.limit else
+                    "recorders are not respawned" if name == "record" else "no --respawn")
+            self._event(t, name, EVENT_DIED, rc, f"{why}; {left}")
+            if self.respawn and n >= self.limit:
+                self._event(t, name, EVENT_GAVE_UP, rc, f"not respawned again after {n} respawns")
+            if name == "world" and not run_over:
+                return f"the world {why}; last log lines:\n{c.tail()}"
+            if name == "record":
+                self.recorder_died = True
+        return ""
+
+    def respawn_due(self, t: float, run_over: bool) -> None:
+        for name, at in list(self.pending.items()):
+            if run_over:
+                del self.pending[name]
+            elif time.monotonic() >= at:
+                del self.pending[name]
+                self.dead.append(self.children[name])
+                self.children[name] = start(name, self.argv[name], self.logdir, append=True)
+                self.restarts[name] = self.restarts.get(name, 0) + 1
+                self._event(t, name, EVENT_RESPAWNED, 0, f"respawn {self.restarts[name]} of {self.limit}")
+
+    def running(self) -> list[Child]:
+        return [c for c in self.children.values() if c.proc.poll() is None]
+
+    def all(self) -> list[Child]:
+        return [*self.dead, *self.children.values()]
 
 
 def wait_listening(endpoint: str, timeout: float) -> None:
@@ -156,6 +249,7 @@ def main(args: argparse.Namespace) -> int:
     reason = ""
     progress = Progress(f"{run} ({'real time' if args.realtime else 'lockstep'})")
     watcher = None
+    sup: Supervisor | None = None
     try:
         if secure_dir is not None:
             children.append(start("router", base + ["router", "--secure-dir", str(secure_dir), "--listen", world_ep], logdir))
@@ -165,49 +259,45 @@ def main(args: argparse.Namespace) -> int:
         watch_args = argparse.Namespace(connect=connect, listen=["tcp/127.0.0.1:0"] if not args.peer_listen else args.peer_listen,
                                         mode=args.mode, run=run, secure_dir=secure_dir, user="launch")
         watcher = open_session(watch_args)
-        latest = {"tick": 0, "done": False}
+        latest = {"tick": 0, "t": 0.0, "done": False}
 
         def on_clock(s: Any) -> None:
             try:
                 c = decode(s.payload.to_bytes()).body
             except DecodeError:
                 return
-            latest["tick"], latest["done"] = c.tick, latest["done"] or c.done
+            latest["tick"], latest["t"], latest["done"] = c.tick, c.t, latest["done"] or c.done
 
         clock_sub = watcher.declare_subscriber(Keys(run).clock, on_clock)
-        by_name = {c.name: c for c in children}
-        world = by_name.get("world")
+        event_pub = watcher.declare_publisher(Keys(run).event)
+        sup = Supervisor(children, argv, logdir, args, lambda ev: event_pub.put(encode(ev, latest["tick"])))
         finish_deadline = None
         while True:
             time.sleep(0.1)
             progress(min(latest["tick"], sc.ticks), sc.ticks)
-            for c in children:
-                rc = c.proc.poll()
-                if rc is not None and rc != 0:
-                    reason = f"{c.name} exited with code {rc}; last log lines:\n{c.tail()}"
-                    break
-                if (rc == 0 and c is not world and world is not None and world.proc.poll() is None
-                        and c.name not in ("record", "view") and not latest["done"]):
-                    reason = f"{c.name} exited before the run was over; last log lines:\n{c.tail()}"
-                    break
+            world = sup.children.get("world")
+            run_over = bool(latest["done"]) or (world is not None and world.proc.poll() == 0)
+            reason = sup.poll(latest["t"], run_over)
             if reason:
                 break
-            if all(c.proc.poll() is not None for c in children if c.name != "router"):
+            sup.respawn_due(latest["t"], run_over)
+            if not sup.pending and not [c for c in sup.running() if c.name != "router"]:
                 break
-            if world is not None and world.proc.poll() == 0:
+            if run_over:
                 finish_deadline = finish_deadline or time.monotonic() + FINISH_TIMEOUT
                 if time.monotonic() > finish_deadline:
-                    late = [c.name for c in children if c.proc.poll() is None]
+                    late = [c.name for c in sup.running() if c.name != "router"]
                     log.warning("%s still running %.0f s after the world finished; stopping them", late, FINISH_TIMEOUT)
                     break
-        del clock_sub
+        del clock_sub, event_pub
     except KeyboardInterrupt:
         reason = "interrupted (Ctrl-C)"
     finally:
         if watcher is not None:
             watcher.close()
-        stop_all([c for c in children if c.name != "router"])
-        stop_all([c for c in children if c.name == "router"])  # last: the others' sessions go through it
+        everyone = sup.all() if sup is not None else children
+        stop_all([c for c in everyone if c.name != "router"])
+        stop_all([c for c in everyone if c.name == "router"])  # last: the others' sessions go through it
         if secure_dir is not None and not args.secure_dir:
             shutil.rmtree(secure_dir, ignore_errors=True)  # passwords and keys live only as long as the run
     if reason:
@@ -217,9 +307,18 @@ def main(args: argparse.Namespace) -> int:
     if "record" not in only:
         print(f"done ({', '.join(only)}); no recorder was started here, so no metrics")
         return 0
+    if sup is not None and sup.recorder_died:
+        try:
+            check_file(out)
+        except ConfigError:
+            cut, out = out, out.with_suffix(".recovered.mcap")
+            rec = recover(cut, out)
+            print(f"the recorder died: recovered {rec.messages} messages of {cut} into {out}", file=sys.stderr)
     rsc, tr = load_recording(out)
     summary = summarize(rsc, tr)
     summary["recording"] = str(out)
+    if sup is not None and sup.recorder_died:  # the recording lacks what happened after its recorder died
+        summary["launch_events"] = [vars(e) for e in sup.events]
     check_failed = False
     if args.check_sim:
         import numpy as np

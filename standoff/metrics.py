@@ -13,6 +13,7 @@ import numpy as np
 
 from agents.decision.priority import arbitrate, next_streak
 from agents.geometry import wrap
+from protocol.messages import EVENT_DIED
 from standoff.config import Scenario
 from standoff.trace import Trace
 
@@ -118,6 +119,40 @@ def blind_tracking(tr: Trace, r: np.ndarray, est: np.ndarray, radius: float, aft
                     "max_estimate_error_m": float(np.nanmax(est[:, m])) if m.any() else math.nan,
                     "estimate_error_at_reacquisition_m": float(np.nanmax(est[:, k_end]))})
     return out
+
+
+def _spread_ms(x: np.ndarray) -> dict[str, float | None]:
+    """p50 / p99 / max of a series of times [s], in ms (None where it has no finite value)."""
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return {"p50": None, "p99": None, "max": None}
+    p50, p99 = np.percentile(x, [50, 99])
+    return {"p50": round(1e3 * float(p50), 3), "p99": round(1e3 * float(p99), 3), "max": round(1e3 * float(np.max(x)), 3)}
+
+
+NEVER_AGE = 1e8  # [s] ages at or above this mean "never received" (the wire's 1e9)
+
+
+def timing_health(tr: Trace, i: int, obs_timeout: float) -> dict[str, Any]:
+    """Timing health of UAV index i (SPEC sect. 5): loop period, input ages at use, deadline misses, clock offset.
+
+    The sensor's age counts while the UAV observes (age <= obs_timeout: an occlusion or a dropout is not latency);
+    the peer tuple's where one is heard. Lockstep gives the exact simulated values (period = dt)."""
+    tm = tr.timing
+    if not tm or np.all(np.isnan(tm["period"][i])):
+        return {}
+    sensor = tm["sensor_age"][i]
+    sensor = np.where(sensor <= obs_timeout + 1e-9, sensor, np.nan)
+    tup = tm["tuple_age"][i]
+    off = tm["clock_offset"][i]
+    return {
+        "period_ms": _spread_ms(tm["period"][i][1:]),  # the first step has no period of its own
+        "pose_age_ms": _spread_ms(tm["pose_age"][i]),
+        "sensor_age_ms": _spread_ms(sensor),
+        "tuple_age_ms": _spread_ms(np.where(tup < NEVER_AGE, tup, np.nan)),
+        "deadline_misses": int(tr.counters.get(tr.uav_ids[i], {}).get("deadline_misses", 0)),
+        "clock_offset_ms": None if not np.any(np.isfinite(off)) else round(1e3 * float(np.nanmedian(off)), 3),
+    }
 
 
 @dataclass(frozen=True)
@@ -233,10 +268,14 @@ def summarize(sc: Scenario, tr: Trace) -> dict[str, Any]:
             "min_speed_mps": float(np.nanmin(tr.speed[i])),
             "max_abs_yaw_rate_dps": float(np.degrees(np.nanmax(np.abs(tr.yaw_rate[i])))),
             "counters": tr.counters.get(u, {}),
+            "timing": timing_health(tr, i, dp.obs_timeout),
         }
-    out: dict[str, Any] = {"scenario": sc.name, "duration_s": sc.duration, "seed": sc.seed,
+    out: dict[str, Any] = {"scenario": sc.name, "duration_s": sc.duration, "seed": sc.seed, "clock": tr.clock,
                            "target_filter": _filter_of(sc, tr), "uav": per_uav,
-                           "blind_tracking": blind_tracking(tr, ranges, est_err, R, mp.reacquire_after)}
+                           "blind_tracking": blind_tracking(tr, ranges, est_err, R, mp.reacquire_after),
+                           "process_deaths": sum(1 for e in tr.events if e.what == EVENT_DIED),
+                           "process_events": [{"t_s": round(e.t, 2), "process": e.process, "what": e.what, "detail": e.detail}
+                                              for e in tr.events]}
     if len(tr.uav_ids) >= 2:
         err = spacing_error(thetas, tr.uav_ids)
         decision_every = max(1, round(dp.t_pub / sc.dt))

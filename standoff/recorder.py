@@ -28,10 +28,11 @@ from typing import Any
 
 from mcap.writer import CompressionType, Writer
 
-from protocol.codec import VERSION, DecodeError, Envelope, decode, document_of, document_schema
+from protocol.codec import VERSION, DecodeError, Envelope, decode, document_of, document_schema, encode
 from protocol.keys import Keys
 from standoff import __version__
 from standoff.config import Scenario
+from standoff.health import HealthSampler
 from standoff.lifecycle import stop_event
 from standoff.roster import Roster, roles_from
 from standoff.transport import DEFAULT_EXPECT, open_session
@@ -198,6 +199,7 @@ def main(sc: Scenario, out: Path, args: argparse.Namespace) -> int:
     q: queue.Queue[tuple[str, bytes, int]] = queue.Queue()
     sink = McapSink(out, sc, keys, "realtime" if args.realtime else "lockstep")
     done_at: float | None = None
+    epoch: float | None = None  # [s] the run's, from its first clock
     try:
         with open_session(args, user="record") as session:
             sub = session.declare_subscriber(keys.all, lambda s: q.put((str(s.key_expr), s.payload.to_bytes(), time.time_ns())))
@@ -205,16 +207,27 @@ def main(sc: Scenario, out: Path, args: argparse.Namespace) -> int:
             roster_sub = roster.subscribe(session)
             tokens = roster.start_up(session, "record", roles_from(args.expect or DEFAULT_EXPECT, sc.uav_ids), 60.0, stop)
             log.info("recording %s to %s", keys.all, out)
+            health = HealthSampler("record") if args.realtime else None  # lockstep recordings stay reproducible
+            p_health = session.declare_publisher(keys.health("record")) if health is not None else None
             while not stop.is_set():
                 if done_at is not None and time.monotonic() - done_at > DRAIN_AFTER_DONE:
                     break
+                if health is not None and p_health is not None:
+                    h = health.sample(time.time() - (epoch or time.time()), q.qsize() + len(sink.held))
+                    if h is not None:
+                        p_health.put(encode(h, 0))
                 try:
                     key, payload, ns = q.get(timeout=0.1)
                 except queue.Empty:
                     continue
+                t_work = time.monotonic()
                 env = sink.write(key, payload, ns)
-                if done_at is None and env is not None and env.kind == "clock" and env.body.done:
-                    done_at = time.monotonic()
+                if health is not None:
+                    health.worked(time.monotonic() - t_work)
+                if env is not None and env.kind == "clock":
+                    epoch = epoch or env.body.epoch
+                    if done_at is None and env.body.done:
+                        done_at = time.monotonic()
             del tokens, sub, roster_sub
         while not q.empty():  # what arrived before the session closed
             sink.write(*q.get_nowait())

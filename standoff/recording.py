@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Iterator
 
@@ -69,11 +69,15 @@ def load_recording(path: str | Path) -> tuple[Scenario, Trace]:
     truths: dict[int, Any] = {}
     cmds: dict[int, dict[int, Any]] = {}
     stats: dict[int, dict[int, Any]] = {}
+    events: list[Any] = []
     for topic, _schema, doc, _ns in iter_messages(p):
         try:
             kind, uav = keys.parse(topic)
         except ValueError:
             continue  # _rejected and anything not ours
+        if kind == "event":
+            events.append(from_plain("event", body_of(doc)))
+            continue
         if kind not in ("truth", "cmd", "status"):
             continue
         tick, body = doc[ENVELOPE_FIELD]["tick"], body_of(doc)
@@ -86,10 +90,36 @@ def load_recording(path: str | Path) -> tuple[Scenario, Trace]:
     ticks = sorted(truths)
     if not ticks:
         raise ConfigError(str(p), "(messages)", "the recording holds no world/truth messages: the run never started")
+    if meta.get("clock") == "realtime":
+        hold_missing(ticks, sc.dt, cmds, stats)
     b = TraceBuilder(sc.uav_ids, len(ticks))
     for k in ticks:
         b.add(truths[k], cmds.get(k, {}), stats.get(k, {}))
-    return sc, b.build()
+    tr = b.build()
+    tr.clock = meta.get("clock", "lockstep")
+    tr.events = events
+    return sc, tr
+
+
+REALTIME_HOLD = 1.0  # [s] a real-time agent's last status stands for the ticks it skipped, for this long at most
+
+
+def hold_missing(ticks: list[int], dt: float, cmds: dict[int, dict[int, Any]], stats: dict[int, dict[int, Any]]) -> None:
+    """Real time: an agent steps on its own clock, so now and then a world tick gets no status of its own (or
+    two steps share one). What it reported last still stands then, as it would on its own display; its target
+    is older by the time since. A silent agent (dead, frozen) is held for REALTIME_HOLD at most."""
+    last: dict[int, tuple[int, Any, Any]] = {}  # uav -> (tick, status, command) it reported last
+    limit = int(round(REALTIME_HOLD / dt))
+    for k in ticks:
+        st, cm = stats.setdefault(k, {}), cmds.setdefault(k, {})
+        for u in {*st, *(u for u, h in last.items() if k - h[0] <= limit)}:
+            if u in st:
+                last[u] = (k, st[u], cm.get(u))
+            else:
+                k0, s0, c0 = last[u]
+                st[u] = replace(s0, tick=k, target_age=s0.target_age + (k - k0) * dt)
+                if c0 is not None:
+                    cm.setdefault(u, c0)
 
 
 @dataclass(frozen=True)

@@ -10,12 +10,12 @@ Tick semantics (shared with the distributed lockstep runtime):
 """
 from __future__ import annotations
 
-from collections import defaultdict
 from dataclasses import replace
 from typing import Callable
 
 from agents.agent import Agent, AgentConfig
-from protocol.messages import Command, PeerMessage, Status
+from agents.inputs import InputBuffer
+from protocol.messages import Command, Status
 from simworld.links import LinkEmulator, LinkParams
 from simworld.world import World
 from standoff.config import Scenario
@@ -57,7 +57,7 @@ def run_scenario(sc: Scenario, progress: Callable[[int, int], None] | None = Non
     """Run `sc` in-process and return its trace."""
     world = build_world(sc)
     agents = {i: Agent(agent_config(sc, i)) for i in sc.uav_ids}
-    due: dict[int, dict[int, list[PeerMessage]]] = defaultdict(lambda: defaultdict(list))  # tick -> recipient -> msgs
+    inputs = {i: InputBuffer(sc.decision.obs_timeout) for i in sc.uav_ids}  # the agent process's inputs, by time
     links = {j: link_emulators(sc, j) for j in sc.uav_ids}
     builder = TraceBuilder(sc.uav_ids, sc.ticks)
     for k in range(sc.ticks):
@@ -65,9 +65,14 @@ def run_scenario(sc: Scenario, progress: Callable[[int, int], None] | None = Non
         t = world.time(k)
         commands: dict[int, Command | None] = {}
         statuses: dict[int, Status | None] = {}
-        inbox = due.pop(k, {})
         for i, agent in agents.items():
-            out = agent.step(k, t, poses[i], readings[i], inbox.get(i, ()))
+            buf = inputs[i]
+            buf.add_pose(poses[i])
+            reading = readings[i]
+            if reading is not None:
+                buf.add_sensor(reading)
+            inp = buf.take(t)
+            out = agent.step(k, t, inp.pose, inp.sensor, [m for _, m in inp.peers])
             commands[i], statuses[i] = out.command, with_link_counters(out.status, links[i])
             for j in sc.uav_ids:
                 if j == i:
@@ -75,7 +80,7 @@ def run_scenario(sc: Scenario, progress: Callable[[int, int], None] | None = Non
                 for msg in out.outbox:
                     when = links[j][i].schedule_tick(k, t, sc.dt)
                     if when is not None:
-                        due[when][j].append(msg)
+                        inputs[j].add_peer(when * sc.dt, msg)
         builder.add(truth, commands, statuses)
         world.advance(k, commands)
         if progress is not None:

@@ -5,7 +5,7 @@ everything a secure run needs: a CA and a router certificate (openssl), one pass
 process (random, in `<user>.cred`, 0600), the router's password dictionary, and `acl.json`
 generated from the scenario:
 
-- agent i puts only on uav/i/{cmd,tuple,target,status} and subscribes only to its own pose
+- agent i puts only on uav/i/{cmd,tuple,target,status} (and health/agent<i>) and subscribes only to its own pose
   and sensor, its peers' tuples and target shares, and the clock;
 - only the world puts poses, sensor readings, truth and the clock, and it subscribes to the
   commands; nobody but the recorder (and the viewer, which draws the truth) reads truth;
@@ -62,15 +62,17 @@ def acl_for(run: str, uav_ids: tuple[int, ...]) -> dict[str, Any]:
     def policy(user: str, rids: list[str]) -> None:
         policies.append({"subjects": [user], "rules": rids})
 
-    world_keys = [f"{p}/world/clock", f"{p}/world/truth", f"{p}/uav/*/pose", f"{p}/uav/*/sensor"]
+    world_keys = [f"{p}/world/clock", f"{p}/world/truth", f"{p}/uav/*/pose", f"{p}/uav/*/sensor", f"{p}/health/world"]
     policy("world", [*publishes("world", world_keys), *subscribes("world", [f"{p}/uav/*/cmd"]), *liveliness("world", "world")])
-    for who in ("record", "view"):
-        policy(who, [*subscribes(who, [f"{p}/**"]), *liveliness(who, who)])
+    policy("record", [*subscribes("record", [f"{p}/**"]), *publishes("record", [f"{p}/health/record"]),
+                      *liveliness("record", "record")])
+    policy("view", [*subscribes("view", [f"{p}/**"]), *liveliness("view", "view")])
     policy("replay", [*publishes("replay", [f"{p}/**"]), *liveliness("replay", "replay")])
-    policy("launch", [*subscribes("launch", [f"{p}/world/clock"]), *liveliness("launch", "launch")])
+    policy("launch", [*subscribes("launch", [f"{p}/world/clock"]), *publishes("launch", [f"{p}/launch/event"]),
+                      *liveliness("launch", "launch")])
     for i in uav_ids:
         peers = [f"{p}/uav/{j}/{k}" for j in uav_ids if j != i for k in ("tuple", "target")]
-        mine = [f"{p}/uav/{i}/{k}" for k in ("cmd", "tuple", "target", "status")]
+        mine = [f"{p}/uav/{i}/{k}" for k in ("cmd", "tuple", "target", "status")] + [f"{p}/health/agent{i}"]
         policy(f"agent{i}", [*publishes(f"agent{i}", mine),
                              *subscribes(f"agent{i}", [f"{p}/world/clock", f"{p}/uav/{i}/pose", f"{p}/uav/{i}/sensor", *peers]),
                              *liveliness(f"agent{i}", f"agent/{i}")])

@@ -22,6 +22,7 @@ from protocol.messages import (
     SOURCE_PREDICTED,
     SOURCE_SHARED,
     Command,
+    Event,
     Status,
     Truth,
 )
@@ -52,11 +53,17 @@ class Trace:
     target_age: np.ndarray  # (n, K) [s]
     estimate: np.ndarray | None = None  # (n, K, 2) [m] target position each agent steered on (nan: none)
     sigma: np.ndarray | None = None  # (n, K) [m] its 1-sigma uncertainty (0: raw measurements)
+    timing: dict[str, np.ndarray] = field(default_factory=dict)  # TIMING_FIELDS -> (n, K) [s], each agent's timing health
+    clock: str = "lockstep"  # how the run kept time: "lockstep" (and in-process) or "realtime"
+    events: list[Event] = field(default_factory=list)  # the launcher's process events (deaths, respawns), in order
     counters: dict[int, dict[str, int]] = field(default_factory=dict)  # final counters per UAV
 
     def range_and_los(self) -> tuple[np.ndarray, np.ndarray]:
         """True range r [m] and LOS angle theta [rad] of every UAV to the target, each (n, K)."""
         return range_and_los(self.pos, self.target[None, :, :2])
+
+
+TIMING_FIELDS = ("period", "pose_age", "sensor_age", "tuple_age", "clock_offset")  # Status fields, [s]
 
 
 class TraceBuilder:
@@ -74,7 +81,7 @@ class TraceBuilder:
             heading=f(), speed=f(), yaw_rate=f(), visible=np.zeros((n, K), dtype=bool),
             cmd_speed=f(), cmd_yaw_rate=f(), master=z(), role=z(), mode=z(), decision=z(),
             s_now=z(), source=z(), target_age=np.full((n, K), np.inf),
-            estimate=np.full((n, K, 2), np.nan), sigma=f(),
+            estimate=np.full((n, K, 2), np.nan), sigma=f(), timing={name: f() for name in TIMING_FIELDS},
         )
 
     def add(self, truth: Truth, commands: dict[int, Command | None], statuses: dict[int, Status | None]) -> None:
@@ -102,6 +109,8 @@ class TraceBuilder:
                 if s.target_source != SOURCE_NONE:
                     tr.estimate[i, k] = (s.target_x, s.target_y)  # type: ignore[index]
                 tr.sigma[i, k] = s.target_sigma  # type: ignore[index]
+                for name, a in tr.timing.items():
+                    a[i, k] = getattr(s, name)
                 tr.counters[u.uav] = {
                     "tuples_received": s.tuples_received,
                     "tuples_discarded": s.tuples_discarded,
@@ -110,6 +119,7 @@ class TraceBuilder:
                     "link_offered": s.link_offered,
                     "link_dropped": s.link_dropped,
                     "link_delayed": s.link_delayed,
+                    "deadline_misses": s.deadline_misses,
                 }
         self.k += 1
 

@@ -12,7 +12,8 @@ from typing import Any
 import msgpack
 
 from protocol.codec import KIND_OF, VERSION, to_plain
-from protocol.messages import Clock, Command, Pose, SensorReading, StateTuple, Status, TargetShare, TargetState, Truth, UavTruth
+from protocol.messages import (Clock, Command, Event, Health, Pose, SensorReading, StateTuple, Status, TargetShare, TargetState,
+                               Truth, UavTruth)
 
 TS = TargetState(1.5, 10.0, -20.0, 2.0, 0.3, 1)
 SAMPLES = [
@@ -22,8 +23,11 @@ SAMPLES = [
     SensorReading(1, 3, TS),
     Command(1, 3, 0.15, 14.2, -0.05, 2),
     StateTuple(1, 7, 0.1, 1, 0, 5.0, 6.0, 0.2, 15.0),
+    StateTuple(1, 8, 0.2, 1, 1, 5.0, 6.0, 0.2, 15.0, 3, (2,), (0.15,), (0.1501,)),  # with clock-offset echoes
     TargetShare(1, 4, 0.1, TS),
     Status(1, 3, 0.15, "master", 1, "dual", 0, 1, 1, "own", 0.05, 0.2, -1.0, 10, 0, 1, 0, True),
+    Event(12.5, "agent:2", "died", -9, "killed by SIGKILL; respawn 1 of 3 in 1 s"),
+    Health("agent1", 12.0, 55.2, 35, 2, 4.1, 9.8, 20),
 ]
 CATEGORIES = ("bytes", "truncated", "wrong_type", "non_finite", "huge", "version", "kind", "sender", "envelope")
 EXPECTED = {"truncated": "malformed", "wrong_type": "bad_field", "non_finite": "non_finite", "huge": "out_of_range",

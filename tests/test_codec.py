@@ -66,7 +66,10 @@ def test_keys_are_built_and_parsed_in_one_place() -> None:
             k.parse(bad)
     with pytest.raises(ValueError):
         Keys("bad/run")
-    assert set(KINDS) == {"clock", "truth", "pose", "sensor", "cmd", "tuple", "target", "status"}
+    assert k.parse(k.event) == ("event", None) and k.parse(k.health("agent2")) == ("health", None)
+    with pytest.raises(ValueError):
+        k.health("agent/2")  # one key chunk
+    assert set(KINDS) == {"clock", "truth", "pose", "sensor", "cmd", "tuple", "target", "status", "event", "health"}
 
 
 @pytest.mark.parametrize("msg", SAMPLES, ids=lambda m: type(m).__name__)

@@ -42,6 +42,8 @@ class DecisionParams:
     dt_sync: float = 0.2  # [s] a tuple is used only if |t_receiver - t_send| < dt_sync
     obs_timeout: float = 0.5  # [s] s = 1 while the own sensor delivered within this time
     peer_timeout: float = 1.0  # [s] no valid tuple for this long: the peer is silent
+    clock_correction: bool = False  # real time: peer time stamps put on our clock by the measured offset before
+    #                                 dt_sync (False: the paper's raw comparison of sender and receiver clocks)
 
 
 @dataclass
@@ -147,10 +149,13 @@ class DecisionLayer:
         return int(arbitrate(s_now, s_prev, streak, ids, [True] * len(ids), self.master))
 
     def _own_at(self, t: float) -> tuple[int, int, int]:
-        """Own (s(t), s(t-1), streak) of the newest decision tick not after t (the oldest kept if none)."""
+        """Own (s(t), s(t-1), streak) of the decision tick a peer's tuple sent at t belongs with: the newest not
+        after t + T_pub / 2 (the oldest kept if none). Lockstep times coincide exactly; in real time the UAVs
+        take the same decision tick a few milliseconds apart, in either order."""
         best = self.history[0]
+        limit = t + 0.5 * self.params.t_pub
         for h in self.history:
-            if h[0] <= t + 1e-9:
+            if h[0] <= limit:
                 best = h
             else:
                 break

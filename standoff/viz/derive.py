@@ -8,9 +8,11 @@ name, so one layout (configs/foxglove/standoff.json) opens every recording:
                                                standoff circle, obstacles, LOS lines, trails
     /viz/tf          foxglove.FrameTransforms  world -> uav<i>, world -> target
     /viz/log         foxglove.Log              role and mode changes, discarded tuples,
-                                               peer loss, rejected payloads
+                                               peer loss, rejected payloads, process
+                                               deaths and respawns
     /viz/uav<i>      standoff.plot.v1          range error, wrapped phase error, commands,
-                                               role, mode, visibility (one flat document)
+                                               role, mode, visibility, timing health
+                                               (one flat document)
 
 Times: every derived message is stamped epoch + simulated time [ns] (the clock's epoch),
 so playback runs at simulated speed whatever the run's wall speed was.
@@ -25,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from agents.geometry import range_and_los
-from protocol.messages import Clock, Command, Status, Truth
+from protocol.messages import EVENT_DIED, EVENT_GAVE_UP, Clock, Command, Event, Status, Truth
 from standoff.config import Scenario
 from standoff.metrics import phase_error
 from standoff.trace import MODE_CODES, ROLE_CODES
@@ -54,6 +56,12 @@ PLOT_FIELDS: dict[str, tuple[str, str]] = {  # name -> (JSON type, meaning [unit
     "estimate_error": ("number", "|estimate - true target position| [m] (0 before any estimate)"),
     "target_sigma": ("number", "1-sigma position uncertainty of the filter's estimate [m] (0: raw measurements)"),
     "tuples_discarded": ("integer", "state tuples failing dt_sync, so far"),
+    "period_ms": ("number", "agent loop period: time since its previous step [ms, agent clock]"),
+    "pose_age_ms": ("number", "age of the pose the step used [ms]"),
+    "sensor_age_ms": ("number", "age of the newest own sensor reading [ms] (long while occluded)"),
+    "tuple_age_ms": ("number", "age of the oldest of the peers' newest valid tuples [ms]"),
+    "deadline_misses": ("integer", "steps more than one period late, so far"),
+    "clock_offset_ms": ("number", "estimated peer clock minus own [ms] (real time; 0 until measured)"),
 }
 PLOT_SCHEMA: Doc = {
     "$schema": "https://json-schema.org/draft/2020-12/schema", "title": PLOT_SCHEMA_NAME, "type": "object",
@@ -129,6 +137,12 @@ class Deriver:
             return []
         if kind == "status" and uav is not None:
             return self._on_status(uav, body)
+        if kind == "event":
+            ev: Event = body
+            level = fx.ERROR if ev.what == EVENT_DIED else fx.WARNING if ev.what == EVENT_GAVE_UP else fx.INFO
+            ns = self.ns(ev.t)
+            return [Derived(TOPIC_LOG, fx.LOG, fx.log_entry(ns, level, f"{ev.process} {ev.what.replace('_', ' ')}: {ev.detail}",
+                                                            "launch"), ns)]
         return []
 
     def rejected(self, key: str, reason: str, t: float) -> list[Derived]:
@@ -279,4 +293,7 @@ class Deriver:
             "estimate_error": 0.0 if st.target_source == "none" else math.hypot(st.target_x - tr.target_x, st.target_y - tr.target_y),
             "target_sigma": st.target_sigma,
             "tuples_discarded": st.tuples_discarded,
+            "period_ms": 1e3 * st.period, "pose_age_ms": 1e3 * st.pose_age, "sensor_age_ms": 1e3 * min(st.sensor_age, 1e6),
+            "tuple_age_ms": 1e3 * min(st.tuple_age, 1e6), "deadline_misses": st.deadline_misses,
+            "clock_offset_ms": 1e3 * st.clock_offset,
         }

@@ -33,12 +33,16 @@ def build_layout(uavs: Sequence[int] = (1, 2)) -> L.Layout:
         paths=_series(uavs[:1], "phase_error_deg", "phase error"), show_legend=True, y_axis_label="deg"))
     cmd_plot = L.PlotPanel(title="Commanded speed [m/s]", config=L.PlotConfig(
         paths=_series(uavs, "cmd_speed", "speed"), show_legend=True, y_axis_label="m/s"))
+    timing_plot = L.PlotPanel(title="Timing health [ms]: loop period, peer tuple age", config=L.PlotConfig(
+        paths=_series(uavs, "period_ms", "period") + _series(uavs, "tuple_age_ms", "tuple age"), show_legend=True,
+        y_axis_label="ms"))
     roles = L.StateTransitionsPanel(title="Roles, modes and LOS", config=L.StateTransitionsConfig(
         paths=[L.StateTransitionsSeries(value=f"{plot_topic(u)}.{f}", label=f"UAV {u} {f}", enabled=True)
                for u in uavs for f in ("role", "mode", "visible")], show_legend=True))
     events = L.LogPanel(title="Events", config=L.LogConfig(topic_to_render=TOPIC_LOG, min_log_level=1))
     right = L.SplitContainer(direction="column", items=[
         L.SplitItem(content=range_plot), L.SplitItem(content=phase_plot), L.SplitItem(content=cmd_plot),
+        L.SplitItem(content=timing_plot),
         L.SplitItem(proportion=1.3, content=roles), L.SplitItem(content=events)])
     return L.Layout(content=L.SplitContainer(direction="row", items=[
         L.SplitItem(proportion=1.4, content=scene), L.SplitItem(content=right)]))

@@ -1,0 +1,164 @@
+"""Real time: a step's inputs chosen by time, clocks measured from the traffic, timing health (issue 12).
+
+The first test drives the agent process's own real-time loop (`AgentNode`, no Zenoh session:
+its inbox is fed by hand and its publishers capture what it puts) with a sensor reading that
+arrives *after* the pose of its tick, the normal case when the pose comes over MAVLink on
+another socket. The rest test the pieces the loop is made of.
+"""
+from __future__ import annotations
+
+import argparse
+import threading
+import time
+from dataclasses import replace
+from typing import Any
+
+import pytest
+
+from conftest import scenario
+from protocol.codec import Envelope, decode
+from protocol.messages import Clock, Pose, SensorReading, StateTuple, TargetShare, TargetState
+from agents.inputs import InputBuffer
+from agents.timing import PeerClocks, SourceClock, StepTiming
+from standoff.inbox import Received
+
+
+class Capture:
+    """A publisher that keeps what is put on it."""
+
+    def __init__(self) -> None:
+        self.payloads: list[bytes] = []
+
+    def put(self, payload: bytes) -> None:
+        self.payloads.append(payload)
+
+
+def reading(tick: int, dt: float = 0.05, uav: int = 1) -> SensorReading:
+    return SensorReading(uav, tick, TargetState(tick * dt, 460.0 + 2.0 * tick * dt, 0.0, 2.0, 0.0, uav))
+
+
+def pose(tick: int, dt: float = 0.05, uav: int = 1) -> Pose:
+    return Pose(uav, tick, tick * dt, 687.7 + 15.0 * tick * dt, 134.8, 0.0, 15.0)
+
+
+def test_a_reading_that_arrives_after_its_pose_is_used() -> None:
+    """The agent steps on pose 0 before reading 0 is in; the reading must still be used, on the next step.
+
+    (The loop before this issue used a reading only if its tick equalled the newest pose's, and
+    threw older ones away when a newer pose came: this reading was lost and s(1,t) dropped to 0.)
+    """
+    from agents.node import AgentNode
+
+    sc = scenario("s3_occlusion")
+    args = argparse.Namespace(run="rt_unit", realtime=True, world_timeout=5.0, mavlink=None, mavlink_key=None)
+    node = AgentNode(sc, 1, args)
+    seen: list[tuple[int, SensorReading | None]] = []
+    stepped = threading.Event()
+    real_step = node.agent.step
+
+    def spy(tick: int, t: float, p: Pose, s: SensorReading | None, inbox: Any) -> Any:
+        seen.append((tick, s))
+        stepped.set()
+        return real_step(tick, t, p, s, inbox)
+
+    node.agent.step = spy  # type: ignore[method-assign]
+    pubs = {k: Capture() for k in ("cmd", "tuple", "target", "status")}
+    stop = threading.Event()
+    loop = threading.Thread(target=node._loop_realtime, args=(pubs, stop), daemon=True)
+    epoch = time.time()
+
+    def arrive(kind: str, body: Any, tick: int) -> None:
+        node.inbox.q.put(Received(kind, None if kind == "clock" else 1, Envelope(kind, tick, 0, body), f"k/{kind}"))
+
+    arrive("clock", Clock(0, 0.0, epoch, (1,), (0, 0), (1, 2)), 0)
+    arrive("pose", pose(0), 0)
+    loop.start()
+    try:
+        assert stepped.wait(5.0), "the agent never stepped on pose 0"
+        assert seen[0][1] is None  # reading 0 was not there yet
+        stepped.clear()
+        arrive("sensor", reading(0), 0)  # ... it comes after the step on its pose
+        time.sleep(0.06)
+        arrive("pose", pose(1), 1)
+        assert stepped.wait(5.0), "the agent never stepped on pose 1"
+    finally:
+        stop.set()
+        loop.join(5.0)
+    used = [s for _, s in seen if s is not None]
+    assert used and used[0].target.x == reading(0).target.x, seen  # the late reading was used
+    status = decode(pubs["status"].payloads[-1]).body
+    assert status.sensor_age < 0.5  # observability held: a reading within the timeout
+
+
+def test_freshest_unused_reading_within_the_timeout() -> None:
+    buf = InputBuffer(obs_timeout=0.5)
+    for k in (2, 0, 4):  # out of order
+        buf.add_sensor(reading(k))
+    buf.add_pose(pose(4))
+    inp = buf.take(0.2)
+    assert inp.sensor is not None and inp.sensor.tick == 4 and inp.pose is not None and inp.pose.tick == 4
+    assert buf.take(0.25).sensor is None  # never used twice
+    buf.add_sensor(reading(2))  # older than one already used: it can never be the freshest
+    assert buf.take(0.3).sensor is None
+    buf.add_sensor(reading(6))
+    assert buf.take(0.9).sensor is None  # 0.6 s old: not an observation any more
+    assert buf.pending() == 1  # only the pose is held
+
+
+def test_a_step_takes_the_newest_pose_not_after_its_time() -> None:
+    buf = InputBuffer(obs_timeout=0.5)
+    for k in (3, 1, 2, 5):
+        buf.add_pose(pose(k))
+    assert buf.take(0.2).pose.tick == 3  # type: ignore[union-attr]
+    assert buf.take(0.3).pose.tick == 5  # type: ignore[union-attr]
+    assert buf.take(0.35).pose.tick == 5  # no newer pose: the newest stays the pose
+    assert buf.newest_pose_t() == pytest.approx(0.25)
+
+
+def test_peer_messages_come_out_in_delivery_order_at_their_time() -> None:
+    buf = InputBuffer(obs_timeout=0.5)
+    tup = StateTuple(2, 1, 0.0, 1, 1, 0.0, 0.0, 0.0, 15.0)
+    share = TargetShare(2, 1, 0.0, reading(0, uav=2).target)
+    buf.add_peer(0.10, tup)
+    buf.add_peer(0.05, share)
+    buf.add_peer(0.10, replace(tup, seq=2))
+    buf.add_pose(pose(0))
+    assert buf.take(0.04).peers == ()
+    assert [m for _, m in buf.take(0.05).peers] == [share]
+    assert [m.seq for _, m in buf.take(0.2).peers] == [1, 2]  # same delivery time: arrival order
+
+
+def test_source_clock_follows_the_smallest_delay() -> None:
+    c = SourceClock(window=10.0)
+    for k, lat in enumerate([0.004, 0.0012, 0.03, 0.0011, 0.002]):
+        c.observe(k * 0.05, k * 0.05 + 0.5 + lat)  # our clock runs 0.5 s ahead
+    assert c.offset == pytest.approx(0.5011)
+    c.observe(30.0, 30.0 + 0.7)  # the old minimum leaves the window
+    assert c.offset == pytest.approx(0.7)
+
+
+def test_peer_clock_offset_from_round_trips_within_5_ms() -> None:
+    """Two peers whose clocks differ by 0.5 s, with asymmetric jittery delays: NTP's four stamps recover it."""
+    import random
+
+    rnd = random.Random(4)
+    off = 0.5  # B's clock - A's clock [s]
+    a, b = PeerClocks(1), PeerClocks(2)
+    t = 0.0
+    for n in range(60):
+        t += 0.1
+        tup_a = StateTuple(1, n, t, 1, 1, 0, 0, 0, 15, 0, *a.echo())  # A sends at its t
+        b.observe(tup_a, t + off + 0.001 + rnd.random() * 0.02)  # ... B gets it
+        t_b = t + off + 0.03
+        tup_b = StateTuple(2, n, t_b, 1, 1, 0, 0, 0, 15, 0, *b.echo())
+        a.observe(tup_b, t_b - off + 0.001 + rnd.random() * 0.05)
+    assert a.offset(2) == pytest.approx(off, abs=5e-3)  # the delays are asymmetric: half of that asymmetry remains
+    assert b.offset(1) == pytest.approx(-off, abs=5e-3)
+    assert a.estimate(2).delay < 0.01  # type: ignore[union-attr]
+
+
+def test_deadline_misses_count_steps_more_than_a_period_late() -> None:
+    st = StepTiming(dt=0.05)
+    periods = [st.step(t) for t in (0.0, 0.05, 0.11, 0.16, 0.27, 0.32)]
+    assert periods[0] == 0.05 and periods[2] == pytest.approx(0.06)
+    assert st.deadline_misses == 1  # only 0.16 -> 0.27 (0.11 s: due at 0.21, late by more than a period)
