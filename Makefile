@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed-stamp
 MPLBACKEND ?= Agg
 export MPLBACKEND
 
-.PHONY: install demo test bench reproduce faults clean
+.PHONY: install demo test bench reproduce faults faults-realtime soak clean
 
 install: $(STAMP)
 
@@ -30,6 +30,12 @@ bench: $(STAMP)
 
 faults: $(STAMP)
 	$(BIN)/standoff faults configs/s3_occlusion.toml -o docs/FAULTS.md
+
+faults-realtime: $(STAMP)
+	$(BIN)/standoff faults configs/s3_occlusion.toml --realtime -o docs/FAULTS.md
+
+soak: $(STAMP)
+	$(BIN)/standoff soak configs/s3_occlusion.toml --minutes 30 -o docs/SOAK.md
 
 reproduce: $(STAMP)
 	$(BIN)/standoff reproduce

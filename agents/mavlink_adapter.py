@@ -26,16 +26,18 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 from protocol.frames import GeoOrigin, heading_to_yaw, ned_to_enu, yaw_rate_enu_to_ned, yaw_to_heading
-from protocol.mavlink import AUTOPILOT_COMPONENT, VELOCITY_YAW_RATE_MASK, enable_signing, mav
+from protocol.mavlink import AUTOPILOT_COMPONENT, VELOCITY_YAW_RATE_MASK, connect, enable_signing, mav, request_intervals
 from protocol.messages import Pose
 from standoff.config import MavlinkParams
-
-from pymavlink import mavutil  # noqa: E402 - protocol.mavlink has chosen MAVLink 2 first
 
 log = logging.getLogger("standoff.mavlink.adapter")
 HEARTBEAT_PERIOD = 1.0  # [s] our own heartbeat (it also tells the vehicle where we are)
 KEEPALIVE = 0.25  # [s] real time: re-send the last command this often (autopilots drop stale guidance)
-TURN_LEAD = 2.0  # [s] GUIDED: aim the course this far ahead of the turn (capped at 90 deg)
+# [s] GUIDED: aim the course this far ahead of the turn (capped at 90 deg). ArduPlane banks by a PID on the course
+# error (GUIDED_P, 5000 cd/rad by default) limited to atan(a / g): the lead must be long enough for the P term to
+# reach that limit, P L omega >= V omega / g, i.e. L >= V / (g P) = 2.8 s at 24 m/s. 2 s left a real ArduPlane
+# turning at 4 deg/s when told 10 (SITL, measured); 4 s saturates it at the limit, so it turns at omega.
+TURN_LEAD = 4.0
 RESULT_NAMES = {v: k for k, v in vars(mav).items() if k.startswith("MAV_RESULT_") and isinstance(v, int)}
 
 
@@ -53,11 +55,14 @@ class AdapterCounters:
 
 class MavlinkAdapter:
     def __init__(self, uav_id: int, endpoint: str, params: MavlinkParams, dt: float, on_pose: Callable[[Pose], None],
-                 key: bytes | None = None) -> None:
+                 key: bytes | None = None, streams: bool = False, connect_timeout: float = 60.0) -> None:
+        """`endpoint`: a pymavlink URL (udpout:HOST:PORT for the world's vehicles, tcp:HOST:PORT for an autopilot).
+        `streams`: ask the autopilot for position and attitude at the guidance rate (an autopilot does not
+        stream to a link until told; the world's vehicles always do)."""
         self.uav, self.p, self.dt, self.on_pose = uav_id, params, dt, on_pose
         self.origin = GeoOrigin(*params.origin)
-        self.conn = mavutil.mavlink_connection(f"udpout:{endpoint}", source_system=200 + uav_id % 50,
-                                               source_component=mav.MAV_COMP_ID_ONBOARD_COMPUTER, dialect="ardupilotmega")
+        self.streams = streams
+        self.conn = connect(endpoint, connect_timeout, 200 + uav_id % 50, mav.MAV_COMP_ID_ONBOARD_COMPUTER)
         if key is not None:
             enable_signing(self.conn.mav, key, link_id=uav_id % 256)
         self.counters = AdapterCounters()
@@ -83,6 +88,9 @@ class MavlinkAdapter:
         """Start listening and wait up to `timeout` for the vehicle's heartbeat; False if none came."""
         self._send_heartbeat()
         self.thread.start()
+        if self.streams:
+            pos = mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED if self.p.position == "local" else mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+            request_intervals(self.conn, self.uav, {pos: 1.0 / self.dt, mav.MAVLINK_MSG_ID_ATTITUDE: 1.0 / self.dt})
         deadline = time.monotonic() + timeout
         with self.cond:
             while self.last_heartbeat is None and time.monotonic() < deadline and not self.stop.is_set():

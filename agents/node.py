@@ -96,12 +96,14 @@ class AgentNode:
         key = load_key(getattr(self.args, "mavlink_key", None)) if m.signing else None
         if key is not None:
             log.info("agent %d: MAVLink signing on (key %s)", self.i, key_id(key))
-        endpoint = getattr(self.args, "mavlink", None) or f"{m.host}:{m.base_port + self.i}"
+        endpoint = getattr(self.args, "mavlink", None) or (
+            self.sc.links_of(self.i)[1] if self.sc.autopilots else f"udpout:{m.host}:{m.base_port + self.i}")
 
         def on_pose(p: Pose) -> None:  # on the adapter's thread: hand it to the loop like a Zenoh pose
             self.inbox.q.put(Received("pose", self.i, Envelope("pose", p.tick, 0, p), "mavlink"))
 
-        return MavlinkAdapter(self.i, endpoint, m, self.sc.dt, on_pose, key)
+        return MavlinkAdapter(self.i, endpoint, m, self.sc.dt, on_pose, key, streams=self.sc.autopilots,
+                              connect_timeout=STARTUP_TIMEOUT)
 
     # ---- inputs
     def handle(self, r: Received) -> None:
@@ -250,6 +252,10 @@ class AgentNode:
         offsets = [self.peer_clocks.offset(j) for j in self.sc.uav_ids if j != self.i]
         status = replace(status, rejected_payloads=self.inbox.rejected_total,
                          clock_offset=max(offsets, key=abs, default=0.0))
+        if self.adapter is not None:
+            ac = self.adapter.counters
+            status = replace(status, autopilot_acks=ac.acks_accepted, autopilot_refused=ac.acks_refused,
+                             autopilot_unanswered=ac.ack_timeouts, autopilot_link_losses=ac.heartbeat_losses)
         pubs["status"].put(encode(status, tick))
         if self.adapter is not None:  # the vehicle takes it first; in lockstep, confirmed before the barrier closes
             c = out.command

@@ -42,6 +42,7 @@ from protocol.messages import (
     Status,
     TargetShare,
     Truth,
+    VehicleReport,
 )
 
 VERSION = 1
@@ -54,6 +55,7 @@ KINDS: dict[str, type] = {
     "tuple": StateTuple,
     "target": TargetShare,
     "status": Status,
+    "vehicle": VehicleReport,
     "event": Event,
     "health": Health,
 }
@@ -123,6 +125,8 @@ _RANGES: dict[str, tuple[float, float]] = {
     "echo_uav": (1, MAX_UAV), "echo_t_send": (-1e9, 1e12), "echo_t_rx": (-1e9, 1e12),
     "period": (0.0, 1e10), "pose_age": (-1e10, 1e10), "sensor_age": (-1e10, 1e10), "tuple_age": (-1e10, 1e10),
     "clock_offset": (-1e9, 1e9),
+    "airspeed": (0.0, MAX_SPEED), "groundspeed": (0.0, MAX_SPEED), "roll": (-MAX_ANGLE, MAX_ANGLE),
+    "altitude": (-1e5, 1e6), "wind_x": (-MAX_SPEED, MAX_SPEED), "wind_y": (-MAX_SPEED, MAX_SPEED),
     "code": (-255, 255), "rss_mb": (0.0, 1e7), "fds": (0, 1 << 24), "queued": (0, 1 << 40),
     "work_ms_p50": (0.0, 1e9), "work_ms_max": (0.0, 1e9), "iterations": (0, 1 << 40),
 }

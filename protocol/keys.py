@@ -8,7 +8,7 @@ _RUN = re.compile(r"^[A-Za-z0-9_\-]+$")
 _PROCESS = re.compile(r"^[A-Za-z0-9]+$")
 
 # message kind carried by each per-UAV key suffix
-UAV_KINDS = ("pose", "sensor", "cmd", "tuple", "target", "status")
+UAV_KINDS = ("pose", "sensor", "cmd", "tuple", "target", "status", "vehicle")
 
 
 @dataclass(frozen=True)

@@ -69,5 +69,30 @@ def enable_signing(m: Any, key: bytes, link_id: int = 0) -> None:
     m.signing.timestamp = int((max(time.time(), SIGNING_EPOCH) - SIGNING_EPOCH) * 100_000)
 
 
-__all__ = ["mav", "KEY_ENV", "PLANE_MODE_GUIDED", "BASE_MODE", "VELOCITY_YAW_RATE_MASK", "AUTOPILOT_COMPONENT",
+def connect(url: str, timeout: float, source_system: int, source_component: int) -> Any:
+    """A pymavlink connection to `url` (udpout:/udpin:/tcp:HOST:PORT); a TCP port is retried until it accepts
+    (ArduPilot SITL opens SERIAL1 and 2 only once SERIAL0 has a client)."""
+    from pymavlink import mavutil
+
+    if not url.startswith(("udp:", "udpin:", "udpout:", "udpbcast:", "tcp:", "tcpin:", "/")):
+        url = f"udpout:{url}"  # a bare HOST:PORT is the world's vehicle, over UDP
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            return mavutil.mavlink_connection(url, source_system=source_system, source_component=source_component,
+                                              dialect="ardupilotmega", autoreconnect=url.startswith("tcp"))
+        except OSError as exc:
+            if time.monotonic() > deadline:
+                raise ConnectionError(f"cannot connect to the MAVLink endpoint {url}: {exc}") from None
+            time.sleep(0.5)
+
+
+def request_intervals(conn: Any, target: int, rates_hz: dict[int, float]) -> None:
+    """MAV_CMD_SET_MESSAGE_INTERVAL for each message id (ArduPilot keeps the rates per link)."""
+    for msg_id, hz in rates_hz.items():
+        conn.mav.command_long_send(target, AUTOPILOT_COMPONENT, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                   msg_id, 1e6 / hz, 0, 0, 0, 0, 0)
+
+
+__all__ = ["connect", "request_intervals", "mav", "KEY_ENV", "PLANE_MODE_GUIDED", "BASE_MODE", "VELOCITY_YAW_RATE_MASK", "AUTOPILOT_COMPONENT",
            "SigningKeyError", "load_key", "key_id", "enable_signing"]

@@ -141,6 +141,11 @@ class Status:
     tuple_age: float = 1e9  # [s] age of the oldest of the peers' newest valid tuples (1e9: none)
     deadline_misses: int = 0  # steps so far that came more than one period after they were due
     clock_offset: float = 0.0  # [s] estimated peer clock minus ours, the peer farthest off (0: not measured)
+    # Flying an autopilot over MAVLink (all 0 otherwise): what it answered to the commands so far
+    autopilot_acks: int = 0  # commands it accepted (COMMAND_ACK ACCEPTED)
+    autopilot_refused: int = 0  # commands it refused (any other result)
+    autopilot_unanswered: int = 0  # commands that got no answer in time (lockstep: each one waits for it)
+    autopilot_link_losses: int = 0  # times its heartbeat stopped for longer than the timeout
 
 
 PeerMessage = StateTuple | TargetShare
@@ -168,6 +173,23 @@ class Truth:
     target_heading: float  # [rad]
     target_speed: float  # [m/s]
     uavs: tuple[UavTruth, ...]
+
+
+@dataclass(frozen=True)
+class VehicleReport:
+    """uav/<i>/vehicle: what the UAV's flight controller reports (an autopilot's telemetry, or the simulated one's)."""
+
+    uav: int
+    tick: int
+    t: float  # [s] world time of the report
+    airspeed: float  # [m/s] (the simulated vehicle in still air: its ground speed)
+    groundspeed: float  # [m/s]
+    roll: float  # [rad] bank, right wing down positive
+    altitude: float  # [m] above the scenario's origin
+    flight_mode: str  # the autopilot's flight mode ("GUIDED", "TAKEOFF", ...; "SIM" for the world's own vehicle)
+    armed: bool
+    wind_x: float = 0.0  # [m/s, world frame] the wind as the vehicle estimates it (ArduPilot's WIND): where the air goes
+    wind_y: float = 0.0  # [m/s]
 
 
 @dataclass(frozen=True)

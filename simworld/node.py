@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import argparse
 import logging
+import threading
 import time
+from typing import Any
 
 import zenoh
 
@@ -29,6 +31,8 @@ from standoff.lifecycle import stop_event
 from standoff.roster import Roster, roles_from
 from standoff.runner import build_world
 from standoff.transport import open_session
+from simworld.autopilot import AutopilotLink
+from simworld.fleet import AutopilotFleet
 from simworld.mavlink_vehicle import MavlinkVehicle
 
 log = logging.getLogger("standoff.world")
@@ -40,11 +44,14 @@ def main(sc: Scenario, args: argparse.Namespace) -> int:
     keys = Keys(args.run or sc.name)
     stop = stop_event()
     inbox = Inbox(keys, "world")
-    world = build_world(sc)
+    if sc.autopilots and not args.realtime:
+        raise ValueError(f"[vehicle] source = {sc.vehicle_source!r}: autopilots fly in real time; add --realtime")
+    fleet = autopilot_fleet(sc) if sc.autopilots else None  # connects first: SITL opens its other ports only then
+    world = build_world(sc, fleet)
     wait_for = roles_from(args.wait_for, sc.uav_ids) - {"world"}
     roster = Roster(keys, on_change=inbox.on_presence)  # a restarted agent's ticks count afresh
     vehicles = mavlink_vehicles(sc, getattr(args, "mavlink_key", None))
-    flown_by_mavlink = {u.id for u in sc.uavs if u.adapter == "mavlink"}
+    flown_by_mavlink = {u.id for u in sc.uavs if u.adapter == "mavlink"} & set(vehicles)  # the world's own MAVLink vehicles
     try:
         with open_session(args, is_world=True, user="world") as session:
             opts = dict(congestion_control=zenoh.CongestionControl.BLOCK, express=True)
@@ -78,6 +85,9 @@ def main(sc: Scenario, args: argparse.Namespace) -> int:
                     log.warning("agent %d is back; waiting for its commands again from tick %d", i, k)
                 return ids | back
 
+            p_vehicle = {i: session.declare_publisher(keys.uav(i, "vehicle"), **opts) for i in sc.uav_ids}
+            if fleet is not None:
+                prepare_autopilots(sc, fleet, stop)
             missing = roster.wait("ready", wait_for, STARTUP_TIMEOUT, stop)
             if missing and not stop.is_set():
                 log.error("start-up: still waiting for %s to be ready after %.0f s", sorted(missing), STARTUP_TIMEOUT)
@@ -101,6 +111,9 @@ def main(sc: Scenario, args: argparse.Namespace) -> int:
                     if u.uav in vehicles:
                         vehicles[u.uav].telemetry(k, truth.t, u.x, u.y, u.heading, u.speed, u.yaw_rate)
                 p_truth.put(encode(truth, k))
+                if world.fleet.reporting:
+                    for rep in world.fleet.reports(k, truth.t):
+                        p_vehicle[rep.uav].put(encode(rep, k))
                 for i in sc.uav_ids:
                     p_pose[i].put(encode(poses[i], k))
                     if readings[i] is not None:
@@ -158,7 +171,47 @@ def main(sc: Scenario, args: argparse.Namespace) -> int:
         for v in vehicles.values():
             log.info("UAV %d MAVLink: %s", v.uav, v.counters)
             v.close()
+        if fleet is not None:
+            fleet.close()
     return rc
+
+
+def autopilot_fleet(sc: Scenario) -> AutopilotFleet:
+    """A MAVLink link to every UAV's autopilot (the world's own: SITL's SERIAL0, or the configured URL)."""
+    origin = GeoOrigin(*sc.mavlink.origin)
+    links = {}
+    try:
+        for i in sc.uav_ids:
+            url = sc.links_of(i)[0]
+            log.info("UAV %d: autopilot telemetry from %s", i, url)
+            links[i] = AutopilotLink(i, url, origin)
+    except BaseException:
+        for link in links.values():
+            link.close()
+        raise
+    return AutopilotFleet(links)
+
+
+def prepare_autopilots(sc: Scenario, fleet: AutopilotFleet, stop: Any) -> None:
+    """Every autopilot to GUIDED at its altitude, in parallel, before the scenario clock starts."""
+    errors: list[BaseException] = []
+
+    def one(i: int) -> None:
+        try:
+            u = next(x for x in sc.uavs if x.id == i)
+            fleet.links[i].prepare(sc.altitude_of(i), sc.sitl.ready_timeout, start=(u.x, u.y))
+        except BaseException as exc:  # noqa: BLE001 - reported below, in the main thread
+            errors.append(exc)
+
+    threads = [threading.Thread(target=one, args=(i,), daemon=True) for i in fleet.ids]
+    for t in threads:
+        t.start()
+    for t in threads:
+        while t.is_alive() and not stop.is_set():
+            t.join(0.5)
+    if errors:
+        raise errors[0]
+    log.info("every autopilot is in GUIDED; starting the scenario clock")
 
 
 def mavlink_vehicles(sc: Scenario, key_file: str | None) -> dict[int, MavlinkVehicle]:

@@ -14,8 +14,8 @@ from protocol.messages import Command, Pose, SensorReading, Truth, UavTruth
 from simworld.obstacles import Obstacle, line_of_sight
 from simworld.rng import STREAM_SENSOR, stream
 from simworld.sensor import Sensor, SensorParams
+from simworld.fleet import Fleet, SimulatedFleet
 from simworld.target import Target, TargetProfile
-from simworld.vehicle import VehicleState, step_vehicle
 
 
 class World:
@@ -30,6 +30,7 @@ class World:
         obstacles: tuple[Obstacle, ...],
         dt: float,
         seed: int,
+        fleet: Fleet | None = None,  # who flies the UAVs; default: the world's own unicycles from `initial`
     ) -> None:
         self.ids = uav_ids
         self.dt = dt
@@ -37,12 +38,8 @@ class World:
         self.obstacles = obstacles
         self.target = Target(target)
         # All vehicles in one state of arrays (index = position in uav_ids): one numpy call per tick.
-        self.vehicles = VehicleState(
-            np.array([initial[i][:2] for i in uav_ids], dtype=float),
-            np.array([initial[i][2] for i in uav_ids], dtype=float),
-            np.array([initial[i][3] for i in uav_ids], dtype=float),
-            np.zeros(len(uav_ids)),
-        )
+        self.fleet: Fleet = fleet if fleet is not None else SimulatedFleet(uav_ids, initial, limits)
+        self.vehicles = self.fleet.state()
 
         self.sensors = {i: Sensor(i, sensors[i], stream(seed, STREAM_SENSOR, i), dt) for i in uav_ids}
 
@@ -56,7 +53,7 @@ class World:
         poses: dict[int, Pose] = {}
         readings: dict[int, SensorReading | None] = {}
         uavs = []
-        v = self.vehicles
+        v = self.vehicles = self.fleet.state()
         visible_all = line_of_sight(v.position, p_t, self.obstacles)
         for n, i in enumerate(self.ids):
             visible = bool(visible_all[n])
@@ -74,5 +71,6 @@ class World:
         cmds = [commands.get(i) for i in self.ids]
         v_cmd = np.array([c.speed if c is not None else v.speed[n] for n, c in enumerate(cmds)])
         w_cmd = np.array([c.yaw_rate if c is not None else 0.0 for c in cmds])
-        self.vehicles = step_vehicle(v, v_cmd, w_cmd, self.limits, self.dt)
+        self.fleet.advance(v_cmd, w_cmd, self.dt)
+        self.vehicles = self.fleet.state()
         self.target.step(self.time(tick), self.dt)

@@ -145,6 +145,18 @@ def cmd_faults(args: argparse.Namespace) -> int:
     return faults_main(args)
 
 
+def cmd_envelope(args: argparse.Namespace) -> int:
+    from standoff.envelope import main as envelope_main
+
+    return envelope_main(args)
+
+
+def cmd_soak(args: argparse.Namespace) -> int:
+    from standoff.soak import main as soak_main
+
+    return soak_main(args)
+
+
 def cmd_router(args: argparse.Namespace) -> int:
     from standoff.secure import serve_router
 
@@ -240,7 +252,9 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--realtime", action="store_true", help="step on each pose at this process's own clock")
     a.add_argument("--world-timeout", type=float, default=120.0,
                    help="[s] how long to wait for a world that went away to come back before exiting (default 120)")
-    a.add_argument("--mavlink", metavar="HOST:PORT", help="the vehicle's MAVLink UDP endpoint (default [mavlink] host:base_port+id)")
+    a.add_argument("--mavlink", metavar="URL",
+                   help="the vehicle's MAVLink endpoint: HOST:PORT (UDP) or a pymavlink URL such as tcp:10.0.0.5:5762 "
+                        "(default: [mavlink] host:base_port+id, or the UAV's autopilot link)")
     add_flight_args(a)
     add_transport_args(a)
     a.set_defaults(func=cmd_agent)
@@ -290,6 +304,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="also serve the run live to the Foxglove app on ws://127.0.0.1:PORT (default 8765)")
     la.add_argument("--peer-listen", action="append", default=[], metavar="ENDPOINT",
                     help="listen endpoint for the non-world processes (default tcp/127.0.0.1:0)")
+    la.add_argument("--sitl", metavar="PATH",
+                    help="the ArduPilot SITL binary ([vehicle] source = \"sitl\"; default $STANDOFF_SITL): one instance per UAV")
+    la.add_argument("--netns", action="store_true",
+                    help="every process on a host of its own: Linux network namespaces on a bridge (root, iproute2)")
+    la.add_argument("--cpu-load", type=int, default=0, metavar="N",
+                    help="also run N busy processes at normal priority for the length of the run (a competing load)")
     la.add_argument("--respawn", action="store_true",
                     help="restart an agent (or the world) that dies, with back-off; the others keep flying either way")
     la.add_argument("--respawn-limit", type=_positive_int, default=3, metavar="N", help="respawns per process at most (default 3)")
@@ -317,12 +337,35 @@ def build_parser() -> argparse.ArgumentParser:
 
     fa = sub.add_parser("faults", help="run a scenario over a matrix of link and process faults; table to a file")
     fa.add_argument("config")
-    fa.add_argument("--duration", type=float, help="[s] shorten every cell to this (default: the scenario's)")
+    fa.add_argument("--duration", type=float, help="[s] shorten every cell to this (default: the scenario's; --realtime: 120)")
+    fa.add_argument("--realtime", action="store_true",
+                    help="the link cells (and the clock-offset cells) in real time; their own section of the output file")
     fa.add_argument("--only", help="cells to run (comma list; default all)")
     fa.add_argument("-o", "--output", help="Markdown file for the table (e.g. docs/FAULTS.md)")
     fa.add_argument("--workdir", help="folder for the cells' configs, recordings and logs (default a new temporary one)")
     fa.add_argument("--json", action="store_true", help="print every cell's results as JSON")
     fa.set_defaults(func=cmd_faults)
+
+    en = sub.add_parser("envelope", help="each law's steady error around a straight target, per speed, beside the bound")
+    en.add_argument("config", nargs="?", help="scenario whose limits, gains and starts to use (default configs/s2_manoeuvring.toml)")
+    en.add_argument("--speeds", help="target speeds [m/s], comma list (default 0,1,2,2.5,3,4,5,6,7,8,10,12)")
+    en.add_argument("--laws", help="laws to compare, comma list (default vvf,lvf)")
+    en.add_argument("--duration", type=float, default=900.0, help="[s] each run (default 900)")
+    en.add_argument("--settle", type=float, default=400.0, help="[s] transient left out (default 400)")
+    en.add_argument("--sensor-range", type=float, default=600.0, help="[m] farther than this counts as out of range")
+    en.add_argument("--workers", type=_positive_int, help="worker processes (default: one per core)")
+    en.add_argument("--figure", help="write the envelope figure here (PNG)")
+    en.add_argument("--json", action="store_true", help="one JSON record per target speed")
+    en.set_defaults(func=cmd_envelope)
+
+    so = sub.add_parser("soak", help="a long real-time run; memory, descriptors, queues and loop time must stay flat")
+    so.add_argument("config")
+    so.add_argument("--minutes", type=float, default=30.0, help="length of the run (default 30)")
+    so.add_argument("--cpu-load", type=int, default=0, metavar="N", help="N competing busy processes during the run")
+    so.add_argument("-o", "--output", help="Markdown file for the figures (e.g. docs/SOAK.md; the plot goes beside it)")
+    so.add_argument("--workdir", help="folder for the config, recording and logs (default a new temporary one)")
+    so.add_argument("--json", action="store_true", help="print the figures as JSON")
+    so.set_defaults(func=cmd_soak)
 
     b = sub.add_parser("bench", help="measure runner speed; write a results file")
     b.add_argument("-o", "--output", default="docs/BENCHMARKS.md")

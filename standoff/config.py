@@ -45,6 +45,8 @@ class UavSpec:
     sensor: SensorParams
     clock_offset: float = 0.0  # [s] added to this agent's clock in real-time runs (exercises dt_sync)
     adapter: str = "zenoh"  # how the agent flies its vehicle: "zenoh" (the world's commands) or "mavlink"
+    autopilot: str = ""  # [vehicle] source = "mavlink": the world's telemetry link to this UAV's autopilot (pymavlink URL)
+    command_link: str = ""  # ... and the agent's (e.g. "tcp:10.0.0.5:5762"); sitl: derived from the instance
 
 
 @dataclass(frozen=True)
@@ -60,6 +62,27 @@ class MetricsParams:
 
 ADAPTERS = ("zenoh", "mavlink")
 MAVLINK_COMMANDS = ("guided", "setpoint")
+VEHICLE_SOURCES = ("sim", "sitl", "mavlink")
+SITL_PORT, SITL_PORT_STEP = 5760, 10  # ArduPilot SITL instance k: SERIAL0 on 5760 + 10 k, SERIAL1 + 2, SERIAL2 + 3
+
+
+@dataclass(frozen=True)
+class SitlParams:
+    """[sitl]: ArduPilot SITL instances that `standoff launch --sitl PATH` starts, one per UAV."""
+
+    model: str = "plane"  # SITL's built-in flight model
+    defaults: str = ""  # parameter file(s) for --defaults, comma-separated ("": plane.parm beside the binary)
+    instance_base: int = 0  # UAV i runs as instance instance_base + i - 1 (its ports: 5760 + 10 * instance + 0/2/3)
+    altitude_step: float = 10.0  # [m] UAV i holds mavlink.altitude + (i - 1) * altitude_step: vertical separation
+    params: tuple[tuple[str, float], ...] = ()  # ArduPilot parameter overrides, e.g. SIM_WIND_SPD = 5.0
+    ready_timeout: float = 240.0  # [s] wall time for EKF, take-off and GUIDED before the run gives up
+
+    def instance(self, uav: int) -> int:
+        return self.instance_base + uav - 1
+
+    def port(self, uav: int, serial: int) -> int:
+        """TCP port of SERIAL0/1/2 of UAV `uav`'s instance (SITL numbers them 5760, 5762, 5763)."""
+        return SITL_PORT + SITL_PORT_STEP * self.instance(uav) + (0, 2, 3)[serial]
 
 
 @dataclass(frozen=True)
@@ -97,6 +120,25 @@ class Scenario:
     text: str = ""  # the file's text, kept for recordings and reports
     target_filter: FilterParams = FilterParams()
     graph: dict[int, tuple[int, ...]] | None = None  # [formation] graph: whom each UAV listens to; None: complete
+    vehicle_source: str = "sim"  # [vehicle] source: "sim" (the world flies them), "sitl" or "mavlink" (autopilots)
+    sitl: SitlParams = SitlParams()
+
+    @property
+    def autopilots(self) -> bool:
+        """The UAVs are real autopilots (SITL or external), not the world's simulation."""
+        return self.vehicle_source != "sim"
+
+    def links_of(self, uav: int) -> tuple[str, str]:
+        """(world's, agent's) MAVLink URL of UAV `uav`'s autopilot."""
+        u = next(x for x in self.uavs if x.id == uav)
+        if self.vehicle_source == "sitl":
+            return f"tcp:127.0.0.1:{self.sitl.port(uav, 0)}", f"tcp:127.0.0.1:{self.sitl.port(uav, 1)}"
+        return u.autopilot, u.command_link
+
+    def altitude_of(self, uav: int) -> float:
+        """[m] above the origin that UAV `uav` holds (autopilots are separated vertically; the guidance is 2-D)."""
+        step = self.sitl.altitude_step if self.autopilots else 0.0
+        return self.mavlink.altitude + (uav - 1) * step
 
     @property
     def uav_ids(self) -> tuple[int, ...]:
@@ -110,6 +152,9 @@ class Scenario:
         """The same scenario with every agent flying through `adapter` ("mavlink" also enables the world's vehicles)."""
         if adapter not in ADAPTERS:
             raise ConfigError(self.source, "uav.adapter", f"unknown adapter {adapter!r}; expected one of {', '.join(ADAPTERS)}")
+        if self.autopilots:
+            raise ConfigError(self.source, "uav.adapter", f"the UAVs are autopilots ([vehicle] source = {self.vehicle_source!r}), "
+                              "always flown over MAVLink in GUIDED: no --adapter / --mavlink-command")
         if command is not None and command not in MAVLINK_COMMANDS:
             raise ConfigError(self.source, "mavlink.command", f"must be one of {', '.join(MAVLINK_COMMANDS)}, got {command!r}")
         m = replace(self.mavlink, enabled=self.mavlink.enabled or adapter == "mavlink", command=command or self.mavlink.command)
@@ -337,6 +382,8 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
             sensor=replace(sensor, dropouts=ut.windows("dropouts")),
             clock_offset=ut.num("clock_offset", 0.0),
             adapter=ut.str_("adapter", "zenoh", choices=ADAPTERS),
+            autopilot=ut.str_("autopilot", ""),
+            command_link=ut.str_("command_link", ""),
         ))
         ut.close()
     if not uavs:
@@ -385,8 +432,24 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
         lt.close()
 
     mavlink = _mavlink(top.sub("mavlink"))
+    vt = top.sub("vehicle")
+    vsource = vt.str_("source", "sim", choices=VEHICLE_SOURCES)
+    vt.close()
+    sitl = _sitl(top.sub("sitl"))
+    if vsource != "sim":  # real autopilots: every agent flies its own through MAVLink, positions are geodetic
+        if mavlink.enabled:
+            raise ConfigError(source, "mavlink.enabled", "the world's simulated MAVLink vehicles and "
+                              f"[vehicle] source = {vsource!r} exclude each other")
+        if mavlink.command != "guided" or mavlink.position != "global":
+            raise ConfigError(source, "mavlink.command", "autopilots are flown with command = \"guided\" and "
+                              "position = \"global\" (each autopilot's local frame has its own origin)")
+        for n, u in enumerate(uavs):
+            if vsource == "mavlink" and not (u.autopilot and u.command_link):
+                raise ConfigError(source, f"uav[{n}].autopilot",
+                                  "[vehicle] source = \"mavlink\" needs autopilot and command_link URLs for every UAV")
+        uavs = [replace(u, adapter="mavlink") for u in uavs]
     for n, u in enumerate(uavs):
-        if u.adapter == "mavlink" and not mavlink.enabled:
+        if u.adapter == "mavlink" and not mavlink.enabled and vsource == "sim":
             raise ConfigError(source, f"uav[{n}].adapter", "'mavlink' needs [mavlink] enabled = true (the world's vehicles)")
         if mavlink.enabled and mavlink.base_port + u.id > 65535:
             raise ConfigError(source, "mavlink.base_port", f"UAV {u.id} would listen on port {mavlink.base_port + u.id} > 65535")
@@ -421,7 +484,7 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
         name=name, source=source, description=description, duration=duration, dt=dt, seed=seed,
         decision=decision, uavs=tuple(uavs), target=target, obstacles=tuple(obstacles),
         metrics=metrics, links=links, paper=paper, text=text, mavlink=mavlink,
-        target_filter=target_filter, graph=graph,
+        target_filter=target_filter, graph=graph, vehicle_source=vsource, sitl=sitl,
     )
 
 
@@ -448,6 +511,27 @@ def _graph(t: _Table, ids: tuple[int, ...]) -> dict[int, tuple[int, ...]] | None
             raise t.err("edges", "the graph must be strongly connected (every UAV's phase must reach every other)")
     t.close()
     return g
+
+
+def _sitl(t: _Table) -> SitlParams:
+    d = SitlParams()
+    pt = t.sub("params")
+    params = []
+    for name in sorted(pt.data):
+        if not name.replace("_", "").isalnum() or not name.isupper() or len(name) > 16:
+            raise pt.err(name, "an ArduPilot parameter name: upper-case letters, digits and _, at most 16")
+        params.append((name, pt.num(name)))
+    pt.close()
+    p = SitlParams(
+        model=t.str_("model", d.model),
+        defaults=t.str_("defaults", d.defaults),
+        instance_base=t.int_("instance_base", d.instance_base, lo=0),
+        altitude_step=t.num("altitude_step", d.altitude_step, lo=0.0),
+        params=tuple(params),
+        ready_timeout=t.num("ready_timeout", d.ready_timeout, lo=0.0, lo_open=True),
+    )
+    t.close()
+    return p
 
 
 def _mavlink(t: _Table) -> MavlinkParams:
@@ -480,6 +564,12 @@ def _mavlink(t: _Table) -> MavlinkParams:
                            "or the STANDOFF_MAVLINK_KEY environment variable")
     t.close()
     return p
+
+
+def text_with_duration(text: str, duration: float) -> str:
+    """A scenario file's text with [run] duration set to `duration` [s] (a shortened or lengthened copy of a run)."""
+    lines = [ln for ln in text.splitlines() if not ln.strip().startswith("duration")]
+    return "\n".join(lines).replace("[run]", f"[run]\nduration = {float(duration)!r}", 1) + "\n"
 
 
 def load_scenario(path: str | Path) -> Scenario:

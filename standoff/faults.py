@@ -22,11 +22,11 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from standoff.config import ConfigError, Scenario, load_scenario
+from standoff.config import ConfigError, Scenario, load_scenario, text_with_duration
 from standoff.metrics import summarize
 from standoff.recording import check_file, load_recording, recover
 from standoff.tables import Progress, table
@@ -35,7 +35,9 @@ from standoff.transport import free_tcp_port
 log = logging.getLogger("standoff.faults")
 CLI = [sys.executable, "-m", "standoff.cli"]
 REALTIME_SPAN = 80.0  # [s] clock-offset cells run in real time for this long (S3's first role change is at 65 s)
+REALTIME_DURATION = 120.0  # [s] `--realtime`: each link cell runs this long in real time (the matrix in < 20 min)
 FAULT_AT = 0.3  # process faults happen at this fraction of the run
+LINK_CELLS_REALTIME = ("baseline", "delay_half", "delay_double", "jitter", "drop_0.3", "burst", "partition")
 
 
 @dataclass(frozen=True)
@@ -46,11 +48,21 @@ class Cell:
     links: dict[str, Any] = field(default_factory=dict)  # [[link]] fields, both directions
     clock_offset: float = 0.0  # [s] UAV 2's clock (real time)
     process: str = ""  # "", "agent_restart", "agent_freeze", "recorder_kill", "world_restart"
+    correction: bool = False  # [decision] clock_correction: peer times on the receiver's clock by the measured offset
+    realtime: bool = False  # run in real time (clock offsets always do; `--realtime` the link cells too)
 
 
-def cells(sc: Scenario) -> list[Cell]:
+def cells(sc: Scenario, duration: float | None = None, realtime: bool = False) -> list[Cell]:
+    """The matrix; with `realtime`, the link cells (and the clock cells, real time anyway) only, all in real time."""
+    every = _cells(sc, duration or sc.duration)
+    if not realtime:
+        return every
+    return [replace(c, realtime=True) for c in every if c.name in LINK_CELLS_REALTIME or c.clock_offset]
+
+
+def _cells(sc: Scenario, duration: float) -> list[Cell]:
     ds = sc.decision.dt_sync
-    mid = 0.5 * sc.duration
+    mid = 0.5 * duration
     return [
         Cell("baseline", "no fault", "holds"),
         Cell("delay_half", f"delay {0.5 * ds:g} s (0.5 dt_sync)", "holds", {"delay": 0.5 * ds}),
@@ -65,6 +77,8 @@ def cells(sc: Scenario) -> list[Cell]:
         Cell("clock_offset_small", f"UAV 2 clock +{0.5 * ds:g} s (real time, {REALTIME_SPAN:g} s)", "holds", clock_offset=0.5 * ds),
         Cell("clock_offset_large", f"UAV 2 clock +{2.5 * ds:g} s (real time, {REALTIME_SPAN:g} s)", "must not hold",
              clock_offset=2.5 * ds),
+        Cell("clock_offset_corrected", f"UAV 2 clock +{2.5 * ds:g} s, clock correction on (real time, {REALTIME_SPAN:g} s)",
+             "holds", clock_offset=2.5 * ds, correction=True),
         Cell("agent_restart", f"SIGKILL agent 2 at {100 * FAULT_AT:g} % of the run, restart it", "no guarantee",
              process="agent_restart"),
         Cell("agent_freeze", "SIGSTOP agent 2 for 4 s (lease 1 s), then SIGCONT", "no guarantee", process="agent_freeze"),
@@ -84,11 +98,12 @@ def _toml(v: Any) -> str:
 
 def cell_config(sc: Scenario, cell: Cell, duration: float, folder: Path) -> Path:
     """The scenario file of one cell: the original text with the duration, links and clock offset of the cell."""
-    text = sc.text
-    lines = [ln for ln in text.splitlines() if not ln.strip().startswith("duration")]
-    text = "\n".join(lines).replace("[run]", f"[run]\nduration = {duration!r}", 1)
+    text = text_with_duration(sc.text, duration)
     if cell.clock_offset:
         text = text.replace("id = 2\n", f"id = 2\nclock_offset = {cell.clock_offset!r}\n", 1)
+    if cell.correction:
+        text = text.replace("[decision]\n", "[decision]\nclock_correction = true\n", 1) if "[decision]\n" in text else (
+            text + "\n[decision]\nclock_correction = true\n")
     if cell.links:
         ids = sc.uav_ids
         for a in ids:
@@ -170,7 +185,7 @@ def run_cell(sc: Scenario, cell: Cell, cfg: Path, folder: Path) -> dict[str, Any
     port = free_tcp_port()
     ep = f"tcp/127.0.0.1:{port}"
     net = ["--run", run, "--expect", "world,agents,record"]
-    realtime = ["--realtime"] if cell.clock_offset else []
+    realtime = ["--realtime"] if cell.clock_offset or cell.realtime else []
     r = Run(folder, cell.name)
     fault_tick = int(FAULT_AT * csc.ticks)
     notes: list[str] = []
@@ -236,6 +251,7 @@ def run_cell(sc: Scenario, cell: Cell, cfg: Path, folder: Path) -> dict[str, Any
         except ConfigError as exc:
             notes.append(f"no metrics: {exc}")
     return {"cell": cell.name, "what": cell.what, "bound": cell.bound, "rcs": r.rcs, "complete": complete, "wall_s": wall,
+            "mode": "real time" if realtime else "lockstep", "duration_s": csc.duration,
             "summary": summary, "notes": notes, "logs": str(folder)}
 
 
@@ -257,34 +273,53 @@ def row(res: dict[str, Any]) -> list[Any]:
     phase = f"{s['final_phase_error_deg']:.1f}" if "final_phase_error_deg" in s else "—"
     drops = f"{s.get('messages_dropped_by_link', 0)}/{s.get('tuples_discarded', 0)}" if s else "—"
     alive = f"{len(ok)} ok" + (f", {len(killed)} killed by the test" if killed else "") + (f", FAILED {', '.join(bad)}" if bad else "")
-    return [res["cell"], res["what"], alive, tau, res["bound"], cont, err, phase, drops,
+    mode = f"{res['mode']}, {res['duration_s']:g} s"
+    return [res["cell"], res["what"], mode, alive, tau, res["bound"], cont, err, phase, drops,
             "yes" if res["complete"] else "no (recovered)", "; ".join(res["notes"]) or ""]
 
 
-HEADERS = ["cell", "fault", "processes", "tau min / median / max [s]", "bound should", "continuity", "max |r-R| [m]",
+HEADERS = ["cell", "fault", "mode", "processes", "tau min / median / max [s]", "bound should", "continuity", "max |r-R| [m]",
            "final phase err [deg]", "dropped/discarded", "recording complete", "notes"]
+SECTIONS = {False: "## Lockstep", True: "## Real time"}
 
 
-def markdown(results: list[dict[str, Any]], command: str, sc: Scenario, wall: float) -> str:
-    L = ["# Fault matrix\n",
+def markdown(results: list[dict[str, Any]], command: str, sc: Scenario, wall: float, realtime: bool, previous: str = "") -> str:
+    """docs/FAULTS.md: one section per mode (lockstep, real time); this run's replaces its own, the other is kept."""
+    intro = ("# Fault matrix\n\n"
+             f"Scenario `{sc.name}` (seed {sc.seed}), separate processes over Zenoh. Link faults apply to both directions "
+             "between the agents. tau = the decision delay of each role change (bound 2 T_pub + dt_sync). *bound should*: "
+             "`holds` where SPEC's bound is guaranteed, `no guarantee` where messages are lost, `must not hold` where every "
+             "tuple fails dt_sync (no decision is valid, so the roles stay as they were). Max |r-R| is after convergence; "
+             "dropped/discarded counts peer messages lost on the emulated links and tuples failing dt_sync. In real time "
+             "the emulated delay competes with real scheduling (the agents step at their own clocks), and each cell is a "
+             "cut of the scenario; the clock-offset cells are real time in both sections.\n")
+    what = ("Every link cell in real time" if realtime else "Lockstep, except the clock-offset cells (real time)")
+    L = [SECTIONS[realtime], "",
          f"Generated by `{command}` on {time.strftime('%Y-%m-%d')}, {platform.machine()}, {os.cpu_count()} cores, "
-         f"Python {platform.python_version()}; {wall:.0f} s wall. Scenario `{sc.name}` (seed {sc.seed}), separate processes "
-         "over Zenoh, lockstep except the clock-offset cells (real time). Link faults apply to both directions between "
-         "the agents. tau = the decision delay of each role change (bound 2 T_pub + dt_sync). *bound should*: "
-         "`holds` where SPEC's bound is guaranteed, `no guarantee` where messages are lost, `must not hold` where every "
-         "tuple fails dt_sync (no decision is valid, so the roles stay as they were). Max |r-R| is after convergence; "
-         "dropped/discarded counts peer messages lost on the emulated links and tuples failing dt_sync.\n",
+         f"Python {platform.python_version()}; {wall:.0f} s wall. {what}.", "",
          "| " + " | ".join(HEADERS) + " |", "|" + "---|" * len(HEADERS)]
     for res in results:
         L.append("| " + " | ".join(str(x) for x in row(res)) + " |")
-    L.append("")
-    return "\n".join(L)
+    mine = "\n".join(L) + "\n"
+    other = _section(previous, SECTIONS[not realtime])
+    parts = [mine, other] if not realtime else [other, mine]
+    return intro + "\n" + "\n".join(p for p in parts if p)
+
+
+def _section(text: str, heading: str) -> str:
+    """The section under `heading` of an earlier FAULTS.md ('' if there is none)."""
+    if heading not in text:
+        return ""
+    rest = text[text.index(heading):]
+    nxt = [i for h in SECTIONS.values() if h != heading and (i := rest.find(h)) > 0]
+    return rest[:min(nxt)] if nxt else rest
 
 
 def main(args: argparse.Namespace) -> int:
     sc = load_scenario(args.config)
-    duration = args.duration or sc.duration
-    all_cells = cells(sc)
+    rt = bool(getattr(args, "realtime", False))
+    duration = args.duration or (min(sc.duration, REALTIME_DURATION) if rt else sc.duration)
+    all_cells = cells(sc, duration, realtime=rt)
     names = [c.name for c in all_cells]
     if args.only:
         want = [x.strip() for x in args.only.split(",") if x.strip()]
@@ -312,10 +347,11 @@ def main(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(results, indent=2, default=str))
     else:
-        print(table(HEADERS[:10], [row(r)[:10] for r in results]))
+        print(table(HEADERS[:11], [row(r)[:11] for r in results]))
     if args.output:
-        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.output).write_text(markdown(results, command, sc, wall))
+        out = Path(args.output)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(markdown(results, command, sc, wall, rt, out.read_text() if out.exists() else ""))
         if not args.json:
             print(f"\nwrote {args.output} (logs and recordings in {folder})")
     failed = [r["cell"] for r in results if any(v not in (0, -9) for v in r["rcs"].values())]

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import os
 import shutil
 import signal
@@ -34,6 +35,7 @@ from protocol.keys import Keys
 from protocol.messages import EVENT_DIED, EVENT_GAVE_UP, EVENT_RESPAWNED, Event
 from standoff.config import ConfigError, Scenario, load_scenario
 from standoff.metrics import summarize
+from standoff.netns import Hosts
 from standoff.recording import check_file, load_recording, recover
 from standoff.tables import Progress
 from standoff.transport import free_tcp_port, open_session
@@ -71,12 +73,13 @@ def parse_only(text: str | None, sc: Scenario, view: bool = False) -> list[str]:
     return [p for p in every if p in want]
 
 
-def start(name: str, argv: list[str], logdir: Path, append: bool = False) -> Child:
+def start(name: str, argv: list[str], logdir: Path, append: bool = False, cwd: Path | None = None) -> Child:
     logdir.mkdir(parents=True, exist_ok=True)
     path = logdir / f"{name.replace(':', '')}.log"
     f = open(path, "ab" if append else "wb")  # a respawned process continues its log
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True, env=env)
+    proc = subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True, env=env,
+                            cwd=cwd)
     log.info("started %s (pid %d): %s", name, proc.pid, " ".join(argv))
     return Child(name, proc, path, f)
 
@@ -100,6 +103,64 @@ def stop_all(children: list[Child]) -> None:
                 pass
             c.proc.wait()
         c.log_file.close()
+
+
+def cpu_load() -> subprocess.Popen[bytes]:
+    """One busy process at normal priority (a competing load for real-time runs), in its own process group."""
+    return subprocess.Popen([sys.executable, "-c", "while True: pass"], stdin=subprocess.DEVNULL,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+
+
+SITL_ENV = "STANDOFF_SITL"
+
+
+def sitl_binary(args: argparse.Namespace, config: str) -> Path:
+    """The ArduPlane SITL binary: --sitl PATH, else $STANDOFF_SITL."""
+    text = getattr(args, "sitl", None) or os.environ.get(SITL_ENV)
+    if not text:
+        raise ValueError(f"{config}: [vehicle] source = \"sitl\" needs the ArduPilot SITL binary: give --sitl PATH "
+                         f"or set ${SITL_ENV}")
+    path = Path(text).expanduser()
+    if not path.is_file() or not os.access(path, os.X_OK):
+        raise ValueError(f"--sitl {path}: not an executable file")
+    return path
+
+
+def sitl_commands(sc: Scenario, args: argparse.Namespace, logdir: Path) -> dict[str, tuple[list[str], Path]]:
+    """One ArduPilot SITL instance per UAV: (command, working folder), by process name "sitl:<i>".
+
+    Instance instance_base + i - 1 (its ports 5760 + 10 k ...), its own folder (SITL writes eeprom.bin, logs/ and
+    terrain/ into its working directory), a wiped eeprom, system id i, home at the UAV's start position and
+    heading (through the scenario's geodetic origin), and the scenario's parameter overrides in a file of its own.
+    """
+    from protocol.frames import GeoOrigin, heading_to_yaw
+
+    binary = sitl_binary(args, args.config)
+    origin = GeoOrigin(*sc.mavlink.origin)
+    base_defaults = sc.sitl.defaults or str(binary.with_name("plane.parm"))
+    out = {}
+    for u in sc.uavs:
+        folder = logdir / f"sitl{u.id}"
+        folder.mkdir(parents=True, exist_ok=True)
+        params = {"TKOFF_ALT": sc.altitude_of(u.id), **dict(sc.sitl.params)}
+        (folder / "standoff.parm").write_text("".join(f"{k} {v:g}\n" for k, v in params.items()))
+        lat, lon, _ = origin.to_geodetic(u.x, u.y, 0.0)
+        compass = math.degrees(heading_to_yaw(u.heading)) % 360.0
+        out[f"sitl:{u.id}"] = ([str(binary), "--model", sc.sitl.model, "--speedup", "1", "-w",
+                                "--defaults", f"{base_defaults},{folder / 'standoff.parm'}",
+                                "-I", str(sc.sitl.instance(u.id)), "--sysid", str(u.id),
+                                "--home", f"{lat:.8f},{lon:.8f},{origin.alt:.2f},{compass:.1f}"], folder)
+    return out
+
+
+def infrastructure(name: str) -> bool:
+    """Processes that serve the run and do not end with it: the secure router, the autopilots."""
+    return name == "router" or name.startswith("sitl:")
+
+
+def host_of(name: str) -> str:
+    """--netns: the host a process runs on (world, recorder and viewer share one; each agent has its own)."""
+    return f"a{name[6:]}" if name.startswith("agent:") else "w"
 
 
 def exit_text(rc: int) -> str:
@@ -149,6 +210,8 @@ class Supervisor:
             self.handled.add(c.proc.pid)
             if name == "router":
                 return f"the secure router {exit_text(rc)}; last log lines:\n{c.tail()}"
+            if name.startswith("sitl:"):
+                return f"the autopilot {name} {exit_text(rc)}; last log lines:\n{c.tail()}"
             why = exit_text(rc) if rc != 0 else "exited before the run was over"
             n = self.restarts.get(name, 0)
             if self.respawn and name not in ("record", "view") and not run_over and n < self.limit:
@@ -207,7 +270,15 @@ def main(args: argparse.Namespace) -> int:
     run = args.run or sc.name
     out = Path(args.output or f"recordings/{run}.mcap")
     logdir = out.with_suffix(".logs")
-    world_ep = args.listen[0] if args.listen else f"tcp/127.0.0.1:{free_tcp_port()}"
+    hosts: Hosts | None = None
+    if getattr(args, "netns", False):
+        if (args.secure or args.only or args.listen or args.connect or args.peer_listen or args.adapter == "mavlink"
+                or any(u.adapter == "mavlink" for u in sc.uavs)):
+            raise ValueError("--netns places every process itself: it does not go with --secure, --only, --listen, "
+                             "--connect, --peer-listen or MAVLink adapters")
+        hosts = Hosts(("w", *(f"a{i}" for i in sc.uav_ids))).__enter__()  # left in the finally below
+    world_ep = (f"tcp/{hosts.addrs['w']}:7447" if hosts else args.listen[0] if args.listen
+                else f"tcp/127.0.0.1:{free_tcp_port()}")
     connect = args.connect or [world_ep]
     secure_dir: Path | None = None
     secure: list[str] = []
@@ -232,20 +303,32 @@ def main(args: argparse.Namespace) -> int:
               + (["--mavlink-key", args.mavlink_key] if args.mavlink_key else []))
     if args.verbose:
         base.append("-" + "v" * args.verbose)
-    peer_net = [a for ep in connect for a in ("--connect", ep)] + [a for ep in args.peer_listen for a in ("--listen", ep)]
+    def peer_net(name: str) -> list[str]:
+        listen = args.peer_listen
+        if hosts is not None:  # each process listens on its own host's address
+            listen = [f"tcp/{hosts.addrs[host_of(name)]}:0"]
+        return [a for ep in connect for a in ("--connect", ep)] + [a for ep in listen for a in ("--listen", ep)]
+
+    def where(name: str) -> list[str]:
+        return hosts.prefix(host_of(name)) if hosts is not None else []
+
     argv: dict[str, list[str]] = {}
     for name in only:
         if name == "record":
-            argv[name] = base + ["record", args.config, "-o", str(out)] + common + rt + peer_net
+            argv[name] = where(name) + base + ["record", args.config, "-o", str(out)] + common + rt + peer_net(name)
         elif name == "view":
-            argv[name] = base + ["view", args.config, "--port", str(args.foxglove)] + common + peer_net
+            argv[name] = where(name) + base + ["view", args.config, "--port", str(args.foxglove)] + common + peer_net(name)
         elif name.startswith("agent:"):
-            argv[name] = base + ["agent", args.config, "--id", name[6:]] + common + rt + flight + peer_net
+            argv[name] = where(name) + base + ["agent", args.config, "--id", name[6:]] + common + rt + flight + peer_net(name)
         else:
             waits = ",".join(["agents", *(["record"] if "record" in expect.split(",") else []), *(["view"] if "view" in only else [])])
-            argv[name] = (base + ["world", args.config, "--listen", world_ep, "--wait-for", waits] + common + rt + flight
-                          + (["--connect", world_ep] if secure else []))
+            argv[name] = (where(name) + base + ["world", args.config, "--listen", world_ep, "--wait-for", waits] + common + rt
+                          + flight + (["--connect", world_ep] if secure else []))
     children: list[Child] = []
+    sitl = sitl_commands(sc, args, logdir) if sc.vehicle_source == "sitl" and not args.only else {}
+    if sc.autopilots and not args.realtime:
+        raise ValueError(f"{args.config}: [vehicle] source = {sc.vehicle_source!r}: autopilots fly in real time; add --realtime")
+    loads = [cpu_load() for _ in range(getattr(args, "cpu_load", 0) or 0)]  # competing busy processes, if asked
     reason = ""
     progress = Progress(f"{run} ({'real time' if args.realtime else 'lockstep'})")
     watcher = None
@@ -254,9 +337,12 @@ def main(args: argparse.Namespace) -> int:
         if secure_dir is not None:
             children.append(start("router", base + ["router", "--secure-dir", str(secure_dir), "--listen", world_ep], logdir))
             wait_listening(world_ep, 20.0)
+        for name, (cmd, cwd) in sitl.items():  # the autopilots first: the world connects to them
+            children.append(start(name, cmd, logdir, cwd=cwd))
         for name in only:
             children.append(start(name, argv[name], logdir))
-        watch_args = argparse.Namespace(connect=connect, listen=["tcp/127.0.0.1:0"] if not args.peer_listen else args.peer_listen,
+        watch_listen = [f"tcp/{hosts.addrs['root']}:0"] if hosts else args.peer_listen or ["tcp/127.0.0.1:0"]
+        watch_args = argparse.Namespace(connect=connect, listen=watch_listen,
                                         mode=args.mode, run=run, secure_dir=secure_dir, user="launch")
         watcher = open_session(watch_args)
         latest = {"tick": 0, "t": 0.0, "done": False}
@@ -281,12 +367,12 @@ def main(args: argparse.Namespace) -> int:
             if reason:
                 break
             sup.respawn_due(latest["t"], run_over)
-            if not sup.pending and not [c for c in sup.running() if c.name != "router"]:
+            if not sup.pending and not [c for c in sup.running() if not infrastructure(c.name)]:
                 break
             if run_over:
                 finish_deadline = finish_deadline or time.monotonic() + FINISH_TIMEOUT
                 if time.monotonic() > finish_deadline:
-                    late = [c.name for c in sup.running() if c.name != "router"]
+                    late = [c.name for c in sup.running() if not infrastructure(c.name)]
                     log.warning("%s still running %.0f s after the world finished; stopping them", late, FINISH_TIMEOUT)
                     break
         del clock_sub, event_pub
@@ -296,10 +382,16 @@ def main(args: argparse.Namespace) -> int:
         if watcher is not None:
             watcher.close()
         everyone = sup.all() if sup is not None else children
-        stop_all([c for c in everyone if c.name != "router"])
+        for p in loads:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+        stop_all([c for c in everyone if not infrastructure(c.name)])
+        stop_all([c for c in everyone if c.name.startswith("sitl:")])  # after the world has let go of them
         stop_all([c for c in everyone if c.name == "router"])  # last: the others' sessions go through it
         if secure_dir is not None and not args.secure_dir:
             shutil.rmtree(secure_dir, ignore_errors=True)  # passwords and keys live only as long as the run
+        if hosts is not None:
+            hosts.__exit__()
     if reason:
         print(f"standoff launch: {reason}", file=sys.stderr)
         print(f"logs: {logdir}", file=sys.stderr)

@@ -16,13 +16,15 @@ from typing import Callable
 from agents.agent import Agent, AgentConfig
 from agents.inputs import InputBuffer
 from protocol.messages import Command, Status
+from simworld.fleet import Fleet
 from simworld.links import LinkEmulator, LinkParams
 from simworld.world import World
 from standoff.config import Scenario
 from standoff.trace import Trace, TraceBuilder
 
 
-def build_world(sc: Scenario) -> World:
+def build_world(sc: Scenario, fleet: Fleet | None = None) -> World:
+    """The scenario's world; `fleet`: who flies the UAVs (default: the world's own simulation)."""
     return World(
         uav_ids=sc.uav_ids,
         initial={u.id: (u.x, u.y, u.heading, u.speed) for u in sc.uavs},
@@ -32,6 +34,7 @@ def build_world(sc: Scenario) -> World:
         obstacles=sc.obstacles,
         dt=sc.dt,
         seed=sc.seed,
+        fleet=fleet,
     )
 
 

@@ -62,7 +62,8 @@ def acl_for(run: str, uav_ids: tuple[int, ...]) -> dict[str, Any]:
     def policy(user: str, rids: list[str]) -> None:
         policies.append({"subjects": [user], "rules": rids})
 
-    world_keys = [f"{p}/world/clock", f"{p}/world/truth", f"{p}/uav/*/pose", f"{p}/uav/*/sensor", f"{p}/health/world"]
+    world_keys = [f"{p}/world/clock", f"{p}/world/truth", f"{p}/uav/*/pose", f"{p}/uav/*/sensor", f"{p}/uav/*/vehicle",
+                  f"{p}/health/world"]
     policy("world", [*publishes("world", world_keys), *subscribes("world", [f"{p}/uav/*/cmd"]), *liveliness("world", "world")])
     policy("record", [*subscribes("record", [f"{p}/**"]), *publishes("record", [f"{p}/health/record"]),
                       *liveliness("record", "record")])

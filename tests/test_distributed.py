@@ -167,16 +167,26 @@ def test_malformed_payloads_on_every_key_change_nothing_but_the_counters(tmp_pat
 
 
 @pytest.mark.serial  # wall-clock timing: run alone, after the parallel phase
-def test_realtime_run_and_clock_offset_exercises_dt_sync(tmp_path: Path) -> None:
+def test_realtime_clock_offset_is_measured_and_correction_lets_tuples_through(tmp_path: Path) -> None:
     short = {"duration = 100.0": "duration = 12.0"}
     base = with_text(ROLES, tmp_path / "rt.toml", short)
     s0 = launch(base, tmp_path / "rt.mcap", "--realtime")
     assert s0["tuples_received"] > 150 and s0["tuples_discarded"] == 0  # clocks agree: nothing discarded
-    skew = with_text(ROLES, tmp_path / "skew.toml", {**short, "position = [463.4, 438.0]": "position = [463.4, 438.0]\nclock_offset = 0.5"})
+    assert all(abs(m["timing"]["clock_offset_ms"]) < 20.0 for m in s0["uav"].values())
+    offset = {**short, "position = [463.4, 438.0]": "position = [463.4, 438.0]\nclock_offset = 0.5"}
+    skew = with_text(ROLES, tmp_path / "skew.toml", offset)
     s1 = launch(skew, tmp_path / "skew.mcap", "--realtime")
     assert s1["tuples_received"] > 150
-    assert s1["tuples_discarded"] >= 0.95 * s1["tuples_received"]  # 0.5 s offset > dt_sync = 0.2 s
+    assert s1["tuples_discarded"] >= 0.95 * s1["tuples_received"]  # 0.5 s offset > dt_sync = 0.2 s: the paper's raw clocks
     assert all(m["counters"]["decisions_invalid"] > 50 for m in s1["uav"].values())
+    # the offset is measured from the tuples' round trips, within 20 ms, on both sides (UAV 2's clock is 0.5 s ahead)
+    assert abs(s1["uav"]["1"]["timing"]["clock_offset_ms"] - 500.0) < 20.0, s1["uav"]["1"]["timing"]
+    assert abs(s1["uav"]["2"]["timing"]["clock_offset_ms"] + 500.0) < 20.0, s1["uav"]["2"]["timing"]
+    fixed = with_text(ROLES, tmp_path / "fixed.toml", {**offset, "[decision]\n": "[decision]\nclock_correction = true\n"})
+    s2 = launch(fixed, tmp_path / "fixed.mcap", "--realtime")
+    # corrected: only the tuples of the first round trip (before an offset is known) fail dt_sync
+    assert s2["tuples_discarded"] < 0.05 * s2["tuples_received"], (s2["tuples_discarded"], s2["tuples_received"])
+    assert all(m["counters"]["decisions_invalid"] < 20 for m in s2["uav"].values())
 
 
 @pytest.mark.serial  # wall-clock timing: run alone, after the parallel phase

@@ -283,11 +283,27 @@ def test_s3_flown_over_mavlink_tracks_like_the_zenoh_run(command: str, tmp_path:
 
 
 @pytest.mark.serial  # wall-clock timing: run alone, after the parallel phase
-def test_realtime_mavlink_flight_streams_commands(tmp_path: Path) -> None:
-    cfg = mav_config(tmp_path, "rt", 6.0, 9)
-    launch(cfg, tmp_path / "rt.mcap", "--realtime", "--adapter", "mavlink")
-    _, tr = load_recording(tmp_path / "rt.mcap")
+def test_realtime_mavlink_flight_tracks_like_the_inprocess_run(tmp_path: Path) -> None:
+    """130 s of S3 in real time, pose over MAVLink (another socket than the sensor): nothing lost, same roles."""
+    from standoff.metrics import summarize
+    from standoff.runner import run_scenario
+
+    cfg = mav_config(tmp_path, "rt", 130.0, 9)
+    s = launch(cfg, tmp_path / "rt.mcap", "--realtime", "--adapter", "mavlink", timeout=400)
+    sc, tr = load_recording(tmp_path / "rt.mcap")
+    ref = summarize(sc, run_scenario(sc))
     flown = ~np.isnan(tr.cmd_speed)
     assert flown[:, 20:].all()  # both agents commanded every tick after the first second
-    assert np.abs(tr.yaw_rate[:, 30:]).max() > 0.01  # and the vehicles turned as told
     assert np.all((tr.speed[:, 1:] >= 7.0 - 1e-9) & (tr.speed[:, 1:] <= 23.0 + 1e-9))  # under the airframe's limits
+    for u in ("1", "2"):
+        a, b = s["uav"][u], ref["uav"][u]
+        assert a["continuity"] >= 0.995, (u, a["continuity"])
+        assert abs(a["max_error_after_convergence_m"] - b["max_error_after_convergence_m"]) <= 1.0, (u, a, b)
+        assert a["timing"]["period_ms"]["p50"] == pytest.approx(50.0, abs=5.0)  # it stepped at the pose rate
+    assert abs(s["role_changes"] - ref["role_changes"]) <= 2 and s["tau_within_bound"], (s["role_change_times_s"], s["tau_decision_s"])
+    # the short soak of `make test`: every process's health once a second, nothing growing (standoff soak's bounds)
+    from standoff.soak import health_series, verdicts
+
+    v = verdicts(health_series(tmp_path / "rt.mcap"), warmup=30.0, stretch=30.0)
+    assert set(v) == {"world", "agent1", "agent2", "record"}, set(v)
+    assert all(x["ok"] for x in v.values()), {k: x.get("why") for k, x in v.items()}

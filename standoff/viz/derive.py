@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from agents.geometry import range_and_los
-from protocol.messages import EVENT_DIED, EVENT_GAVE_UP, Clock, Command, Event, Status, Truth
+from protocol.messages import EVENT_DIED, EVENT_GAVE_UP, Clock, Command, Event, Status, Truth, VehicleReport
 from standoff.config import Scenario
 from standoff.metrics import phase_error
 from standoff.trace import MODE_CODES, ROLE_CODES
@@ -62,6 +62,12 @@ PLOT_FIELDS: dict[str, tuple[str, str]] = {  # name -> (JSON type, meaning [unit
     "tuple_age_ms": ("number", "age of the oldest of the peers' newest valid tuples [ms]"),
     "deadline_misses": ("integer", "steps more than one period late, so far"),
     "clock_offset_ms": ("number", "estimated peer clock minus own [ms] (real time; 0 until measured)"),
+    "airspeed": ("number", "airspeed the flight controller reports [m/s] (0: no report)"),
+    "groundspeed": ("number", "ground speed the flight controller reports [m/s] (0: no report)"),
+    "roll_deg": ("number", "bank angle the flight controller reports [deg, right wing down +]"),
+    "autopilot_mode": ("string", "flight mode the autopilot reports ('' for the world's own vehicle)"),
+    "wind_speed": ("number", "wind the flight controller estimates [m/s] (ArduPilot WIND)"),
+    "autopilot_refused": ("integer", "commands the autopilot refused, so far"),
 }
 PLOT_SCHEMA: Doc = {
     "$schema": "https://json-schema.org/draft/2020-12/schema", "title": PLOT_SCHEMA_NAME, "type": "object",
@@ -109,6 +115,7 @@ class Deriver:
         self.truths: dict[int, Truth] = {}  # tick -> truth (the last few)
         self.cmds: dict[int, Command] = {}
         self.status: dict[int, Status] = {}
+        self.vehicle: dict[int, VehicleReport] = {}  # newest flight-controller report per UAV
         self.trails: dict[int, deque[tuple[float, float, float]]] = {u: deque(maxlen=int(TRAIL_LENGTH / TRAIL_STEP) + 1) for u in self.ids}
         self.next_trail_t = 0.0
         self.next_full_t = 0.0
@@ -135,6 +142,8 @@ class Deriver:
         if kind == "cmd" and uav is not None:
             self.cmds[uav] = body
             return []
+        if kind == "vehicle" and uav is not None:
+            return self._on_vehicle(uav, body)
         if kind == "status" and uav is not None:
             return self._on_status(uav, body)
         if kind == "event":
@@ -144,6 +153,17 @@ class Deriver:
             return [Derived(TOPIC_LOG, fx.LOG, fx.log_entry(ns, level, f"{ev.process} {ev.what.replace('_', ' ')}: {ev.detail}",
                                                             "launch"), ns)]
         return []
+
+    def _on_vehicle(self, uav: int, vr: VehicleReport) -> list[Derived]:
+        """An autopilot's report: kept for the plots; a change of flight mode goes to the event log."""
+        prev = self.vehicle.get(uav)
+        self.vehicle[uav] = vr
+        if prev is None or prev.flight_mode == vr.flight_mode:
+            return []
+        ns = self.ns(vr.t)
+        level = fx.INFO if vr.flight_mode == "GUIDED" else fx.WARNING
+        return [Derived(TOPIC_LOG, fx.LOG, fx.log_entry(ns, level, f"UAV {uav} autopilot: mode {prev.flight_mode} -> {vr.flight_mode}",
+                                                        f"autopilot{uav}"), ns)]
 
     def rejected(self, key: str, reason: str, t: float) -> list[Derived]:
         """A payload the recorder could not decode: one throttled warning per reason."""
@@ -243,6 +263,9 @@ class Deriver:
         if prev is not None and st.tuples_discarded > prev.tuples_discarded:
             out += self._warn(uav, "discarded", st.t, lambda n: f"UAV {uav} discarded {n} state tuple(s) older than dt_sync "
                               f"(total {st.tuples_discarded})", name, st.tuples_discarded - prev.tuples_discarded)
+        if prev is not None and st.autopilot_refused > prev.autopilot_refused:
+            out += self._warn(uav, "refused", st.t, lambda n: f"UAV {uav}: the autopilot refused {n} command(s) "
+                              f"(total {st.autopilot_refused})", name, st.autopilot_refused - prev.autopilot_refused)
         if prev is not None and st.rejected_payloads > prev.rejected_payloads:
             out += self._warn(uav, "rejected", st.t, lambda n: f"UAV {uav} rejected {n} malformed or invalid payload(s) "
                               f"(total {st.rejected_payloads})", name, st.rejected_payloads - prev.rejected_payloads)
@@ -279,6 +302,7 @@ class Deriver:
             return None
         r, th = range_and_los([[me.x, me.y], [nxt.x, nxt.y]], [tr.target_x, tr.target_y])  # [m], [rad]
         c = self.cmds.get(uav)
+        vr = self.vehicle.get(uav)
         return {
             "t": st.t,
             "range_error": float(r[0]) - self.radius[uav],
@@ -296,4 +320,7 @@ class Deriver:
             "period_ms": 1e3 * st.period, "pose_age_ms": 1e3 * st.pose_age, "sensor_age_ms": 1e3 * min(st.sensor_age, 1e6),
             "tuple_age_ms": 1e3 * min(st.tuple_age, 1e6), "deadline_misses": st.deadline_misses,
             "clock_offset_ms": 1e3 * st.clock_offset,
+            "airspeed": vr.airspeed if vr else 0.0, "groundspeed": vr.groundspeed if vr else 0.0,
+            "roll_deg": math.degrees(vr.roll) if vr else 0.0, "autopilot_mode": vr.flight_mode if vr else "",
+            "wind_speed": math.hypot(vr.wind_x, vr.wind_y) if vr else 0.0, "autopilot_refused": st.autopilot_refused,
         }

@@ -1,0 +1,151 @@
+"""`standoff envelope [CONFIG]`: each law's steady error around a target moving straight, beside the bound.
+
+For every target speed (default 0-12 m/s) the scenario's UAVs fly around a target moving
+straight at that speed from the start (the config's limits, gains and starts; no obstacles,
+no noise), in-process, and after the transient (`--settle`) the steady behaviour is measured:
+mean and max |r - R| (the worst UAV), whether every UAV stayed within `--sensor-range`, and the
+phase spacing. Beside each law stands the bound (`standoff.bound`, cached in
+agents/guidance/data/bound.json): the least error any motion under the limits was found to
+have. A law below the bound is a failure of the bound, not a success of the law; it is
+flagged.
+"""
+from __future__ import annotations
+
+import json
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from standoff.bound import BOUND_FILE, DEFAULT_SPEEDS
+from standoff.config import Scenario, load_scenario
+from standoff.metrics import spacing_error
+from standoff.runner import run_scenario
+
+DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "s2_manoeuvring.toml"
+LAWS = ("vvf", "lvf")
+DURATION = 900.0  # [s] each run
+SETTLE = 400.0  # [s] the transient left out before the steady behaviour is measured
+SENSOR_RANGE = 600.0  # [m] a UAV farther than this from the target counts as out of sensor range
+BOUND_SLACK = 1e-3  # [m] numerical tolerance before a law "beats" the bound
+
+
+def straight(sc: Scenario, w: float, duration: float) -> Scenario:
+    """The scenario with its target moving straight at w [m/s] from t = 0, no obstacles, no manoeuvres."""
+    return replace(sc, duration=duration, obstacles=(), target=replace(sc.target, speed0=w, manoeuvres=()))
+
+
+def steady(sc: Scenario, law: str, w: float, duration: float, settle: float, sensor_range: float) -> dict[str, Any]:
+    s = straight(sc.with_law(law), w, duration)
+    tr = run_scenario(s)
+    R = s.uavs[0].guidance.radius
+    r, theta = tr.range_and_los()
+    keep = tr.t >= settle
+    err = np.abs(r[:, keep] - R)
+    out = {"law": law, "w": w, "mean_m": float(np.max(np.mean(err, axis=1))), "max_m": float(np.max(err)),
+           "in_range": bool(np.all(r[:, keep] <= sensor_range))}
+    if len(tr.uav_ids) >= 2:
+        out["spacing_deg"] = float(np.degrees(np.mean(np.abs(spacing_error(theta, tr.uav_ids)[keep]))))
+    return out
+
+
+def load_bound(path: Path = BOUND_FILE) -> dict[float, dict[str, Any]]:
+    """Target speed -> {mean_m, max_m, ...} of the cached bound ({} if there is no file)."""
+    if not path.exists():
+        return {}
+    doc = json.loads(path.read_text())
+    out = {}
+    for row in doc["speeds"]:
+        out[float(row["w"])] = {"mean_m": row["mean"]["mean_m"] if row["mean"] else None,
+                                "max_m": row["max"]["max_m"] if row["max"] else None}
+    return out
+
+
+def envelope(sc: Scenario, speeds: Sequence[float], laws: Sequence[str] = LAWS, duration: float = DURATION,
+             settle: float = SETTLE, sensor_range: float = SENSOR_RANGE, workers: int | None = None,
+             bound_file: Path = BOUND_FILE) -> list[dict[str, Any]]:
+    """One record per target speed: each law's steady mean/max error, range and spacing, and the bound."""
+    jobs = [(law, w) for w in speeds for law in laws]
+    with ProcessPoolExecutor(max_workers=workers or max(1, os.cpu_count() or 1)) as pool:
+        res = list(pool.map(_job, [(sc, law, w, duration, settle, sensor_range) for law, w in jobs]))
+    bound = load_bound(bound_file)
+    rows = []
+    for w in speeds:
+        rec: dict[str, Any] = {"target_speed_mps": w}
+        for r in res:
+            if r["w"] == w:
+                law = r["law"]
+                rec[f"{law}_mean_m"], rec[f"{law}_max_m"] = round(r["mean_m"], 4), round(r["max_m"], 4)
+                rec[f"{law}_in_range"] = r["in_range"]
+                if "spacing_deg" in r:
+                    rec[f"{law}_spacing_deg"] = round(r["spacing_deg"], 3)
+        b = bound.get(float(w), {})
+        rec["bound_mean_m"], rec["bound_max_m"] = b.get("mean_m"), b.get("max_m")
+        below = [f"{law} {k}" for law in laws for k in ("mean", "max")
+                 if rec.get(f"bound_{k}_m") is not None and rec[f"{law}_{k}_m"] < rec[f"bound_{k}_m"] - BOUND_SLACK]
+        rec["below_bound"] = below  # a law under the floor: the search for the bound missed a motion
+        rows.append(rec)
+    return rows
+
+
+def _job(a: tuple[Scenario, str, float, float, float, float]) -> dict[str, Any]:
+    return steady(*a)
+
+
+def figure(rows: Sequence[dict[str, Any]], laws: Sequence[str], path: Path, hold: float | None = None) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharex=True)
+    w = [r["target_speed_mps"] for r in rows]
+    for ax, key, title in zip(axes, ("mean", "max"), ("mean |r - R| after the transient", "max |r - R| after the transient")):
+        b = [r[f"bound_{key}_m"] if r[f"bound_{key}_m"] is not None else np.nan for r in rows]
+        ax.fill_between(w, 0.0, b, color="0.8", label="bound (best motion found)", step=None)
+        ax.plot(w, b, color="0.45", lw=1)
+        for law, style in zip(laws, ("o-", "s--", "^:")):
+            ax.plot(w, [r[f"{law}_{key}_m"] for r in rows], style, label=law)
+        if hold:
+            ax.axvline(hold, color="k", lw=0.8, ls=":", label=f"circle holdable up to {hold:.2f} m/s")
+        ax.set_yscale("symlog", linthresh=1.0)
+        ax.set_xlabel("target speed [m/s]")
+        ax.set_ylabel("[m]")
+        ax.set_title(title, fontsize=10)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle("Speed envelope: steady range error vs target speed, the bound shaded (airframe limits of the config)")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def main(args: Any) -> int:
+    sc = load_scenario(args.config or DEFAULT_CONFIG)
+    speeds = [float(x) for x in args.speeds.split(",")] if args.speeds else list(DEFAULT_SPEEDS)
+    laws = [x.strip() for x in args.laws.split(",")] if args.laws else list(LAWS)
+    if any(w < 0 for w in speeds):
+        raise ValueError(f"--speeds: target speeds must be >= 0, got {speeds}")
+    rows = envelope(sc, speeds, laws, args.duration, args.settle, args.sensor_range, args.workers)
+    if args.figure:
+        from standoff.bound import Problem, holdable_limit
+
+        lim = sc.uavs[0].limits
+        hold = holdable_limit(Problem(0.0, sc.uavs[0].guidance.radius, lim.v_min, lim.v_max, lim.a_max, lim.omega_max))
+        figure(rows, laws, Path(args.figure), hold)
+    if args.json:
+        print(json.dumps(rows, indent=2))
+    else:
+        from standoff.tables import table
+
+        heads = ["w [m/s]"] + [f"{law} mean / max [m]" for law in laws] + ["bound mean / max [m]", "below the bound"]
+        body = [[r["target_speed_mps"]] + [f"{r[f'{law}_mean_m']:.2f} / {r[f'{law}_max_m']:.2f}" for law in laws]
+                + ["—" if r["bound_mean_m"] is None else f"{r['bound_mean_m']:.2f} / {r['bound_max_m']:.2f}",
+                   ", ".join(r["below_bound"]) or "—"] for r in rows]
+        print(table(heads, body))
+    return 1 if any(r["below_bound"] for r in rows) else 0
+
+
+__all__ = ["envelope", "steady", "straight", "load_bound", "main"]

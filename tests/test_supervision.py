@@ -1,0 +1,79 @@
+"""`standoff launch` supervises its processes: a dead agent leaves the others flying; --respawn brings it back."""
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import time
+import json
+from pathlib import Path
+
+import numpy as np
+
+from procs import CLI, ROOT, with_text
+from standoff.recording import iter_messages, load_recording
+
+ROLES = ROOT / "tests" / "data" / "roles.toml"
+
+
+def launch_and_kill(cfg: Path, out: Path, kill_at_tick: int, *extra: str, timeout: float = 240.0) -> tuple[dict, str]:
+    """Launch, SIGKILL agent 2 once the world is at `kill_at_tick`; (the --json summary, the launcher's log)."""
+    err = out.with_suffix(".launch.log")
+    with open(err, "wb") as f:
+        p = subprocess.Popen(CLI + ["-v", "launch", str(cfg), "-o", str(out), "--json", *extra], cwd=ROOT,
+                             stdout=subprocess.PIPE, stderr=f, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 90
+        pid = None
+        while pid is None and time.monotonic() < deadline:
+            m = re.search(r"started agent:2 \(pid (\d+)\)", err.read_text(errors="replace"))
+            pid = int(m.group(1)) if m else None
+            time.sleep(0.05)
+        assert pid is not None, err.read_text()[-2000:]
+        world_log = out.with_suffix(".logs") / "world.log"
+        while time.monotonic() < deadline:  # the world logs its start; then the clock must pass kill_at_tick
+            if "start:" in (world_log.read_text(errors="replace") if world_log.exists() else ""):
+                break
+            time.sleep(0.05)
+        time.sleep(kill_at_tick * 0.05 / 15.0)  # lockstep runs this roles scenario at ~15-20x real time
+        os.kill(pid, signal.SIGKILL)
+        stdout, _ = p.communicate(timeout=timeout)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+    assert p.returncode == 0, err.read_text()[-3000:]
+    return json.loads(stdout), err.read_text(errors="replace")
+
+
+def test_a_killed_agent_leaves_world_recorder_and_peer_running_to_the_end(tmp_path: Path) -> None:
+    cfg = with_text(ROLES, tmp_path / "sup.toml", {"duration = 100.0": "duration = 200.0"})
+    s, log = launch_and_kill(cfg, tmp_path / "sup.mcap", 1200)
+    assert s["process_deaths"] == 1, s["process_events"]
+    ev = s["process_events"][0]
+    assert ev["process"] == "agent:2" and ev["what"] == "died" and "SIGKILL" in ev["detail"] and "no --respawn" in ev["detail"]
+    assert "agent:2 died" in log
+    sc, tr = load_recording(tmp_path / "sup.mcap")
+    assert len(tr.t) == sc.ticks  # the world ran to its end
+    k_dead = int(ev["t_s"] / sc.dt)
+    assert 0 < k_dead < sc.ticks - 400
+    r = tr.range_and_los()[0]
+    assert np.max(np.abs(r[0, -400:] - 200.0)) < 5.0  # UAV 1 kept tracking, alone, to the end
+    assert tr.role[0, -1] == 1 and tr.master[1, -1] == 0  # ... as Master of itself; nothing reported for UAV 2
+    logs = [d["message"] for topic, _s, d, _n in iter_messages(tmp_path / "sup.mcap") if topic == "/viz/log"]
+    assert any(m.startswith("agent:2 died") for m in logs)  # Foxglove's event log shows it
+
+
+def test_with_respawn_the_agent_comes_back_and_both_finish_tracking(tmp_path: Path) -> None:
+    cfg = with_text(ROLES, tmp_path / "re.toml", {"duration = 100.0": "duration = 400.0"})
+    s, _ = launch_and_kill(cfg, tmp_path / "re.mcap", 1200, "--respawn", "--respawn-delay", "0.5")
+    whats = [(e["process"], e["what"]) for e in s["process_events"]]
+    assert whats == [("agent:2", "died"), ("agent:2", "respawned")], s["process_events"]
+    sc, tr = load_recording(tmp_path / "re.mcap")
+    assert len(tr.t) == sc.ticks
+    r = tr.range_and_los()[0]
+    back = int(s["process_events"][1]["t_s"] / sc.dt)
+    assert tr.master[1, back + 200:].min() > 0  # agent 2 reports again after its respawn
+    assert np.max(np.abs(r[:, -200:] - 200.0)) < 10.0, np.max(np.abs(r[:, -200:] - 200.0), axis=1)  # both tracking at the end
+    assert s["uav"]["2"]["continuity"] > 0.5
