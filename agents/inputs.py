@@ -45,9 +45,9 @@ class InputBuffer:
         self.poses.append(pose)
 
     def add_sensor(self, reading: SensorReading) -> None:
-        """An own sensor reading, its `target.t` on the agent's clock."""
-        if reading.target.t > self.used_sensor_t:  # older than one already used: it cannot be the freshest any more
-            self.sensors.append(reading)
+        """An own sensor reading, its `target.t` on the agent's clock (kept even if older than one used: a restarted
+        world's readings come before its clock tells us to start over; `take` skips the stale ones)."""
+        self.sensors.append(reading)
 
     def add_peer(self, deliver_at: float, msg: PeerMessage) -> None:
         """A peer message that its (emulated) link hands to the agent at `deliver_at` [s, agent clock]."""
@@ -62,7 +62,8 @@ class InputBuffer:
             pose = max(ready, key=lambda p: p.t)
             self.poses = [p for p in self.poses if p.t > pose.t] + [pose]  # the newest stays "the pose" until a newer one
         sensor = None
-        fresh = [r for r in self.sensors if r.target.t <= t + EPS and t - r.target.t <= self.obs_timeout + EPS]
+        fresh = [r for r in self.sensors if self.used_sensor_t < r.target.t <= t + EPS
+                 and t - r.target.t <= self.obs_timeout + EPS]
         if fresh:
             sensor = max(fresh, key=lambda r: r.target.t)
             self.used_sensor_t = sensor.target.t
@@ -82,6 +83,8 @@ class InputBuffer:
         """Forget poses and readings stamped after `t` (a restarted world's time base starts again)."""
         self.poses = [p for p in self.poses if p.t <= t + EPS]
         self.sensors = [r for r in self.sensors if r.target.t <= t + EPS]
+        if self.used_sensor_t > t + EPS:
+            self.used_sensor_t = -float("inf")  # used in the old time base: nothing of the new one is used yet
 
     def drop_before(self, t: float) -> None:
         """Forget poses and readings stamped before `t` (rejoining at a later tick)."""

@@ -318,10 +318,13 @@ class AgentNode:
                 log.info("agent %d: run over at tick %d (%d barrier timeouts, %d rejoins); wall time: %s", self.i, tick,
                          self.barrier_timeouts, self.rejoins, ", ".join(f"{k} {v:.2f}" for k, v in self.timing.items()))
                 return 0
-            if (tick not in self.clocks or tick not in self.pose_ticks) and self.clocks and max(self.clocks) > tick:
+            behind = self.clocks and max(self.clocks) > tick
+            left_out = tick in self.clocks and self.i not in self.clocks[tick].live and not self.ready(tick)
+            if behind and (tick not in self.clocks or tick not in self.pose_ticks or left_out):
                 # (a newer clock means the world is not waiting for us: we are not, or not yet again, in its barrier)
-                # The world moved on without us (we were frozen or cut off and declared gone):
-                # rejoin at the newest tick instead of waiting for ticks that will never come.
+                # The world moved on without us (we were frozen, cut off and declared gone, or are a respawned
+                # process whose first clocks are old): rejoin at the newest tick instead of waiting for ticks
+                # that will never come, or for peer messages sent before we subscribed.
                 newest = max(self.clocks)
                 log.warning("agent %d: world is at tick %d, we were at %d; rejoining there", self.i, newest, tick)
                 self.rejoins += 1

@@ -34,6 +34,9 @@ BOUNDS = {
     "queued_max": 64,  # messages waiting in a process, at most
     "work_ratio": 1.5,  # median work time per iteration, last stretch over first
 }
+# A slope in MiB/h fitted to a few minutes is the allocator settling (arenas, caches), not a leak: 0.5 MiB in
+# 100 s reads as 18 MiB/h. Runs shorter than this after the warm-up report the slope but are judged on the rest.
+MIN_SLOPE_SPAN = 600.0  # [s]
 
 
 def health_series(path: Path) -> dict[str, dict[str, np.ndarray]]:
@@ -72,7 +75,8 @@ def verdicts(series: dict[str, dict[str, np.ndarray]], warmup: float = WARMUP, s
             "queued_max": int(np.max(q)), "work_ms_first": round(w0, 3), "work_ms_last": round(w1, 3),
             "work_ratio": round(w1 / w0, 3) if w0 > 0 else 1.0,
         }
-        fails = [k for k, lim in BOUNDS.items() if fig[k] > lim]
+        judged = {k: lim for k, lim in BOUNDS.items() if k != "rss_slope_mb_per_h" or fig["span_s"] >= MIN_SLOPE_SPAN}
+        fails = [k for k, lim in judged.items() if fig[k] > lim]
         fig["ok"], fig["why"] = not fails, ", ".join(f"{k} {fig[k]} > {BOUNDS[k]}" for k in fails)
         out[proc] = fig
     return out

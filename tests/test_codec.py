@@ -69,7 +69,7 @@ def test_keys_are_built_and_parsed_in_one_place() -> None:
     assert k.parse(k.event) == ("event", None) and k.parse(k.health("agent2")) == ("health", None)
     with pytest.raises(ValueError):
         k.health("agent/2")  # one key chunk
-    assert set(KINDS) == {"clock", "truth", "pose", "sensor", "cmd", "tuple", "target", "status", "event", "health"}
+    assert set(KINDS) == {"clock", "truth", "pose", "sensor", "cmd", "tuple", "target", "status", "event", "health", "vehicle"}
 
 
 @pytest.mark.parametrize("msg", SAMPLES, ids=lambda m: type(m).__name__)

@@ -59,8 +59,8 @@ def test_duplicate_uav_ids_rejected() -> None:
 
 def test_every_shipped_config_loads(configs_dir: Path) -> None:
     names = sorted(p.stem for p in configs_dir.glob("*.toml"))
-    assert names == ["s1_stationary", "s2_fast", "s2_manoeuvring", "s3_occlusion", "s4_noisy",
-                     "s5_dual_occlusion", "s6_three_uavs", "s7_four_uavs_ring"]
+    assert names == ["s1_stationary", "s2_fast", "s2_manoeuvring", "s3_occlusion", "s3_sitl", "s4_noisy",
+                     "s4_sitl", "s5_dual_occlusion", "s6_three_uavs", "s7_four_uavs_ring"]
     for p in configs_dir.glob("*.toml"):
         assert load_scenario(p).ticks > 0
 

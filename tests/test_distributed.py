@@ -122,14 +122,15 @@ def test_malformed_payloads_on_every_key_change_nothing_but_the_counters(tmp_pat
     ep, p = start_run(procs, ROLES, "fuzz", tmp_path / "f.mcap", 7)
     rec, a1, a2, world = p["rec"], p["a1"], p["a2"], p["world"]
     keys = Keys("fuzz")
-    targets = [keys.clock, keys.truth] + [keys.uav(i, k) for i in (1, 2) for k in UAV_KINDS]
+    shared = {"clock": keys.clock, "truth": keys.truth, "event": keys.event, "health": keys.health("world")}
+    targets = list(shared.values()) + [keys.uav(i, k) for i in (1, 2) for k in UAV_KINDS]
     # every category, many shapes, each on the key it is bad for (on another key a mutant could be a valid forgery,
     # which is access control's business, not the decoder's)
     mutants: dict[str, list[bytes]] = defaultdict(list)
     for seed in range(60):
         for c in CATEGORIES:
             payload, kind, uav, _reason = mutant(seed, c)
-            key = keys.clock if kind == "clock" else keys.truth if kind == "truth" else keys.uav(uav, kind)
+            key = shared[kind] if kind in shared else keys.uav(uav, kind)
             mutants[key].append(payload)
     sent = replayed = 0
     captured: deque[tuple[float, str, bytes]] = deque()  # real traffic, replayed a second later: stale

@@ -105,6 +105,18 @@ def test_freshest_unused_reading_within_the_timeout() -> None:
     assert buf.pending() == 1  # only the pose is held
 
 
+def test_a_restarted_worlds_readings_count_though_older_than_the_old_worlds() -> None:
+    buf = InputBuffer(obs_timeout=0.5)
+    buf.add_sensor(reading(200))
+    assert buf.take(10.0).sensor is not None  # the old world, 10 s in
+    buf.add_sensor(reading(0))  # the new world's first reading: before its clock says "start over"
+    buf.drop_after(0.0)
+    inp = buf.take(0.0)
+    assert inp.sensor is not None and inp.sensor.tick == 0  # observable from the new world's first tick
+    buf.add_sensor(reading(1))
+    assert buf.take(0.05).sensor.tick == 1  # type: ignore[union-attr]
+
+
 def test_a_step_takes_the_newest_pose_not_after_its_time() -> None:
     buf = InputBuffer(obs_timeout=0.5)
     for k in (3, 1, 2, 5):

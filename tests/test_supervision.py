@@ -74,6 +74,11 @@ def test_with_respawn_the_agent_comes_back_and_both_finish_tracking(tmp_path: Pa
     assert len(tr.t) == sc.ticks
     r = tr.range_and_los()[0]
     back = int(s["process_events"][1]["t_s"] / sc.dt)
-    assert tr.master[1, back + 200:].min() > 0  # agent 2 reports again after its respawn
+    reports = np.flatnonzero(tr.master[1, back:] > 0)
+    assert reports.size, "agent 2 never reported after its respawn"
+    first = back + int(reports[0])  # a new process: imports and a Zenoh session first (~2 s wall, tens of s here)
+    assert first < sc.ticks - 2000, (back, first)
+    assert tr.master[1, first:].min() > 0  # ... and from then on without a gap: its tuples are taken (new seq)
+    assert tr.master[0, -1] == tr.master[1, -1] > 0  # the two agree on the Master again
     assert np.max(np.abs(r[:, -200:] - 200.0)) < 10.0, np.max(np.abs(r[:, -200:] - 200.0), axis=1)  # both tracking at the end
     assert s["uav"]["2"]["continuity"] > 0.5

@@ -10,6 +10,10 @@ Choices where SPEC is silent (documented in docs/DESIGN.md):
   target from the start would sit at D = 0 ("keep") with nothing to keep.
 * A peer is *silent* when no tuple passed the dt_sync check for `peer_timeout`; Phi cannot
   be formed, which counts as undecidable (-1): the last valid decision is kept.
+* A peer is *dead* when the transport saw its process go (liveliness): once every peer is
+  dead the UAV is alone and Master of itself whenever it sees the target, as a lone UAV is;
+  keeping "Slave of a dead Master" would leave it waiting for estimates that never come.
+  A valid tuple from the peer makes it alive again (it rejoined).
 * Phi is time-aligned: the peer's tuple is paired with *our own* tuple of the decision tick
   it was sent on (the newest own tuple not after its send time), not with our current one.
   Both UAVs then evaluate D on the same Phi, one link latency apart. Pairing a stale peer
@@ -72,6 +76,7 @@ class DecisionLayer:
     counters: DecisionCounters = field(default_factory=DecisionCounters)
     streak: int = 0  # consecutive decision ticks with s = 1 (the observability history a tuple carries)
     history: deque[tuple[float, int, int, int]] = field(default_factory=lambda: deque(maxlen=64))  # own (t, s_now, s_prev, streak)
+    dead: set[int] = field(default_factory=set)  # peers whose process the transport saw go, not heard since
 
     def note_observation(self, t_obs: float) -> None:
         """The own sensor delivered a target state measured at t_obs [s]."""
@@ -86,11 +91,13 @@ class DecisionLayer:
             self.counters.tuples_discarded += 1
             return False
         cur = self.peer_tuples.get(tup.uav)
-        if cur is not None and tup.seq <= cur.seq:
+        if cur is not None and tup.seq <= cur.seq and not tup.t_send > cur.t_send:  # a newer t_send with a lower
+            #                                     seq is a restarted sender (respawned), not a reordering
             self.counters.tuples_out_of_order += 1
             return False
         self.peer_tuples[tup.uav] = tup
         self.peer_rx_time[tup.uav] = now
+        self.dead.discard(tup.uav)  # heard again: it rejoined
         return True
 
     def alive_peers(self, now: float) -> list[int]:
@@ -104,6 +111,8 @@ class DecisionLayer:
     def peer_lost(self, j: int) -> None:
         """The transport saw peer j's process die: silent from now on."""
         self.peer_rx_time[j] = -math.inf
+        if j in self.peer_ids:
+            self.dead.add(j)
 
     def observable(self, now: float) -> int:
         return int(now - self.last_obs_time <= self.params.obs_timeout)
@@ -115,8 +124,8 @@ class DecisionLayer:
         self.history.append((now, self.s_now, self.s_prev, self.streak))
         self.seq += 1
         out = StateTuple(self.uav_id, self.seq, now, self.s_now, self.s_prev, x, y, heading, speed, self.streak)
-        if not self.peer_ids:
-            d = self.uav_id if self.s_now else KEEP  # alone: nothing to arbitrate
+        if not self.peer_ids or self.dead >= set(self.peer_ids):
+            d = self.uav_id if self.s_now else KEEP  # alone (or every peer dead): nothing to arbitrate
         else:
             d = self._decide(now)
         new_master = d if d > 0 else 0
