@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed-stamp
 MPLBACKEND ?= Agg
 export MPLBACKEND
 
-.PHONY: install demo test bench reproduce faults faults-realtime soak clean
+.PHONY: install demo test bench reproduce faults faults-realtime soak bound clean
 
 install: $(STAMP)
 
@@ -30,6 +30,10 @@ bench: $(STAMP)
 
 faults: $(STAMP)
 	$(BIN)/standoff faults configs/s3_occlusion.toml -o docs/FAULTS.md
+
+bound: $(STAMP) requirements-bound.lock
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements-bound.lock
+	$(BIN)/python -m standoff.bound -o agents/guidance/data/bound.json
 
 faults-realtime: $(STAMP)
 	$(BIN)/standoff faults configs/s3_occlusion.toml --realtime -o docs/FAULTS.md

@@ -87,7 +87,10 @@ def reintegrate(p: Problem, x0: np.ndarray, controls: np.ndarray, T: float, fine
 
 
 def _solve(p: Problem, objective: str, k: int, guess: dict[str, np.ndarray | float], N: int) -> dict[str, Any] | None:
-    import casadi as ca
+    try:
+        import casadi as ca
+    except ImportError as e:  # an optional optimiser, not in requirements.lock
+        raise SystemExit("standoff.bound needs CasADi: `make bound` installs it from requirements-bound.lock") from e
 
     opti = ca.Opti()
     X = opti.variable(4, N + 1)
