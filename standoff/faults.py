@@ -307,7 +307,10 @@ def markdown(results: list[dict[str, Any]], command: str, sc: Scenario, wall: fl
 
 
 def _section(text: str, heading: str) -> str:
-    """The section under `heading` of an earlier FAULTS.md ('' if there is none)."""
+    """The section under `heading` of an earlier FAULTS.md ('' if there is none). A file from before the
+    sections (no heading of either mode, one table) was a lockstep run: its body is the lockstep section."""
+    if not any(h in text for h in SECTIONS.values()) and heading == SECTIONS[False] and "| cell |" in text:
+        return heading + "\n\n" + text.split("\n", 1)[1].strip("\n") + "\n"
     if heading not in text:
         return ""
     rest = text[text.index(heading):]

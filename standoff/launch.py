@@ -120,9 +120,9 @@ def sitl_binary(args: argparse.Namespace, config: str) -> Path:
     if not text:
         raise ValueError(f"{config}: [vehicle] source = \"sitl\" needs the ArduPilot SITL binary: give --sitl PATH "
                          f"or set ${SITL_ENV}")
-    path = Path(text).expanduser()
+    path = Path(text).expanduser().resolve()  # each instance runs in its own folder: a relative path would not be found
     if not path.is_file() or not os.access(path, os.X_OK):
-        raise ValueError(f"--sitl {path}: not an executable file")
+        raise ValueError(f"--sitl {text}: not an executable file")
     return path
 
 

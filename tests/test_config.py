@@ -76,3 +76,24 @@ def test_a_bad_config_stops_launch_before_any_process_starts(tmp_path: Path) -> 
                        text=True, timeout=60)
     assert r.returncode == 2 and "obstacle[0].radius" in r.stderr and str(cfg) in r.stderr
     assert not out.exists() and not out.with_suffix(".logs").exists()  # nothing was started
+
+
+def test_a_relative_sitl_path_is_resolved_and_a_missing_one_named(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import argparse
+    import os
+
+    from standoff.launch import sitl_binary
+
+    exe = tmp_path / "bin" / "arduplane"
+    exe.parent.mkdir()
+    exe.write_text("#!/bin/sh\n")
+    exe.chmod(0o755)
+    monkeypatch.chdir(tmp_path)
+    got = sitl_binary(argparse.Namespace(sitl="bin/arduplane"), "c.toml")
+    assert got.is_absolute() and got == exe.resolve()  # each SITL instance runs in its own folder
+    with pytest.raises(ValueError, match="--sitl nope/arduplane: not an executable file"):
+        sitl_binary(argparse.Namespace(sitl="nope/arduplane"), "c.toml")
+    monkeypatch.delenv("STANDOFF_SITL", raising=False)
+    with pytest.raises(ValueError, match="needs the ArduPilot SITL binary"):
+        sitl_binary(argparse.Namespace(sitl=None), "c.toml")
+    assert os.getcwd() == str(tmp_path)
