@@ -318,9 +318,9 @@ class AgentNode:
                 log.info("agent %d: run over at tick %d (%d barrier timeouts, %d rejoins); wall time: %s", self.i, tick,
                          self.barrier_timeouts, self.rejoins, ", ".join(f"{k} {v:.2f}" for k, v in self.timing.items()))
                 return 0
-            behind = self.clocks and max(self.clocks) > tick
-            left_out = tick in self.clocks and self.i not in self.clocks[tick].live and not self.ready(tick)
-            if behind and (tick not in self.clocks or tick not in self.pose_ticks or left_out):
+            behind = bool(self.clocks) and max(self.clocks) > tick
+            if behind and (tick not in self.clocks or tick not in self.pose_ticks
+                           or (self.i not in self.clocks[tick].live and not self.ready(tick))):  # left out
                 # (a newer clock means the world is not waiting for us: we are not, or not yet again, in its barrier)
                 # The world moved on without us (we were frozen, cut off and declared gone, or are a respawned
                 # process whose first clocks are old): rejoin at the newest tick instead of waiting for ticks

@@ -98,6 +98,8 @@ def _job(a: tuple[Scenario, str, float, float, float, float]) -> dict[str, Any]:
 def figure(rows: Sequence[dict[str, Any]], laws: Sequence[str], path: Path, hold: float | None = None) -> Path:
     import matplotlib.pyplot as plt
 
+    from standoff.figures import save_figure
+
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharex=True)
     w = [r["target_speed_mps"] for r in rows]
     for ax, key, title in zip(axes, ("mean", "max"), ("mean |r - R| after the transient", "max |r - R| after the transient")):
@@ -115,11 +117,7 @@ def figure(rows: Sequence[dict[str, Any]], laws: Sequence[str], path: Path, hold
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
     fig.suptitle("Speed envelope: steady range error vs target speed, the bound shaded (airframe limits of the config)")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def main(args: Any) -> int:

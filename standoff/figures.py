@@ -18,7 +18,7 @@ COLORS = ["tab:blue", "tab:orange", "tab:green", "tab:purple"]
 LAW_STYLE = {"vvf": "-", "lvf": "--", "lvf_c": "-.", "paper_literal": ":"}
 
 
-def _save(fig: plt.Figure, path: Path) -> Path:
+def save_figure(fig: plt.Figure, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -48,7 +48,7 @@ def trajectories(sc: Scenario, tr: Trace, path: Path, title: str) -> Path:
     ax.set_title(title)
     ax.legend(loc="best", fontsize=8)
     ax.grid(alpha=0.3)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def distance_errors(runs: Sequence[tuple[str, Trace]], radius: float, path: Path, title: str, ylim: float | None = None) -> Path:
@@ -65,7 +65,7 @@ def distance_errors(runs: Sequence[tuple[str, Trace]], radius: float, path: Path
     ax.set_title(title)
     ax.legend(fontsize=8, ncol=2)
     ax.grid(alpha=0.3)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def phase_errors(runs: Sequence[tuple[str, Trace]], path: Path, title: str) -> Path:
@@ -82,7 +82,7 @@ def phase_errors(runs: Sequence[tuple[str, Trace]], path: Path, title: str) -> P
     ax.set_title(title)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def estimates(runs: Sequence[tuple[str, Trace]], path: Path, title: str) -> Path:
@@ -101,7 +101,7 @@ def estimates(runs: Sequence[tuple[str, Trace]], path: Path, title: str) -> Path
     ax.set_title(title)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def speeds_and_rates(runs: Sequence[tuple[str, Trace]], path: Path, title: str) -> Path:
@@ -117,7 +117,7 @@ def speeds_and_rates(runs: Sequence[tuple[str, Trace]], path: Path, title: str) 
     a1.legend(fontsize=7, ncol=2)
     for a in (a1, a2):
         a.grid(alpha=0.3)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def roles(tr: Trace, path: Path, title: str) -> Path:
@@ -134,7 +134,7 @@ def roles(tr: Trace, path: Path, title: str) -> Path:
     a1.set_title(title)
     a1.legend(fontsize=7)
     a2.legend(fontsize=7)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def speed_sweep(rows: Sequence[dict], path: Path) -> Path:
@@ -150,4 +150,4 @@ def speed_sweep(rows: Sequence[dict], path: Path) -> Path:
     ax.set_title("Graceful degradation: error vs target speed (5 deg/s yaw limit, R = 200 m)")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    return _save(fig, path)
+    return save_figure(fig, path)

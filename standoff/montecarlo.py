@@ -179,6 +179,8 @@ def histograms(per_run_by_law: dict[str, list[dict[str, float | None]]], path: P
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from standoff.figures import save_figure
+
     keys = [k for k in METRICS if any(m.get(k) is not None for pr in per_run_by_law.values() for m in pr)]
     cols = 3
     rows = math.ceil(len(keys) / cols)
@@ -198,11 +200,7 @@ def histograms(per_run_by_law: dict[str, list[dict[str, float | None]]], path: P
     for ax in list(axes.flat)[len(keys):]:
         ax.axis("off")
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def main(args: Any) -> int:

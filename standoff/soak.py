@@ -85,6 +85,8 @@ def verdicts(series: dict[str, dict[str, np.ndarray]], warmup: float = WARMUP, s
 def plot(series: dict[str, dict[str, np.ndarray]], path: Path) -> None:
     import matplotlib.pyplot as plt
 
+    from standoff.figures import save_figure
+
     fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
     for proc, s in sorted(series.items()):
         m = s["t"] / 60.0
@@ -96,10 +98,7 @@ def plot(series: dict[str, dict[str, np.ndarray]], path: Path) -> None:
     axes[0].legend(ncol=4, fontsize=8)
     axes[-1].set_xlabel("run time [min]")
     fig.suptitle("Soak: every process's health once a second")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def markdown(res: dict[str, Any], command: str, figure: str) -> str:

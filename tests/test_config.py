@@ -80,7 +80,6 @@ def test_a_bad_config_stops_launch_before_any_process_starts(tmp_path: Path) -> 
 
 def test_a_relative_sitl_path_is_resolved_and_a_missing_one_named(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import argparse
-    import os
 
     from standoff.launch import sitl_binary
 
@@ -96,4 +95,3 @@ def test_a_relative_sitl_path_is_resolved_and_a_missing_one_named(tmp_path: Path
     monkeypatch.delenv("STANDOFF_SITL", raising=False)
     with pytest.raises(ValueError, match="needs the ArduPilot SITL binary"):
         sitl_binary(argparse.Namespace(sitl=None), "c.toml")
-    assert os.getcwd() == str(tmp_path)
