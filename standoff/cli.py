@@ -79,6 +79,13 @@ def _positive_int(v: str) -> int:
     return n
 
 
+def _positive_float(v: str) -> float:
+    x = float(v)
+    if not x > 0:  # (also refuses nan)
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {v}")
+    return x
+
+
 def scenario_for_flight(args: argparse.Namespace) -> Any:
     """The config, with --adapter / --mavlink-command applied (world and agents must agree: launch passes both)."""
     sc = load_scenario(args.config)
@@ -315,6 +322,9 @@ def build_parser() -> argparse.ArgumentParser:
     la.add_argument("--respawn-limit", type=_positive_int, default=3, metavar="N", help="respawns per process at most (default 3)")
     la.add_argument("--respawn-delay", type=float, default=1.0, metavar="S",
                     help="first back-off [s] (default 1; doubles with each respawn of that process, at most 30)")
+    la.add_argument("--stall-timeout", type=_positive_float, default=90.0, metavar="S",
+                    help="stop the run, with every process's last log lines, when no new tick comes for S s of wall time "
+                         "after the start (default 90)")
     add_transport_args(la)
     la.set_defaults(func=cmd_launch)
 

@@ -248,6 +248,12 @@ class Supervisor:
         return [*self.dead, *self.children.values()]
 
 
+def stalled_text(tick: int, after: float, running: list[Child]) -> str:
+    """Why a run was stopped for making no progress, with the last lines of every process still running."""
+    tails = "\n".join(f"--- {c.name}:\n{c.tail()}" for c in running)
+    return f"the run is stuck: no new tick for {after:.0f} s (world at tick {tick}); last log lines:\n{tails}"
+
+
 def wait_listening(endpoint: str, timeout: float) -> None:
     """Until something accepts TCP connections on the endpoint's host:port (the router is up)."""
     import socket
@@ -358,6 +364,7 @@ def main(args: argparse.Namespace) -> int:
         event_pub = watcher.declare_publisher(Keys(run).event)
         sup = Supervisor(children, argv, logdir, args, lambda ev: event_pub.put(encode(ev, latest["tick"])))
         finish_deadline = None
+        seen_tick, seen_at = -1, time.monotonic()
         while True:
             time.sleep(0.1)
             progress(min(latest["tick"], sc.ticks), sc.ticks)
@@ -365,6 +372,12 @@ def main(args: argparse.Namespace) -> int:
             run_over = bool(latest["done"]) or (world is not None and world.proc.poll() == 0)
             reason = sup.poll(latest["t"], run_over)
             if reason:
+                break
+            if latest["tick"] != seen_tick:
+                seen_tick, seen_at = latest["tick"], time.monotonic()
+            elif seen_tick > 0 and not run_over and time.monotonic() - seen_at > args.stall_timeout:
+                # (the world's own barrier gives up on a silent agent after 10 s; much longer is a stuck run)
+                reason = stalled_text(seen_tick, args.stall_timeout, sup.running())
                 break
             sup.respawn_due(latest["t"], run_over)
             if not sup.pending and not [c for c in sup.running() if not infrastructure(c.name)]:

@@ -56,16 +56,41 @@ class Procs:
 
 def launch(config: Path | str, out: Path, *extra: str, timeout: float = 300) -> dict[str, Any]:
     """`standoff launch --json`; its own process group is killed if it overruns."""
-    p = subprocess.Popen(CLI + ["launch", str(config), "-o", str(out), "--json", *extra], cwd=ROOT,
+    return launch_with_log(config, out, *extra, timeout=timeout)[0]
+
+
+def launch_with_log(config: Path | str, out: Path, *extra: str, flags: tuple[str, ...] = (),
+                    timeout: float = 300) -> tuple[dict[str, Any], str]:
+    """`standoff [flags] launch --json`: the summary and what the launcher wrote on stderr."""
+    p = subprocess.Popen(CLI + [*flags, "launch", str(config), "-o", str(out), "--json", *extra], cwd=ROOT,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
     try:
         stdout, stderr = p.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
-        os.killpg(p.pid, signal.SIGKILL)
-        p.communicate()
-        raise
+        _, stderr = stop_launcher(p)
+        raise AssertionError(f"launch {config} overran {timeout:.0f} s; launcher said:\n"
+                             f"{stderr.decode(errors='replace')[-2000:]}\n{log_tails(out.with_suffix('.logs'))}") from None
     assert p.returncode == 0, stderr.decode(errors="replace")[-3000:]
-    return json.loads(stdout)
+    return json.loads(stdout), stderr.decode(errors="replace")
+
+
+def stop_launcher(p: subprocess.Popen[bytes]) -> tuple[bytes, bytes]:
+    """Ctrl-C first, so the launcher stops its children (each in a session of its own) on the way out; then SIGKILL."""
+    if p.poll() is None:
+        os.killpg(p.pid, signal.SIGINT)
+    try:
+        return p.communicate(timeout=20)
+    except subprocess.TimeoutExpired:
+        os.killpg(p.pid, signal.SIGKILL)
+        return p.communicate()
+
+
+def log_tails(logdir: Path, n: int = 12) -> str:
+    """The last lines of every process log of a launch (what a failed test should show)."""
+    parts = []
+    for f in sorted(logdir.glob("*.log")):
+        parts.append(f"--- {f.name}:\n" + "\n".join(f.read_text(errors="replace").splitlines()[-n:]))
+    return "\n".join(parts) or f"(no logs in {logdir})"
 
 
 def with_text(src: Path, dst: Path, replacements: dict[str, str], append: str = "") -> Path:

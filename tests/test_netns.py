@@ -2,13 +2,12 @@
 namespace, joined by veth links to a bridge, talking over TCP between real addresses."""
 from __future__ import annotations
 
-import json
 import subprocess
 from pathlib import Path
 
 import pytest
 
-from procs import CLI, ROOT, launch
+from procs import ROOT, launch, launch_with_log
 from standoff.netns import unavailable
 
 ROLES = ROOT / "tests" / "data" / "roles.toml"
@@ -19,10 +18,7 @@ def test_s3_like_run_across_namespaces_matches_loopback(tmp_path: Path) -> None:
     if why:
         pytest.skip(why)
     out = tmp_path / "netns.mcap"
-    p = subprocess.run(CLI + ["-v", "launch", str(ROLES), "--netns", "--run", "netns", "-o", str(out), "--json"],
-                       cwd=ROOT, capture_output=True, timeout=300, start_new_session=True)
-    assert p.returncode == 0, p.stderr.decode()[-3000:]
-    remote = json.loads(p.stdout)
+    remote, launcher = launch_with_log(ROLES, out, "--netns", "--run", "netns", flags=("-v",))
     local = launch(ROLES, tmp_path / "loopback.mcap")
     for key in ("phase_convergence_time_s", "role_change_times_s", "tau_decision_s", "final_phase_error_deg"):
         assert remote[key] == local[key], key
@@ -35,7 +31,6 @@ def test_s3_like_run_across_namespaces_matches_loopback(tmp_path: Path) -> None:
         line = next(ln for ln in text.splitlines() if "zenoh peer session: listen" in ln)
         addrs[n] = line.split("listen ['tcp/")[1].split(":")[0]
     assert len(set(addrs.values())) == 3 and all(a.startswith("10.") for a in addrs.values()), addrs
-    launcher = p.stderr.decode()
     assert all(f"ip netns exec so{h}" in launcher for h in ("w", "a1", "a2"))
     left = [ln for ln in subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout.splitlines()
             if ln.startswith(("sow", "soa", "soh"))]

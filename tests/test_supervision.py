@@ -11,14 +11,16 @@ from pathlib import Path
 
 import numpy as np
 
-from procs import CLI, ROOT, with_text
+from procs import CLI, ROOT, stop_launcher, with_text
 from standoff.recording import iter_messages, load_recording
 
 ROLES = ROOT / "tests" / "data" / "roles.toml"
 
 
-def launch_and_kill(cfg: Path, out: Path, kill_at_tick: int, *extra: str, timeout: float = 240.0) -> tuple[dict, str]:
-    """Launch, SIGKILL agent 2 once the world is at `kill_at_tick`; (the --json summary, the launcher's log)."""
+def launch_and_kill(cfg: Path, out: Path, kill_at_tick: int, *extra: str, timeout: float = 240.0,
+                    victim: str = "agent:2", sig: int = signal.SIGKILL, rc: int = 0) -> tuple[dict | None, str]:
+    """Launch, send `sig` to `victim` once the world is at `kill_at_tick`; (the --json summary or None when the
+    launcher is expected to fail, the launcher's log)."""
     err = out.with_suffix(".launch.log")
     with open(err, "wb") as f:
         p = subprocess.Popen(CLI + ["-v", "launch", str(cfg), "-o", str(out), "--json", *extra], cwd=ROOT,
@@ -27,7 +29,7 @@ def launch_and_kill(cfg: Path, out: Path, kill_at_tick: int, *extra: str, timeou
         deadline = time.monotonic() + 90
         pid = None
         while pid is None and time.monotonic() < deadline:
-            m = re.search(r"started agent:2 \(pid (\d+)\)", err.read_text(errors="replace"))
+            m = re.search(rf"started {victim} \(pid (\d+)\)", err.read_text(errors="replace"))
             pid = int(m.group(1)) if m else None
             time.sleep(0.05)
         assert pid is not None, err.read_text()[-2000:]
@@ -37,14 +39,17 @@ def launch_and_kill(cfg: Path, out: Path, kill_at_tick: int, *extra: str, timeou
                 break
             time.sleep(0.05)
         time.sleep(kill_at_tick * 0.05 / 15.0)  # lockstep runs this roles scenario at ~15-20x real time
-        os.kill(pid, signal.SIGKILL)
+        os.kill(pid, sig)
         stdout, _ = p.communicate(timeout=timeout)
     finally:
-        if p.poll() is None:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.wait()
-    assert p.returncode == 0, err.read_text()[-3000:]
-    return json.loads(stdout), err.read_text(errors="replace")
+        stop_launcher(p)
+        if sig == signal.SIGSTOP:
+            try:
+                os.kill(pid, signal.SIGKILL)  # a stopped process the launcher could not stop
+            except (ProcessLookupError, TypeError):
+                pass
+    assert p.returncode == rc, err.read_text()[-3000:]
+    return (json.loads(stdout) if rc == 0 else None), err.read_text(errors="replace")
 
 
 def test_a_killed_agent_leaves_world_recorder_and_peer_running_to_the_end(tmp_path: Path) -> None:
@@ -82,3 +87,17 @@ def test_with_respawn_the_agent_comes_back_and_both_finish_tracking(tmp_path: Pa
     assert tr.master[0, -1] == tr.master[1, -1] > 0  # the two agree on the Master again
     assert np.max(np.abs(r[:, -200:] - 200.0)) < 10.0, np.max(np.abs(r[:, -200:] - 200.0), axis=1)  # both tracking at the end
     assert s["uav"]["2"]["continuity"] > 0.5
+
+
+def test_a_stuck_run_is_stopped_and_says_where(tmp_path: Path) -> None:
+    """A world frozen mid-run (SIGSTOP: alive, silent) would hold the run forever; --stall-timeout ends it."""
+    t0 = time.monotonic()
+    s, log = launch_and_kill(ROLES, tmp_path / "stuck.mcap", 300, "--stall-timeout", "5", victim="world",
+                             sig=signal.SIGSTOP, rc=1, timeout=120)
+    m = re.search(r"the run is stuck: no new tick for 5 s \(world at tick (\d+)\)", log)
+    assert m, log[-2000:]
+    assert 0 < int(m.group(1)) < 2000
+    assert "--- world:" in log and "--- agent:1:" in log and "--- record:" in log  # every process's last lines
+    assert time.monotonic() - t0 < 90  # stopped by the watchdog, not by the test's timeout
+    _, tr = load_recording(tmp_path / "stuck.mcap")  # what was recorded before the stall is kept
+    assert 0 < len(tr.t) <= int(m.group(1)) + 1
