@@ -22,8 +22,8 @@ demo: $(STAMP)
 # Two workers, one test file each at a time (a file's process runs share ports and fixtures);
 # then, alone, the few tests that assert on wall-clock timing (real-time runs, lease detection).
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "not serial"
-	$(BIN)/python -m pytest -q -m serial
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "not serial" --durations=25
+	$(BIN)/python -m pytest -q -m serial --durations=10
 
 bench: $(STAMP)
 	$(BIN)/standoff bench -o docs/BENCHMARKS.md

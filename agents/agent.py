@@ -14,7 +14,7 @@ import numpy as np
 
 from agents.decision.roles import DecisionLayer, DecisionParams
 from agents.decision.targets import TargetStore
-from agents.estimation import FilteredTarget, FilterParams
+from agents.estimation import FilteredTarget, FilterParams, wind_measurement, wind_update
 from agents.geometry import dead_reckon
 from agents.guidance import GuidanceInput, GuidanceParams, guidance_step
 from agents.timing import StepTiming
@@ -70,6 +70,8 @@ class Agent:
         self.share_seq = 0
         n = len(cfg.uav_ids)
         self.offsets = {j: (cfg.uav_id - j) * 2.0 * math.pi / n for j in self.peers}  # Delta_ij [rad]
+        self.wind: np.ndarray | None = None  # (2,) [m/s, world frame] filtered wind estimate; None: none yet
+        self.last_pose_t: float | None = None  # [s] of the pose the wind estimate last took
 
     def step(self, tick: int, t: float, pose: Pose, sensor: SensorReading | None, inbox: Iterable[PeerMessage]) -> AgentOutput:
         dec = self.decision
@@ -96,6 +98,9 @@ class Agent:
 
         est, source, age = self.targets.select(t, dec.params.obs_timeout, dec.master)
         g = self.cfg.guidance
+        windy = g.wind_compensation and pose.airspeed > 0.0
+        if windy:
+            self._estimate_wind(pose)
         if est is None:
             # Nothing known about the target yet: loiter on a circle of radius R where we are.
             v_cmd, w_cmd, e, theta = g.v_cruise, g.direction * g.v_cruise / g.radius, 0.0, 0.0
@@ -111,6 +116,9 @@ class Agent:
                 peer_adjacency=peer_a,
                 peer_offset=peer_offset,
                 integral=self.integral,
+                wind=self.wind if windy else None,
+                air_heading=np.array(pose.yaw) if windy else None,
+                airspeed=np.array(pose.airspeed) if windy else None,
             )
             out = guidance_step(gi, g, self.cfg.dt)
             self.integral = out.integral
@@ -147,8 +155,19 @@ class Agent:
             sensor_age=min(t - dec.last_obs_time, NEVER),
             tuple_age=max((t - tp.t_send for tp in heard), default=NEVER),
             deadline_misses=self.timing.deadline_misses,
+            wind_x=0.0 if self.wind is None else float(self.wind[0]),
+            wind_y=0.0 if self.wind is None else float(self.wind[1]),
         )
         return AgentOutput(cmd, tuple(outbox), status)
+
+    def _estimate_wind(self, pose: Pose) -> None:
+        """One filter step per new pose (a repeated pose, as when a real-time step comes without one, adds nothing)."""
+        if self.last_pose_t is not None and pose.t <= self.last_pose_t:
+            return
+        dt = self.cfg.dt if self.last_pose_t is None else pose.t - self.last_pose_t
+        self.last_pose_t = pose.t
+        meas = wind_measurement(np.array(pose.speed), np.array(pose.heading), np.array(pose.airspeed), np.array(pose.yaw))
+        self.wind = wind_update(self.wind, meas, dt, self.cfg.guidance.wind_tau)
 
     def peer_lost(self, j: int) -> None:
         """The transport saw peer j's process die: treat it as silent from now on."""

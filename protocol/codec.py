@@ -117,7 +117,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "target_x": (-MAX_ABS_COORD, MAX_ABS_COORD), "target_y": (-MAX_ABS_COORD, MAX_ABS_COORD),
     "speed": (0.0, MAX_SPEED), "target_speed": (0.0, MAX_SPEED),
     "heading": (-MAX_ANGLE, MAX_ANGLE), "target_heading": (-MAX_ANGLE, MAX_ANGLE), "theta": (-MAX_ANGLE, MAX_ANGLE),
-    "yaw_rate": (-MAX_ANGLE, MAX_ANGLE),
+    "yaw_rate": (-MAX_ANGLE, MAX_ANGLE), "yaw": (-MAX_ANGLE, MAX_ANGLE),
     "uav": (1, MAX_UAV), "source": (1, MAX_UAV), "master": (0, MAX_UAV),
     "tick": (0, MAX_TICK), "seq": (0, 2**62), "s_now": (0, 1), "s_prev": (0, 1), "decision": (-1, MAX_UAV), "streak": (0, 2**40),
     "peer_sent": (0, 10_000), "t": (-1e9, 1e12), "t_send": (-1e9, 1e12), "epoch": (0.0, 1e12),

@@ -23,8 +23,10 @@ class Pose:
     t: float  # [s] time of the pose
     x: float  # [m]
     y: float  # [m]
-    heading: float  # [rad] CCW from +x
+    heading: float  # [rad] CCW from +x: the course over the ground
     speed: float  # [m/s] ground speed
+    airspeed: float = 0.0  # [m/s] from the pitot; 0: not measured (still air is assumed)
+    yaw: float = 0.0  # [rad] CCW from +x: where the nose points (the air heading); with airspeed only
 
 
 @dataclass(frozen=True)
@@ -141,6 +143,8 @@ class Status:
     tuple_age: float = 1e9  # [s] age of the oldest of the peers' newest valid tuples (1e9: none)
     deadline_misses: int = 0  # steps so far that came more than one period after they were due
     clock_offset: float = 0.0  # [s] estimated peer clock minus ours, the peer farthest off (0: not measured)
+    wind_x: float = 0.0  # [m/s, world frame] the wind as this agent estimates it (0: no estimate)
+    wind_y: float = 0.0  # [m/s]
     # Flying an autopilot over MAVLink (all 0 otherwise): what it answered to the commands so far
     autopilot_acks: int = 0  # commands it accepted (COMMAND_ACK ACCEPTED)
     autopilot_refused: int = 0  # commands it refused (any other result)
@@ -160,6 +164,8 @@ class UavTruth:
     speed: float  # [m/s]
     yaw_rate: float  # [rad/s] applied over the last tick
     visible: bool  # LOS to the target is clear
+    wind_x: float = 0.0  # [m/s, world frame] the true wind at the UAV over the last tick
+    wind_y: float = 0.0  # [m/s]
 
 
 @dataclass(frozen=True)

@@ -32,7 +32,7 @@ class Fleet(Protocol):
 
     def state(self) -> VehicleState: ...
 
-    def advance(self, speed_cmd: np.ndarray, yaw_rate_cmd: np.ndarray, dt: float) -> None: ...
+    def advance(self, speed_cmd: np.ndarray, yaw_rate_cmd: np.ndarray, dt: float, wind: np.ndarray | None = None) -> None: ...
 
     def reports(self, tick: int, t: float) -> list[VehicleReport]: ...
 
@@ -40,11 +40,10 @@ class Fleet(Protocol):
 class SimulatedFleet:
     """Every UAV a unicycle under `limits`, all in one state of arrays (index = position in ids)."""
 
-    reporting = False  # in still air airspeed = ground speed and the truth says all
-
     def __init__(self, ids: tuple[int, ...], initial: Mapping[int, tuple[float, float, float, float]], limits: Limits,
-                 altitude: float = 0.0) -> None:
+                 altitude: float = 0.0, windy: bool = False) -> None:
         self.ids, self.limits, self.altitude = ids, limits, altitude
+        self.reporting = windy  # in still air airspeed = ground speed and the truth says all
         self.vs = VehicleState(
             np.array([initial[i][:2] for i in ids], dtype=float),
             np.array([initial[i][2] for i in ids], dtype=float),
@@ -55,13 +54,17 @@ class SimulatedFleet:
     def state(self) -> VehicleState:
         return self.vs
 
-    def advance(self, speed_cmd: np.ndarray, yaw_rate_cmd: np.ndarray, dt: float) -> None:
-        self.vs = step_vehicle(self.vs, speed_cmd, yaw_rate_cmd, self.limits, dt)
+    def advance(self, speed_cmd: np.ndarray, yaw_rate_cmd: np.ndarray, dt: float, wind: np.ndarray | None = None) -> None:
+        self.vs = step_vehicle(self.vs, speed_cmd, yaw_rate_cmd, self.limits, dt, wind)
 
     def reports(self, tick: int, t: float) -> list[VehicleReport]:
         v = self.vs
-        return [VehicleReport(i, tick, t, float(v.speed[n]), float(v.speed[n]),
-                              math.atan2(float(v.speed[n] * -v.yaw_rate[n]), G), self.altitude, "SIM", True)
+        g = v.ground_velocity()
+        w = v.wind if v.wind is not None else np.zeros((len(self.ids), 2))
+        # (a coordinated turn: tan(roll) = v_air * yaw rate / g; roll positive right wing down, so a left turn is negative)
+        return [VehicleReport(i, tick, t, float(v.speed[n]), float(np.hypot(g[n, 0], g[n, 1])),
+                              math.atan2(float(v.speed[n] * -v.yaw_rate[n]), G), self.altitude, "SIM", True,
+                              float(w[n, 0]), float(w[n, 1]))
                 for n, i in enumerate(self.ids)]
 
 
@@ -90,8 +93,8 @@ class AutopilotFleet:
         self.last = VehicleState(pos, hdg, spd, rate)
         return self.last
 
-    def advance(self, speed_cmd: np.ndarray, yaw_rate_cmd: np.ndarray, dt: float) -> None:
-        pass  # the agents fly their autopilots themselves
+    def advance(self, speed_cmd: np.ndarray, yaw_rate_cmd: np.ndarray, dt: float, wind: np.ndarray | None = None) -> None:
+        pass  # the agents fly their autopilots themselves (and the autopilot's own simulator has the wind)
 
     def reports(self, tick: int, t: float) -> list[VehicleReport]:
         out = []

@@ -114,17 +114,21 @@ class MavlinkVehicle:
             rate = max(-limit, min(limit, rate))
         return v, rate
 
-    def telemetry(self, tick: int, t: float, x: float, y: float, heading: float, speed: float, yaw_rate: float) -> None:
-        """Telemetry of the state at simulated time t (ENU in, NED and geodetic out)."""
+    def telemetry(self, tick: int, t: float, x: float, y: float, heading: float, speed: float, yaw_rate: float,
+                  airspeed: float | None = None, yaw_air: float | None = None, wind: tuple[float, float] = (0.0, 0.0)) -> None:
+        """Telemetry of the state at simulated time t (ENU in, NED and geodetic out): heading/speed the course and
+        ground speed; in wind also the airspeed, the air heading yaw_air [rad, ENU] (ATTITUDE's yaw, where the
+        nose points) and the wind [m/s, ENU] (WIND, as ArduPilot reports its estimate)."""
         if not self.telemetry_on:
             return
         ms = int(round(t * 1000))
         n, e, d = enu_to_ned(x, y, self.altitude)
         vn, ve, vd = enu_to_ned(speed * math.cos(heading), speed * math.sin(heading), 0.0)
-        yaw = heading_to_yaw(heading)
+        yaw = heading_to_yaw(heading if yaw_air is None else yaw_air)
+        v_air = speed if airspeed is None else airspeed
         yaw_ned_rate = yaw_rate_enu_to_ned(yaw_rate)
         lat, lon, alt = self.origin.to_geodetic(x, y, self.altitude)
-        roll = math.atan2(speed * yaw_ned_rate, G)  # coordinated turn: bank into the turn
+        roll = math.atan2(v_air * yaw_ned_rate, G)  # coordinated turn: bank into the turn
         hdg_cdeg = int(round(math.degrees(yaw) * 100)) % 36000
         msgs = [
             self.mav.attitude_encode(ms, roll, 0.0, yaw, 0.0, 0.0, yaw_ned_rate),
@@ -135,7 +139,10 @@ class MavlinkVehicle:
         ]
         every = max(1, int(round(1.0 / (VFR_HZ * self.dt))))
         if tick % every == 0:
-            msgs.append(self.mav.vfr_hud_encode(speed, speed, hdg_cdeg // 100, 50, self.altitude, 0.0))
+            msgs.append(self.mav.vfr_hud_encode(v_air, speed, hdg_cdeg // 100, 50, self.altitude, 0.0))
+            if wind != (0.0, 0.0):  # direction it comes *from* [deg, compass]
+                from_deg = (math.degrees(math.atan2(wind[0], wind[1])) + 180.0) % 360.0
+                msgs.append(self.mav.wind_encode(from_deg, math.hypot(*wind), 0.0))
         self._send(msgs)
 
     # ---- the MAVLink side

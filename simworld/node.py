@@ -109,7 +109,9 @@ def main(sc: Scenario, args: argparse.Namespace) -> int:
                 poses, readings, truth = world.observe(k)
                 for u in truth.uavs:  # before the clock, so a MAVLink-flown agent has its pose when tick k opens
                     if u.uav in vehicles:
-                        vehicles[u.uav].telemetry(k, truth.t, u.x, u.y, u.heading, u.speed, u.yaw_rate)
+                        pz = poses[u.uav]
+                        air = (pz.airspeed, pz.yaw) if pz.airspeed > 0.0 else (None, None)
+                        vehicles[u.uav].telemetry(k, truth.t, u.x, u.y, u.heading, u.speed, u.yaw_rate, *air, (u.wind_x, u.wind_y))
                 p_truth.put(encode(truth, k))
                 if world.fleet.reporting:
                     for rep in world.fleet.reports(k, truth.t):

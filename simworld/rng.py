@@ -5,6 +5,7 @@ import numpy as np
 
 STREAM_SENSOR = 1  # per UAV: sensor noise
 STREAM_LINK = 2  # per directed link: delay, jitter, drops
+STREAM_WIND = 3  # the world's gusts (every UAV's, in one generator)
 
 
 def stream(seed: int, kind: int, *ids: int) -> np.random.Generator:

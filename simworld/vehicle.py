@@ -1,8 +1,9 @@
 """Unicycle flight controller that enforces the airframe limits (SPEC sect. 1).
 
-x' = v cos psi, y' = v sin psi, psi' = omega. The vehicle, not guidance, is what makes
-the limits hold: whatever is commanded, speed stays in [v_min, v_max], |dv/dt| <= a_max
-and |omega| <= omega_max.
+x' = v cos psi + w_x, y' = v sin psi + w_y, psi' = omega: v the airspeed, psi the air heading
+(where the nose points), w the wind; in still air v is the ground speed and psi the course.
+The vehicle, not guidance, is what makes the limits hold, and they are limits of the airframe:
+whatever is commanded, airspeed stays in [v_min, v_max], |dv/dt| <= a_max and |omega| <= omega_max.
 """
 from __future__ import annotations
 
@@ -17,13 +18,21 @@ from agents.guidance.params import Limits
 @dataclass(frozen=True)
 class VehicleState:
     position: Array  # (..., 2) [m, world frame]
-    heading: Array  # (...) psi [rad]
-    speed: Array  # (...) ground speed [m/s]
+    heading: Array  # (...) psi, air heading [rad, CCW from east]; the course in still air
+    speed: Array  # (...) airspeed [m/s]; the ground speed in still air
     yaw_rate: Array  # (...) yaw rate applied over the last tick [rad/s]
+    wind: Array | None = None  # (..., 2) wind over the last tick [m/s, world frame]; None: still air
+
+    def ground_velocity(self) -> Array:
+        """(..., 2) [m/s, world frame]: air velocity + wind."""
+        air = self.speed[..., None] * np.stack([np.cos(self.heading), np.sin(self.heading)], axis=-1)
+        return air if self.wind is None else air + self.wind
 
 
-def step_vehicle(state: VehicleState, speed_cmd: Array, yaw_rate_cmd: Array, limits: Limits, dt: float) -> VehicleState:
-    """Advance by dt [s] under constant yaw rate and constant acceleration (exact for that input)."""
+def step_vehicle(state: VehicleState, speed_cmd: Array, yaw_rate_cmd: Array, limits: Limits, dt: float,
+                 wind: Array | None = None) -> VehicleState:
+    """Advance by dt [s] under constant yaw rate and constant acceleration (exact for that input), carried by
+    `wind` (..., 2) [m/s, world frame], constant over the tick (None: still air)."""
     v_target = np.clip(np.nan_to_num(speed_cmd, nan=state.speed), limits.v_min, limits.v_max)
     dv = np.clip(v_target - state.speed, -limits.a_max * dt, limits.a_max * dt)
     v_new = np.clip(state.speed + dv, limits.v_min, limits.v_max)
@@ -39,4 +48,6 @@ def step_vehicle(state: VehicleState, speed_cmd: Array, yaw_rate_cmd: Array, lim
     dist = v_mid * dt * chord
     mid = psi0 + 0.5 * dpsi
     pos = state.position + np.stack([dist * np.cos(mid), dist * np.sin(mid)], axis=-1)
-    return VehicleState(position=pos, heading=wrap(psi0 + dpsi), speed=v_new, yaw_rate=w)
+    if wind is not None:
+        pos = pos + wind * dt
+    return VehicleState(position=pos, heading=wrap(psi0 + dpsi), speed=v_new, yaw_rate=w, wind=wind)

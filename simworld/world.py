@@ -12,10 +12,12 @@ import numpy as np
 from agents.guidance.params import Limits
 from protocol.messages import Command, Pose, SensorReading, Truth, UavTruth
 from simworld.obstacles import Obstacle, line_of_sight
-from simworld.rng import STREAM_SENSOR, stream
+from simworld.rng import STREAM_SENSOR, STREAM_WIND, stream
 from simworld.sensor import Sensor, SensorParams
 from simworld.fleet import Fleet, SimulatedFleet
+from simworld.vehicle import VehicleState
 from simworld.target import Target, TargetProfile
+from simworld.wind import Wind, WindParams, generator_normal
 
 
 class World:
@@ -31,6 +33,8 @@ class World:
         dt: float,
         seed: int,
         fleet: Fleet | None = None,  # who flies the UAVs; default: the world's own unicycles from `initial`
+        wind: WindParams = WindParams(),  # the air the world's own vehicles fly in (an autopilot's simulator has its own)
+        cruise: float = 15.0,  # [m/s] airspeed the gusts' time scale is set for
     ) -> None:
         self.ids = uav_ids
         self.dt = dt
@@ -38,7 +42,9 @@ class World:
         self.obstacles = obstacles
         self.target = Target(target)
         # All vehicles in one state of arrays (index = position in uav_ids): one numpy call per tick.
-        self.fleet: Fleet = fleet if fleet is not None else SimulatedFleet(uav_ids, initial, limits)
+        self.wind = (Wind((len(uav_ids),), wind, cruise, dt, generator_normal(stream(seed, STREAM_WIND), len(uav_ids)))
+                     if wind.active and fleet is None else None)
+        self.fleet: Fleet = fleet if fleet is not None else SimulatedFleet(uav_ids, initial, limits, windy=self.wind is not None)
         self.vehicles = self.fleet.state()
 
         self.sensors = {i: Sensor(i, sensors[i], stream(seed, STREAM_SENSOR, i), dt) for i in uav_ids}
@@ -55,14 +61,24 @@ class World:
         uavs = []
         v = self.vehicles = self.fleet.state()
         visible_all = line_of_sight(v.position, p_t, self.obstacles)
+        if self.wind is not None:  # the pose as GPS (course, ground speed) and pitot (airspeed) and compass see it
+            w = v.wind if v.wind is not None else self.wind.now  # (before the first tick: the steady wind)
+            g = VehicleState(v.position, v.heading, v.speed, v.yaw_rate, w).ground_velocity()
+            course, ground = np.arctan2(g[:, 1], g[:, 0]), np.hypot(g[:, 0], g[:, 1])
         for n, i in enumerate(self.ids):
             visible = bool(visible_all[n])
             x, y = float(v.position[n, 0]), float(v.position[n, 1])
-            heading, speed = float(v.heading[n]), float(v.speed[n])
-            poses[i] = Pose(i, tick, t, x, y, heading, speed)
+            if self.wind is None:
+                heading, speed = float(v.heading[n]), float(v.speed[n])
+                poses[i] = Pose(i, tick, t, x, y, heading, speed)
+                wx = wy = 0.0
+            else:
+                heading, speed = float(course[n]), float(ground[n])
+                poses[i] = Pose(i, tick, t, x, y, heading, speed, float(v.speed[n]), float(v.heading[n]))
+                wx, wy = float(w[n, 0]), float(w[n, 1])
             meas = self.sensors[i].measure(tick, t, ts.x, ts.y, ts.speed, ts.heading, visible)
             readings[i] = SensorReading(i, tick, meas) if meas is not None else None
-            uavs.append(UavTruth(i, x, y, heading, speed, float(v.yaw_rate[n]), visible))
+            uavs.append(UavTruth(i, x, y, heading, speed, float(v.yaw_rate[n]), visible, wx, wy))
         return poses, readings, Truth(tick, t, ts.x, ts.y, ts.heading, ts.speed, tuple(uavs))
 
     def advance(self, tick: int, commands: Mapping[int, Command | None]) -> None:
@@ -71,6 +87,6 @@ class World:
         cmds = [commands.get(i) for i in self.ids]
         v_cmd = np.array([c.speed if c is not None else v.speed[n] for n, c in enumerate(cmds)])
         w_cmd = np.array([c.yaw_rate if c is not None else 0.0 for c in cmds])
-        self.fleet.advance(v_cmd, w_cmd, self.dt)
+        self.fleet.advance(v_cmd, w_cmd, self.dt, None if self.wind is None else self.wind.step(v.heading))
         self.vehicles = self.fleet.state()
         self.target.step(self.time(tick), self.dt)

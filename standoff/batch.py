@@ -8,9 +8,9 @@ tick k is handled on tick k + 1): a batch of one run without randomisation gives
 in-process run's metrics (tests/test_montecarlo.py).
 
 What varies between runs: the UAVs' start positions (uniform in a disc of `start_jitter` m)
-and headings (uniform within +-`heading_jitter` rad), and the sensor noise, drawn from one
-generator per block of BLOCK runs seeded with (seed, block): a run is the same whatever batch
-or worker it runs in. Link faults are not modelled here (the process runs
+and headings (uniform within +-`heading_jitter` rad), the sensor noise and the gusts ([wind]),
+drawn from generators per block of BLOCK runs seeded with (seed, block): a run is the same
+whatever batch or worker it runs in. Link faults are not modelled here (the process runs
 and `standoff faults` cover them).
 """
 from __future__ import annotations
@@ -24,11 +24,13 @@ import numpy as np
 from agents.decision.priority import INVALID, arbitrate, next_streak
 from agents.estimation.cv import cv_predict
 from agents.estimation.update import fuse_share, own_update
+from agents.estimation.wind import wind_measurement, wind_update
 from agents.geometry import any_last, sum_last, wrap
 from agents.guidance import GuidanceInput, guidance_step
 from simworld.obstacles import line_of_sight
 from simworld.target import Target
 from simworld.vehicle import VehicleState, step_vehicle
+from simworld.wind import Wind
 from standoff.config import Scenario
 from standoff.metrics import spacing_error
 
@@ -73,11 +75,11 @@ BLOCK = 50  # runs per random stream: run r's draws depend only on (seed, r // B
 class BlockRandom:
     """Normal draws for runs [first, first + runs), one generator per block of BLOCK runs."""
 
-    def __init__(self, seed: int, first: int, runs: int) -> None:
+    def __init__(self, seed: int, first: int, runs: int, source: int = 0xBA7C) -> None:
         if first % BLOCK:
             raise ValueError(f"a batch must start at a multiple of {BLOCK} runs, got {first}")
         starts = range(first, first + runs, BLOCK)
-        self.parts = [(np.random.default_rng([seed, 0xBA7C, a // BLOCK]), min(BLOCK, first + runs - a)) for a in starts]
+        self.parts = [(np.random.default_rng([seed, source, a // BLOCK]), min(BLOCK, first + runs - a)) for a in starts]
 
     def normal(self, *tail: int) -> np.ndarray:
         return np.concatenate([g.standard_normal((m, *tail)) for g, m in self.parts])
@@ -157,10 +159,24 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
     tup_vx = tup_vy = np.zeros((N, n))
     meas_ok = np.zeros((N, n), bool)
     drop_ticks = np.array([[any(a <= k * dt < b for a, b in w) for w in drop] for k in range(K)]).reshape(K, 1, n)
+    # --- wind (as simworld/world.py: steady + Dryden gusts; the pose as GPS, pitot and compass see it) ---
+    wind = None
+    if sc.wind.active:
+        wind_rng = BlockRandom(seed, first_run, runs, source=0x5EED)  # its own streams: starts and noise stay as without wind
+        wind = Wind((N, n), sc.wind, g.v_cruise, dt, lambda *tail: wind_rng.normal(n, *tail))
+    compensate = wind is not None and g.wind_compensation
+    w_est: np.ndarray | None = None
     for k in range(K):
         t = k * dt
         p_t = tgt[k, :2]
         visible = line_of_sight(veh.position, p_t, sc.obstacles)
+        course, gspeed = veh.heading, veh.speed  # still air: the air values are the ground values
+        if wind is not None:
+            gv = VehicleState(veh.position, veh.heading, veh.speed, veh.yaw_rate,
+                              veh.wind if veh.wind is not None else wind.now).ground_velocity()
+            course, gspeed = np.arctan2(gv[..., 1], gv[..., 0]), np.hypot(gv[..., 0], gv[..., 1])
+            if compensate:  # agents/agent.py: one estimator step per pose
+                w_est = wind_update(w_est, wind_measurement(gspeed, course, veh.speed, veh.heading), dt, g.wind_tau)
 
         # 1. inbox: what was sent on tick k - 1 (ideal links)
         if pending_tup is not None:
@@ -227,7 +243,7 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
             master = np.where(~valid_made, boot, master)
             pending_tup = {"t": np.full((N, n), t), "s_now": s_now.astype(float), "s_prev": s_prev.astype(float),
                            "streak": streak.astype(float), "x": veh.position[..., 0].copy(), "y": veh.position[..., 1].copy(),
-                           "heading": veh.heading.copy(), "speed": veh.speed.copy()}
+                           "heading": np.array(course, copy=True), "speed": np.array(gspeed, copy=True)}
         out.master[:, :, k] = master
 
         # 4. sharing (only what a UAV sees; the Slave stays quiet in single-observer mode)
@@ -263,8 +279,9 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
         yj = tup["y"] + tup_vy * age_tup
         th_peer = np.arctan2(est_p[..., 1][:, :, None] - yj[:, None, :], est_p[..., 0][:, :, None] - xj[:, None, :])
         adj = (alive_rs & nbr[None]).astype(float)
-        gi = GuidanceInput(veh.position, veh.heading, veh.speed, np.where(has[..., None], est_p, 0.0),
-                           np.where(has[..., None], est_v, 0.0), th_peer, adj, np.broadcast_to(delta, (N, n, n)), integral)
+        gi = GuidanceInput(veh.position, course, gspeed, np.where(has[..., None], est_p, 0.0),
+                           np.where(has[..., None], est_v, 0.0), th_peer, adj, np.broadcast_to(delta, (N, n, n)), integral,
+                           *((w_est, veh.heading, veh.speed) if compensate else (None, None, None)))
         go = guidance_step(gi, g, dt)
         v_cmd = np.where(has, go.speed_cmd, g.v_cruise)
         w_cmd = np.where(has, go.yaw_rate_cmd, g.direction * g.v_cruise / g.radius)
@@ -275,7 +292,7 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
         out.r[:, :, k] = np.hypot(rel[..., 0], rel[..., 1])
         out.visible[:, :, k] = visible
         theta_all[:, :, k] = np.arctan2(-rel[..., 1], -rel[..., 0])
-        veh = step_vehicle(veh, v_cmd, w_cmd, lim, dt)
+        veh = step_vehicle(veh, v_cmd, w_cmd, lim, dt, None if wind is None else wind.step(veh.heading))
         if progress is not None and (k % 200 == 0 or k == K - 1):
             progress(k + 1, K)
     if n > 1:  # metrics.spacing_error over all runs at once

@@ -21,6 +21,7 @@ from simworld.links import LinkParams
 from simworld.obstacles import Obstacle
 from simworld.sensor import SensorParams
 from simworld.target import Manoeuvre, TargetProfile
+from simworld.wind import W20, WindParams
 
 CONFIG_VERSION = 1
 
@@ -122,6 +123,7 @@ class Scenario:
     graph: dict[int, tuple[int, ...]] | None = None  # [formation] graph: whom each UAV listens to; None: complete
     vehicle_source: str = "sim"  # [vehicle] source: "sim" (the world flies them), "sitl" or "mavlink" (autopilots)
     sitl: SitlParams = SitlParams()
+    wind: WindParams = WindParams()  # [wind]: the air the world's own vehicles fly in
 
     @property
     def autopilots(self) -> bool:
@@ -165,6 +167,10 @@ class Scenario:
         if model not in FILTER_MODELS:
             raise ConfigError(self.source, "target_filter.model", f"unknown model {model!r}; one of {', '.join(FILTER_MODELS)}")
         return replace(self, target_filter=replace(self.target_filter, model=model))
+
+    def with_wind_compensation(self, on: bool) -> "Scenario":
+        """The same scenario with every agent's wind compensation on or off ([guidance] wind_compensation)."""
+        return replace(self, uavs=tuple(replace(u, guidance=replace(u.guidance, wind_compensation=on)) for u in self.uavs))
 
     def with_law(self, law: str) -> "Scenario":
         """The same scenario with every UAV flying `law`."""
@@ -302,6 +308,8 @@ def _guidance(t: _Table, base: GuidanceParams, limits: Limits) -> GuidanceParams
         lvf_k=t.num("lvf_k", base.lvf_k, lo=0.0),
         lvf_c=t.num("lvf_c", base.lvf_c, lo=0.0, lo_open=True),
         lvf_k_psi=t.num("lvf_k_psi", base.lvf_k_psi, lo=0.0, lo_open=True),
+        wind_compensation=t.bool_("wind_compensation", base.wind_compensation),
+        wind_tau=t.num("wind_tau", base.wind_tau, lo=0.0, lo_open=True),
         limits=limits,
     )
     t.close()
@@ -435,6 +443,20 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
     vt = top.sub("vehicle")
     vsource = vt.str_("source", "sim", choices=VEHICLE_SOURCES)
     vt.close()
+    wt = top.sub("wind")
+    wind = WindParams(
+        speed=wt.num("speed", 0.0, lo=0.0, hi=30.0),
+        from_deg=wt.num("from_deg", 0.0, lo=-360.0, hi=360.0),
+        turbulence=wt.str_("turbulence", "none", choices=tuple(W20)),
+        altitude=wt.num("altitude", mavlink.altitude, lo=0.0, lo_open=True),
+    )
+    wt.close()
+    if wind.active and vsource != "sim":
+        raise ConfigError(source, "wind", f"[vehicle] source = {vsource!r}: the autopilots' own simulator has the wind "
+                          "(SITL: [sitl.params] SIM_WIND_SPD, SIM_WIND_DIR, SIM_WIND_TURB)")
+    if wind.speed >= limits.v_min:
+        raise ConfigError(source, "wind.speed", f"{wind.speed} m/s is not below airframe.v_min ({limits.v_min} m/s): "
+                          "the UAVs could not hold a circle against it")
     sitl = _sitl(top.sub("sitl"))
     if vsource != "sim":  # real autopilots: every agent flies its own through MAVLink, positions are geodetic
         if mavlink.enabled:
@@ -484,7 +506,7 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
         name=name, source=source, description=description, duration=duration, dt=dt, seed=seed,
         decision=decision, uavs=tuple(uavs), target=target, obstacles=tuple(obstacles),
         metrics=metrics, links=links, paper=paper, text=text, mavlink=mavlink,
-        target_filter=target_filter, graph=graph, vehicle_source=vsource, sitl=sitl,
+        target_filter=target_filter, graph=graph, vehicle_source=vsource, sitl=sitl, wind=wind,
     )
 
 

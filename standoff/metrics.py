@@ -237,6 +237,22 @@ def role_changes(tr: Trace, decision_every: int) -> list[RoleChange]:
     return changes_of(tr.t, ticks, ideal_masters(tr.s_now[:, ticks], tr.uav_ids), tr.master)
 
 
+def wind_figures(tr: Trace, i: int, settle: float = 60.0) -> dict[str, float | None]:
+    """The wind UAV i flew in and how well its agent knew it: the estimate's error after `settle` [s]
+    (its filter's start-up) as RMS and max [m/s]; None where the agent made no estimate."""
+    w = tr.uav_wind[i]  # type: ignore[index]
+    speed = np.hypot(w[:, 0], w[:, 1])
+    out: dict[str, float | None] = {"mean_speed_mps": float(np.mean(speed)), "max_speed_mps": float(np.max(speed)),
+                                    "estimate_error_rms_mps": None, "estimate_error_max_mps": None}
+    est = tr.wind_estimate[i] if tr.wind_estimate is not None else None
+    if est is not None and np.any(est):
+        late = tr.t >= settle
+        err = np.hypot(*(est[late] - w[late]).T)
+        out["estimate_error_rms_mps"] = float(np.sqrt(np.mean(err**2)))
+        out["estimate_error_max_mps"] = float(np.max(err))
+    return out
+
+
 def summarize(sc: Scenario, tr: Trace) -> dict[str, Any]:
     """Every metric of SPEC sect. 4 for one run, as one JSON-ready dict."""
     R = sc.uavs[0].guidance.radius
@@ -270,6 +286,8 @@ def summarize(sc: Scenario, tr: Trace) -> dict[str, Any]:
             "counters": tr.counters.get(u, {}),
             "timing": timing_health(tr, i, dp.obs_timeout),
         }
+        if tr.uav_wind is not None and np.any(tr.uav_wind[i]):
+            per_uav[str(u)]["wind"] = wind_figures(tr, i)
     out: dict[str, Any] = {"scenario": sc.name, "duration_s": sc.duration, "seed": sc.seed, "clock": tr.clock,
                            "target_filter": _filter_of(sc, tr), "uav": per_uav,
                            "blind_tracking": blind_tracking(tr, ranges, est_err, R, mp.reacquire_after),

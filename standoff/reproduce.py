@@ -47,6 +47,17 @@ def _run(job: tuple[str, str, str] | tuple[str, str, str, str]) -> tuple[str, st
     return name, law, summarize(sc, tr), tr
 
 
+WIND_RUNS = (("vvf", True), ("lvf", True), ("vvf", False), ("lvf", False))  # S8: law, wind compensation
+
+
+def _run_wind(job: tuple[str, str, bool]) -> tuple[str, str, dict[str, Any], Trace]:
+    """S8 with one law, wind compensation on or off (labelled law, or law-nocomp)."""
+    folder, law, on = job
+    sc = load_scenario(Path(folder) / "s8_wind.toml").with_law(law).with_wind_compensation(on)
+    tr = run_scenario(sc)
+    return "s8_wind", law if on else f"{law}-nocomp", summarize(sc, tr), tr
+
+
 def _sweep(job: tuple[str, str, float]) -> dict[str, Any]:
     """Constant-speed target (no manoeuvres): range error after the approach, both UAVs."""
     folder, law, w = job
@@ -152,6 +163,52 @@ def beyond(w: Any, sc: dict[str, Any], S: Any, T: Any, R: float, mc: dict[str, l
     w("![Monte Carlo S3](figures/montecarlo_s3.png)\n")
 
 
+def wind_section(w: Any, sc: dict[str, Any], S: Any, T: Any, R: float, mc: dict[str, list[dict[str, Any]]], figdir: Path) -> None:
+    """S8: S3 in a steady wind with light turbulence, both laws, wind compensation on and off; Monte Carlo."""
+    s8 = sc["s8_wind"]
+    wp = s8.wind
+    w("## S8 — wind: S3 in a 6 m/s wind with light turbulence\n")
+    w(f"`configs/s8_wind.toml`: S3's target, obstacles and starts, {wp.speed:g} m/s from {wp.from_deg:g} deg with "
+      f"{wp.turbulence} MIL-F-8785C turbulence (Dryden gusts at {wp.altitude:g} m, simworld/wind.py), airframe "
+      f"{s8.uavs[0].limits.v_min:g}-{s8.uavs[0].limits.v_max:g} m/s airspeed at "
+      f"{np.degrees(s8.uavs[0].limits.omega_max):g} deg/s (5 deg/s cannot hold R = 200 m in this wind: the file says why). "
+      "With compensation each agent estimates the wind (GPS ground velocity minus pitot airspeed along the compass "
+      f"heading, low-pass tau {s8.uavs[0].guidance.wind_tau:g} s) and flies the field's ground velocity as an airspeed "
+      "(the wind triangle) and a heading rate (the course rate asked, scaled by v_g / (v_a cos crab)); the course "
+      "loop itself closes on the measured GPS course. Without compensation the same law commands its ground speed "
+      "and course rate as if they were airspeed and heading rate. Same seeds and gusts in every column. Goal "
+      "(issue 14): continuity >= 99.9 %, VVF max |r - R| after convergence <= 8 m, VVF's mean below Frew's. "
+      "(SPEC's convergence time is when |r - r_final| last leaves 2 m; gusts push it late, so the row after 100 s, "
+      "the end of the approach, is the stricter figure.)\n")
+    cols = [("vvf", "VVF"), ("lvf", "Frew"), ("vvf-nocomp", "VVF, no compensation"), ("lvf-nocomp", "Frew, no compensation")]
+    w("| | " + " | ".join(c for _, c in cols) + " |")
+    w("|---|" + "---|" * len(cols))
+    rows: list[tuple[str, Any]] = [
+        ("continuity UAV1 / UAV2", lambda s, t: " / ".join(f"{s['uav'][u]['continuity'] * 100:.2f} %" for u in ("1", "2"))),
+        ("role changes", lambda s, t: str(s["role_changes"])),
+        ("convergence time UAV1 / UAV2 [s]", lambda s, t: " / ".join(fmt(s["uav"][u]["convergence_time_s"], 1) for u in ("1", "2"))),
+        ("max \\|r-R\\| after convergence UAV1 / UAV2 [m]",
+         lambda s, t: " / ".join(f"{s['uav'][u]['max_error_after_convergence_m']:.2f}" for u in ("1", "2"))),
+        ("mean \\|r-R\\| after convergence UAV1 / UAV2 [m]",
+         lambda s, t: " / ".join(fmt(s["uav"][u]["steady_state_error_m"], 2) for u in ("1", "2"))),
+        ("max \\|r-R\\| after 100 s [m]", lambda s, t: f"{_window_max(t, R, 100.0, s8.duration):.2f}"),
+        ("final phase error [deg]", lambda s, t: f"{s['final_phase_error_deg']:.2f}"),
+    ]
+    for label, cell in rows:
+        w(f"| {label} | " + " | ".join(cell(S("s8_wind", k), T("s8_wind", k)) for k, _ in cols) + " |")
+    w("")
+    figures.distance_errors([(c, T("s8_wind", k)) for k, c in cols], R, figdir / "s8_wind_distance_error.png",
+                            "S8 (6 m/s wind, light turbulence): r - R, compensation on and off", ylim=40)
+    w("![S8 distance error](figures/s8_wind_distance_error.png)\n")
+    w(f"### Monte Carlo: S8, {MC_RUNS} randomised runs per law\n")
+    w("`standoff montecarlo configs/s8_wind.toml --runs 200 --guidance vvf,lvf` (compensation on; every run its own gusts):\n")
+    w("```")
+    w(stats_table({law: statistics(pr) for law, pr in mc.items()}))
+    w("```\n")
+    histograms(mc, figdir / "montecarlo_s8.png", f"S8 (wind): {MC_RUNS} runs per law")
+    w("![Monte Carlo S8](figures/montecarlo_s8.png)\n")
+
+
 def main(args: argparse.Namespace) -> int:
     folder, docs = str(args.configs), Path(args.docs)
     figdir = docs / "figures"
@@ -160,10 +217,14 @@ def main(args: argparse.Namespace) -> int:
     t0 = time.monotonic()
     res: dict[tuple[str, str], tuple[dict[str, Any], Trace]] = {}
     progress = Progress("reproduce")
-    total = len(jobs) + len(sweep_jobs)
+    total = len(jobs) + len(WIND_RUNS) + len(sweep_jobs)
     with ProcessPoolExecutor(max_workers=max(1, os.cpu_count() or 1)) as pool:
         done = 0
         for name, law, summary, tr in pool.map(_run, jobs):
+            res[(name, law)] = (summary, tr)
+            done += 1
+            progress(done, total)
+        for name, law, summary, tr in pool.map(_run_wind, [(folder, law, on) for law, on in WIND_RUNS]):
             res[(name, law)] = (summary, tr)
             done += 1
             progress(done, total)
@@ -174,9 +235,11 @@ def main(args: argparse.Namespace) -> int:
             progress(done, total)
     mc_sc = load_scenario(Path(folder) / "s3_occlusion.toml")
     mc = {law: montecarlo(mc_sc, MC_RUNS, 0, law) for law in ("vvf", "lvf")}
+    wind_sc = load_scenario(Path(folder) / "s8_wind.toml")
+    mc_wind = {law: montecarlo(wind_sc, MC_RUNS, 0, law) for law in ("vvf", "lvf")}
     elapsed = time.monotonic() - t0
 
-    sc = {n: load_scenario(Path(folder) / f"{n}.toml") for n in SCENARIOS + tuple(b[0] for b in BEYOND)}
+    sc = {n: load_scenario(Path(folder) / f"{n}.toml") for n in SCENARIOS + tuple(b[0] for b in BEYOND) + ("s8_wind",)}
     R = sc["s1_stationary"].uavs[0].guidance.radius
     S = lambda n, law: res[(n, law)][0]  # noqa: E731
     T = lambda n, law: res[(n, law)][1]  # noqa: E731
@@ -316,6 +379,7 @@ def main(args: argparse.Namespace) -> int:
     w("![S4 roles](figures/s4_noisy_roles_vvf.png)\n")
 
     beyond(w, sc, S, T, R, mc, figdir)
+    wind_section(w, sc, S, T, R, mc_wind, figdir)
 
     w("## paper_literal on every scenario\n")
     w("| scenario | max \\|r-R\\| in the last 20% of the run [m] |")

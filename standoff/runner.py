@@ -35,6 +35,8 @@ def build_world(sc: Scenario, fleet: Fleet | None = None) -> World:
         dt=sc.dt,
         seed=sc.seed,
         fleet=fleet,
+        wind=sc.wind,
+        cruise=sc.uavs[0].guidance.v_cruise,
     )
 
 

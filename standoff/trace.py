@@ -57,6 +57,8 @@ class Trace:
     clock: str = "lockstep"  # how the run kept time: "lockstep" (and in-process) or "realtime"
     events: list[Event] = field(default_factory=list)  # the launcher's process events (deaths, respawns), in order
     counters: dict[int, dict[str, int]] = field(default_factory=dict)  # final counters per UAV
+    uav_wind: np.ndarray | None = None  # (n, K, 2) [m/s, world frame] the true wind at each UAV (0: still air)
+    wind_estimate: np.ndarray | None = None  # (n, K, 2) [m/s, world frame] each agent's wind estimate (0: none)
 
     def range_and_los(self) -> tuple[np.ndarray, np.ndarray]:
         """True range r [m] and LOS angle theta [rad] of every UAV to the target, each (n, K)."""
@@ -82,6 +84,7 @@ class TraceBuilder:
             cmd_speed=f(), cmd_yaw_rate=f(), master=z(), role=z(), mode=z(), decision=z(),
             s_now=z(), source=z(), target_age=np.full((n, K), np.inf),
             estimate=np.full((n, K, 2), np.nan), sigma=f(), timing={name: f() for name in TIMING_FIELDS},
+            uav_wind=np.zeros((n, K, 2)), wind_estimate=np.zeros((n, K, 2)),
         )
 
     def add(self, truth: Truth, commands: dict[int, Command | None], statuses: dict[int, Status | None]) -> None:
@@ -94,6 +97,7 @@ class TraceBuilder:
                 continue  # not one of this scenario's UAVs
             tr.pos[i, k] = (u.x, u.y)
             tr.heading[i, k], tr.speed[i, k], tr.yaw_rate[i, k], tr.visible[i, k] = u.heading, u.speed, u.yaw_rate, u.visible
+            tr.uav_wind[i, k] = (u.wind_x, u.wind_y)  # type: ignore[index]
             c = commands.get(u.uav)
             if c is not None:
                 tr.cmd_speed[i, k], tr.cmd_yaw_rate[i, k] = c.speed, c.yaw_rate
@@ -109,6 +113,7 @@ class TraceBuilder:
                 if s.target_source != SOURCE_NONE:
                     tr.estimate[i, k] = (s.target_x, s.target_y)  # type: ignore[index]
                 tr.sigma[i, k] = s.target_sigma  # type: ignore[index]
+                tr.wind_estimate[i, k] = (s.wind_x, s.wind_y)  # type: ignore[index]
                 for name, a in tr.timing.items():
                     a[i, k] = getattr(s, name)
                 tr.counters[u.uav] = {

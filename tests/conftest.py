@@ -17,15 +17,18 @@ CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
 
 @functools.lru_cache(maxsize=None)
-def scenario(name: str, law: str | None = None, target_filter: str | None = None) -> Scenario:
+def scenario(name: str, law: str | None = None, target_filter: str | None = None,
+             wind_compensation: bool | None = None) -> Scenario:
     sc = load_scenario(CONFIGS / f"{name}.toml")
     sc = sc.with_law(law) if law else sc
+    sc = sc.with_wind_compensation(wind_compensation) if wind_compensation is not None else sc
     return sc.with_filter(target_filter) if target_filter else sc
 
 
 @functools.lru_cache(maxsize=None)
-def run(name: str, law: str | None = None, target_filter: str | None = None) -> tuple[Trace, dict[str, Any]]:
-    sc = scenario(name, law, target_filter)
+def run(name: str, law: str | None = None, target_filter: str | None = None,
+        wind_compensation: bool | None = None) -> tuple[Trace, dict[str, Any]]:
+    sc = scenario(name, law, target_filter, wind_compensation)
     tr = run_scenario(sc)
     return tr, summarize(sc, tr)
 

@@ -38,6 +38,11 @@ def bad(old: str, new: str) -> ConfigError:
         ("[[uav]]\nid = 1", "[mavlink]\nenabled = 1\n\n[[uav]]\nid = 1", "mavlink.enabled", "true or false"),
         ("[[uav]]\nid = 1", "[mavlink]\norigin = [95.0, 0.0, 0.0]\n\n[[uav]]\nid = 1", "mavlink.origin", "lat (-90..90)"),
         ("yaw_rate_max_deg = 5.0", "yaw_rate_max_deg = -5.0", "airframe.yaw_rate_max_deg", "must be >"),
+        ("[decision]", '[wind]\nturbulence = "gale"\n\n[decision]', "wind.turbulence", "must be one of"),
+        ("[decision]", "[wind]\nspeed = 8.0\n\n[decision]", "wind.speed", "not below airframe.v_min"),
+        ("[decision]", "[wind]\nspeed = -1.0\n\n[decision]", "wind.speed", "must be >= 0"),
+        ("[decision]", "[wind]\nspeed = 3.0\n\n[vehicle]\nsource = \"sitl\"\n\n[decision]", "wind", "SIM_WIND_SPD"),
+        ("kp = 0.8", "kp = 0.8\nwind_tau = 0.0", "guidance.wind_tau", "must be >"),
     ],
 )
 def test_bad_values_name_the_key(old: str, new: str, key: str, words: str) -> None:
@@ -60,7 +65,7 @@ def test_duplicate_uav_ids_rejected() -> None:
 def test_every_shipped_config_loads(configs_dir: Path) -> None:
     names = sorted(p.stem for p in configs_dir.glob("*.toml"))
     assert names == ["s1_stationary", "s2_fast", "s2_manoeuvring", "s3_occlusion", "s3_sitl", "s4_noisy",
-                     "s4_sitl", "s5_dual_occlusion", "s6_three_uavs", "s7_four_uavs_ring"]
+                     "s4_sitl", "s5_dual_occlusion", "s6_three_uavs", "s7_four_uavs_ring", "s8_wind"]
     for p in configs_dir.glob("*.toml"):
         assert load_scenario(p).ticks > 0
 

@@ -19,19 +19,23 @@ class GuidanceInput:
     """What one guidance tick needs. Arrays broadcast over leading (batch) dimensions."""
 
     position: Array  # (..., 2) own position [m, world frame]
-    heading: Array  # (...) own heading psi [rad]
-    speed: Array  # (...) own ground speed [m/s]
+    heading: Array  # (...) own course over the ground psi [rad] (GPS)
+    speed: Array  # (...) own ground speed [m/s] (GPS)
     target_position: Array  # (..., 2) target estimate, predicted to now [m, world frame]
     target_velocity: Array  # (..., 2) target velocity estimate [m/s, world frame]
     peer_theta: Array  # (..., m) neighbours' LOS angles to the target [rad]
     peer_adjacency: Array  # (..., m) a_ij [-]
     peer_offset: Array  # (..., m) desired offsets Delta_ij [rad]
     integral: Array  # (...) integral of the range error [m s]
+    # In wind (all three given): the commands become airspeed and the air heading's rate.
+    wind: Array | None = None  # (..., 2) wind estimate [m/s, world frame]; None: commands as ground speed and course rate
+    air_heading: Array | None = None  # (...) where the nose points [rad] (compass)
+    airspeed: Array | None = None  # (...) [m/s] (pitot)
 
 
 @dataclass(frozen=True)
 class GuidanceOutput:
-    speed_cmd: Array  # (...) commanded speed [m/s], within the airframe limits
+    speed_cmd: Array  # (...) commanded speed [m/s] (with wind: airspeed), within the airframe limits
     yaw_rate_cmd: Array  # (...) commanded yaw rate [rad/s], within the airframe limits
     integral: Array  # (...) updated integral of the range error [m s]
     range_error: Array  # (...) r - R [m]
@@ -52,6 +56,24 @@ def _velocity_field(rel: Array, g: GuidanceInput, p: GuidanceParams, theta: Arra
     raise ValueError(f"unknown guidance law {p.law!r}")
 
 
+def _integral(integral: Array, e: Array, saturated: Array, p: GuidanceParams, dt: float) -> Array:
+    """The PI state after one tick: VVF inside i_band, clamped, frozen while saturated; paper_literal always on."""
+    if p.law == "vvf":
+        run = (np.abs(e) < p.i_band) & ~saturated
+        i_lim = p.i_max / max(p.ki, 1e-12)
+        return np.where(run, np.clip(integral + e * dt, -i_lim, i_lim), integral)
+    if p.law == "paper_literal":
+        return integral + e * dt
+    return integral
+
+
+def airspeed_for(ground_speed: Array, course: Array, wind: Array) -> Array:
+    """[m/s] The airspeed that flies `ground_speed` [m/s] along `course` [rad] in `wind` (..., 2) [m/s, world
+    frame]: |V_g - w|, the wind triangle (the heading that goes with it is the course loop's business)."""
+    want_air = ground_speed[..., None] * np.stack([np.cos(course), np.sin(course)], axis=-1) - wind
+    return np.hypot(want_air[..., 0], want_air[..., 1])
+
+
 def guidance_step(g: GuidanceInput, p: GuidanceParams, dt: float) -> GuidanceOutput:
     """One tick of guidance: field -> heading loop -> commands within the limits.
 
@@ -65,6 +87,13 @@ def guidance_step(g: GuidanceInput, p: GuidanceParams, dt: float) -> GuidanceOut
     * paper_literal: omega = wrap(psi_d - psi) / dt (SPEC's reconstruction of Eq. 14), integral
       always on, nothing clamped by guidance; the vehicle's limits do the clipping.
     * lvf / lvf_c: omega = k_psi wrap(psi_d - psi), no feed-forward (reproduces Frew's numbers).
+    * In wind (`g.wind` given) the field still asks for a ground velocity and the loop above still
+      closes on the measured course, but what is commanded is what an aircraft flies: the airspeed
+      that makes the asked ground speed along the asked course (`airspeed_for`, with the estimated
+      wind) and the heading rate that makes the asked course rate, psi' = chi' v_g / (v_a cos(chi -
+      psi)) from the measured course, airspeed and heading. The VVF's speed cap keeps that heading
+      rate within turn_margin * omega_max. The estimate enters only the speed command and the cap;
+      the course loop needs none, so a lagging estimate in gusts cannot bias the course.
     """
     lim = p.limits
     rel = g.position - g.target_position
@@ -86,10 +115,20 @@ def guidance_step(g: GuidanceInput, p: GuidanceParams, dt: float) -> GuidanceOut
     v_des = np.hypot(V[..., 0], V[..., 1])
     heading_err = wrap(psi_d - g.heading)
 
+    windy = g.wind is not None
+    if windy:  # the course rate the law asks for is flown as a heading rate: psi' = chi' v_g / (v_a cos(chi - psi))
+        crab_cos = np.maximum(np.cos(g.heading - g.air_heading), 0.3)  # (|crab| < 73 deg in any flyable wind)
+        to_heading_rate = g.speed / (np.maximum(g.airspeed, 1.0) * crab_cos)
     if p.law == "vvf":
         omega_ff = wrap(np.arctan2(V_fwd[..., 1], V_fwd[..., 0]) - np.arctan2(V_bwd[..., 1], V_bwd[..., 0])) / dt
-        curvature = np.abs(omega_ff) / np.maximum(g.speed, 1.0)  # [1/m] of the path the field asks for
-        v_turn = p.turn_margin * lim.omega_max / np.maximum(curvature, 1e-9)
+        curvature = np.maximum(np.abs(omega_ff) / np.maximum(g.speed, 1.0), 1e-9)  # [1/m] of the path the field asks for
+        if windy:  # heading rate kappa v_g^2 / (v_a cos) with v_a ~ v_g - w_along, solved for v_g (still air: below)
+            mw = p.turn_margin * lim.omega_max * crab_cos
+            w_along = g.wind[..., 0] * np.cos(psi_d) + g.wind[..., 1] * np.sin(psi_d)
+            disc = mw**2 - 4.0 * curvature * mw * w_along
+            v_turn = np.where(disc > 0.0, mw + np.sqrt(np.maximum(disc, 0.0)), mw) / (2.0 * curvature)
+        else:
+            v_turn = p.turn_margin * lim.omega_max / curvature
         v_raw = np.minimum(v_des, v_turn)
         w_raw = omega_ff + p.k_psi * heading_err
     elif p.law == "paper_literal":
@@ -98,19 +137,15 @@ def guidance_step(g: GuidanceInput, p: GuidanceParams, dt: float) -> GuidanceOut
     else:
         v_raw = v_des
         w_raw = p.lvf_k_psi * heading_err
+    if windy:  # ground speed and course rate asked -> the airspeed and heading rate that fly them
+        v_raw = airspeed_for(v_raw, psi_d, g.wind)
+        w_raw = w_raw * to_heading_rate
 
     v_cmd = np.clip(v_raw, lim.v_min, lim.v_max)
     w_cmd = np.clip(w_raw, -lim.omega_max, lim.omega_max)
     saturated = (v_cmd != v_raw) | (w_cmd != w_raw)
 
-    if p.law == "vvf":
-        run = (np.abs(e) < p.i_band) & ~saturated
-        i_lim = p.i_max / max(p.ki, 1e-12)
-        integral = np.where(run, np.clip(g.integral + e * dt, -i_lim, i_lim), g.integral)
-    elif p.law == "paper_literal":
-        integral = g.integral + e * dt
-    else:
-        integral = g.integral
+    integral = _integral(g.integral, e, saturated, p, dt)
 
     return GuidanceOutput(
         speed_cmd=v_cmd,

@@ -42,6 +42,9 @@ class GuidanceParams:
     lvf_k: float = 1.0  # [-] Frew's phase-keeping speed gain
     lvf_c: float = 2.0  # [-] guidance parameter; 2 gives Frew's field
     lvf_k_psi: float = 1.0  # [1/s] heading gain reproducing the paper's Frew numbers
+    # --- wind (used when the pose carries an airspeed) ---
+    wind_compensation: bool = True  # estimate the wind; command the airspeed and heading rate that fly the field
+    wind_tau: float = 2.0  # [s] time constant of the wind estimate's low-pass filter (gusts last ~L/V = 17 s)
     limits: Limits = field(default_factory=Limits)
 
     def with_law(self, law: str) -> "GuidanceParams":

@@ -66,7 +66,9 @@ PLOT_FIELDS: dict[str, tuple[str, str]] = {  # name -> (JSON type, meaning [unit
     "groundspeed": ("number", "ground speed the flight controller reports [m/s] (0: no report)"),
     "roll_deg": ("number", "bank angle the flight controller reports [deg, right wing down +]"),
     "autopilot_mode": ("string", "flight mode the autopilot reports ('' for the world's own vehicle)"),
-    "wind_speed": ("number", "wind the flight controller estimates [m/s] (ArduPilot WIND)"),
+    "wind_speed": ("number", "wind the flight controller estimates [m/s] (ArduPilot WIND; the world's vehicle: the true wind)"),
+    "wind_estimate_speed": ("number", "wind the agent estimates [m/s] (0: none)"),
+    "wind_estimate_error": ("number", "|estimated - true wind| at the UAV [m/s] (0 in still air)"),
     "autopilot_refused": ("integer", "commands the autopilot refused, so far"),
 }
 PLOT_SCHEMA: Doc = {
@@ -78,6 +80,8 @@ PLOT_SCHEMA: Doc = {
 GREEN, RED = fx.color(0.15, 0.8, 0.25, 0.9), fx.color(0.95, 0.15, 0.1, 0.9)
 UAV_COLORS = [fx.color(0.12, 0.47, 0.71), fx.color(1.0, 0.5, 0.05), fx.color(0.17, 0.63, 0.17), fx.color(0.58, 0.4, 0.74)]
 ROLE_COLORS = {"master": fx.color(1.0, 0.85, 0.1), "slave": fx.color(0.7, 0.85, 1.0), "none": fx.color(0.8, 0.8, 0.8)}
+WIND_COLOR = fx.color(0.2, 0.5, 0.9, 0.9)
+WIND_SCALE = 8.0  # [m of arrow per m/s of wind]
 TARGET_COLOR, CIRCLE_COLOR, OBSTACLE_COLOR = fx.color(0.1, 0.1, 0.1), fx.color(0.4, 0.4, 0.4, 0.8), fx.color(0.45, 0.45, 0.5, 0.85)
 OBSTACLE_HEIGHT = 30.0  # [m] drawn height of obstacles without one (the LOS test is 2-D)
 CIRCLE_POINTS = 90
@@ -184,7 +188,7 @@ class Deriver:
             for u in tr.uavs:
                 self.trails[u.uav].append((u.x, u.y, 0.5))
             self.next_trail_t = tr.t + TRAIL_STEP
-        entities = self._los(ns, tr)
+        entities = self._los(ns, tr) + self._wind(ns, tr)
         if self.labels_changed or tr.t >= self.next_full_t:
             entities += self._full(ns, tr)
             self.next_full_t = tr.t + FULL_EVERY
@@ -213,6 +217,19 @@ class Deriver:
             ents.append(fx.entity(ns, WORLD, f"estimate{uid}", spheres=[fx.sphere(5.0, c, fx.pose(st.target_x, st.target_y, 0.3))],
                                   lines=[fx.line(ring, c, 1.0, fx.LINE_LOOP)],
                                   metadata=[{"key": "sigma_m", "value": f"{st.target_sigma:.2f}"}]))
+        return ents
+
+    def _wind(self, ns: int, tr: Truth) -> list[Doc]:
+        """The true wind at each UAV as an arrow from it, WIND_SCALE m per m/s (nothing in still air)."""
+        ents = []
+        for u in tr.uavs:
+            speed = math.hypot(u.wind_x, u.wind_y)
+            if speed < 0.01:
+                continue
+            at = fx.pose(u.x, u.y, 2.0, math.atan2(u.wind_y, u.wind_x))
+            ents.append(fx.entity(ns, WORLD, f"wind{u.uav}", arrows=[fx.arrow(WIND_SCALE * speed, 2.0, WIND_COLOR, at)],
+                                  texts=[fx.text(f"wind {speed:.1f} m/s", WIND_COLOR, fx.pose(u.x, u.y, 8.0), 11.0)],
+                                  metadata=[{"key": "wind_mps", "value": f"{speed:.2f}"}]))
         return ents
 
     def _full(self, ns: int, tr: Truth) -> list[Doc]:
@@ -323,4 +340,6 @@ class Deriver:
             "airspeed": vr.airspeed if vr else 0.0, "groundspeed": vr.groundspeed if vr else 0.0,
             "roll_deg": math.degrees(vr.roll) if vr else 0.0, "autopilot_mode": vr.flight_mode if vr else "",
             "wind_speed": math.hypot(vr.wind_x, vr.wind_y) if vr else 0.0, "autopilot_refused": st.autopilot_refused,
+            "wind_estimate_speed": math.hypot(st.wind_x, st.wind_y),
+            "wind_estimate_error": math.hypot(st.wind_x - me.wind_x, st.wind_y - me.wind_y) if (me.wind_x or me.wind_y) else 0.0,
         }

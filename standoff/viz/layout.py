@@ -41,13 +41,18 @@ def build_layout(uavs: Sequence[int] = (1, 2)) -> L.Layout:
     autopilot_plot = L.PlotPanel(title="Flight controller: airspeed vs ground speed [m/s], bank [deg]", config=L.PlotConfig(
         paths=_series(uavs, "airspeed", "airspeed") + _series(uavs, "groundspeed", "ground speed", LIGHT_COLORS)
         + _series(uavs, "roll_deg", "bank", DARK_COLORS), show_legend=True))
+    wind_plot = L.PlotPanel(title="Wind [m/s]: at the UAV (flight controller / truth), the agent's estimate, its error",
+                            config=L.PlotConfig(paths=_series(uavs, "wind_speed", "wind") + _series(
+                                uavs, "wind_estimate_speed", "estimate", LIGHT_COLORS) + _series(
+                                uavs, "wind_estimate_error", "estimate error", DARK_COLORS), show_legend=True,
+                                y_axis_label="m/s"))
     roles = L.StateTransitionsPanel(title="Roles, modes and LOS", config=L.StateTransitionsConfig(
         paths=[L.StateTransitionsSeries(value=f"{plot_topic(u)}.{f}", label=f"UAV {u} {f}", enabled=True)
                for u in uavs for f in ("role", "mode", "visible")], show_legend=True))
     events = L.LogPanel(title="Events", config=L.LogConfig(topic_to_render=TOPIC_LOG, min_log_level=1))
     right = L.SplitContainer(direction="column", items=[
         L.SplitItem(content=range_plot), L.SplitItem(content=phase_plot), L.SplitItem(content=cmd_plot),
-        L.SplitItem(content=timing_plot), L.SplitItem(content=autopilot_plot),
+        L.SplitItem(content=timing_plot), L.SplitItem(content=autopilot_plot), L.SplitItem(content=wind_plot),
         L.SplitItem(proportion=1.3, content=roles), L.SplitItem(content=events)])
     return L.Layout(content=L.SplitContainer(direction="row", items=[
         L.SplitItem(proportion=1.4, content=scene), L.SplitItem(content=right)]))
