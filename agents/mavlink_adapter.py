@@ -104,7 +104,8 @@ class MavlinkAdapter:
 
     def close(self) -> None:
         self.stop.set()
-        self.thread.join(timeout=2.0)
+        if self.thread.is_alive():  # (an adapter that never started has no thread to wait for)
+            self.thread.join(timeout=2.0)
         self.conn.close()
         log.info("UAV %d MAVLink adapter: %s", self.uav, self.counters)
 

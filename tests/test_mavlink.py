@@ -181,6 +181,27 @@ def _ack(c, timeout: float = 1.5):
     return c.recv_match(type="COMMAND_ACK", blocking=True, timeout=timeout)
 
 
+def test_in_wind_the_world_vehicle_reports_airspeed_air_heading_and_wind(links) -> None:
+    """What ArduPilot would tell a ground station in wind: VFR_HUD airspeed vs ground speed, ATTITUDE yaw
+    where the nose points (not the course), WIND where it blows from (the world's AutopilotLink reads it back)."""
+    link = links(11, MavlinkParams(enabled=True))
+    gcs = _client(link.port)
+    time.sleep(0.2)  # the vehicle learns the ground station's address from its heartbeat
+    got: dict[str, object] = {}
+    deadline = time.monotonic() + 5
+    while len(got) < 3 and time.monotonic() < deadline:
+        link.vehicle.telemetry(0, 0.0, 10.0, 20.0, 0.5, 18.0, 0.0, airspeed=14.0, yaw_air=0.2, wind=(3.0, 4.0))
+        m = gcs.recv_match(type=["VFR_HUD", "ATTITUDE", "WIND"], blocking=True, timeout=0.2)
+        if m is not None:
+            got[m.get_type()] = m
+    gcs.close()
+    hud, att, wind = got["VFR_HUD"], got["ATTITUDE"], got["WIND"]
+    assert hud.airspeed == pytest.approx(14.0) and hud.groundspeed == pytest.approx(18.0)
+    assert att.yaw == pytest.approx(heading_to_yaw(0.2), abs=1e-6)
+    # (3, 4) ENU blows towards bearing atan2(3, 4) = 36.87 deg, so it comes from 216.87 deg
+    assert wind.speed == pytest.approx(5.0) and wind.direction == pytest.approx(216.87, abs=0.01)
+
+
 def test_with_signing_an_unsigned_command_is_rejected_and_a_signed_one_accepted() -> None:
     v = MavlinkVehicle(1, "127.0.0.1", port(5), ORIGIN, 100.0, 0.05, key=KEY).start()
     try:

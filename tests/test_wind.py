@@ -158,3 +158,24 @@ def test_a_batch_of_one_run_in_steady_wind_flies_like_the_inprocess_runner() -> 
     tr = run_scenario(sc)
     assert np.max(np.abs(b.r[0] - tr.range_and_los()[0])) < 1e-3
     assert np.array_equal(b.master[0], tr.master)
+
+
+def test_the_world_in_wind_gives_gps_pitot_and_compass_poses_and_the_true_wind() -> None:
+    from standoff.runner import build_world
+
+    sc = scenario("s8_wind", "vvf")
+    sc = replace(sc, wind=replace(sc.wind, turbulence="none"))
+    world = build_world(sc)
+    for k in range(3):
+        world.advance(k, {})  # no commands: straight at the start speed
+    poses, _, truth = world.observe(3)
+    w = sc.wind.steady
+    for n, i in enumerate(sc.uav_ids):
+        p, u = poses[i], truth.uavs[n]
+        ground = p.airspeed * np.array([math.cos(p.yaw), math.sin(p.yaw)]) + w
+        assert p.speed == pytest.approx(float(np.hypot(*ground))) and p.heading == pytest.approx(math.atan2(ground[1], ground[0]))
+        assert p.airspeed == pytest.approx(sc.uavs[n].speed) and p.yaw == pytest.approx(sc.uavs[n].heading)
+        assert (u.wind_x, u.wind_y) == pytest.approx(tuple(w)) and (u.heading, u.speed) == (p.heading, p.speed)
+    reports = world.fleet.reports(3, truth.t)
+    assert world.fleet.reporting and reports[0].airspeed == pytest.approx(poses[1].airspeed)
+    assert reports[0].groundspeed == pytest.approx(poses[1].speed) and (reports[0].wind_x, reports[0].wind_y) == pytest.approx(tuple(w))
