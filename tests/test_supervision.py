@@ -99,5 +99,8 @@ def test_a_stuck_run_is_stopped_and_says_where(tmp_path: Path) -> None:
     assert 0 < int(m.group(1)) < 2000
     assert "--- world:" in log and "--- agent:1:" in log and "--- record:" in log  # every process's last lines
     assert time.monotonic() - t0 < 90  # stopped by the watchdog, not by the test's timeout
-    _, tr = load_recording(tmp_path / "stuck.mcap")  # what was recorded before the stall is kept
-    assert 0 < len(tr.t) <= int(m.group(1)) + 1
+    # what was recorded before the stall is kept, up to about the tick named (the launcher's view of the clock and
+    # the recorder's each trail the world by a few ticks, and the world publishes a tick's truth before its clock)
+    _, tr = load_recording(tmp_path / "stuck.mcap")
+    assert int(m.group(1)) - 10 <= len(tr.t) <= int(m.group(1)) + 4
+    assert np.array_equal(tr.t, np.arange(len(tr.t)) * 0.05)  # no tick missing
