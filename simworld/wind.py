@@ -26,6 +26,7 @@ from typing import Callable
 import numpy as np
 
 from agents.geometry import Array
+from simworld.vehicle import VehicleState
 
 KT = 0.514444  # [m/s] per knot
 FT = 0.3048  # [m] per foot
@@ -125,10 +126,16 @@ class Wind:
     """The wind each UAV flies in: steady + gusts turned into the world frame by the UAV's air heading."""
 
     def __init__(self, shape: tuple[int, ...], params: WindParams, airspeed: float, dt: float, normal: Normal) -> None:
-        self.params = params
         self.base = params.steady
         self.gusts = Gusts(shape, params, airspeed, dt, normal)
         self.now = np.broadcast_to(self.base, (*shape, 2)).copy()  # [m/s, world frame]
+
+    def ground_track(self, v: VehicleState) -> tuple[Array, Array, Array]:
+        """What GPS sees of vehicles flying in this wind: (course [rad], ground speed [m/s], the wind they flew in
+        [m/s, world frame]: the last tick's, or before the first tick the steady wind)."""
+        w = v.wind if v.wind is not None else self.now
+        g = VehicleState(v.position, v.heading, v.speed, v.yaw_rate, w).ground_velocity()
+        return np.arctan2(g[..., 1], g[..., 0]), np.hypot(g[..., 0], g[..., 1]), w
 
     def step(self, heading: Array) -> Array:
         """The wind over the next tick at each UAV, shape + (2,) [m/s, world frame]; heading [rad] its air heading."""

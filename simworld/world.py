@@ -15,7 +15,6 @@ from simworld.obstacles import Obstacle, line_of_sight
 from simworld.rng import STREAM_SENSOR, STREAM_WIND, stream
 from simworld.sensor import Sensor, SensorParams
 from simworld.fleet import Fleet, SimulatedFleet
-from simworld.vehicle import VehicleState
 from simworld.target import Target, TargetProfile
 from simworld.wind import Wind, WindParams, generator_normal
 
@@ -62,9 +61,7 @@ class World:
         v = self.vehicles = self.fleet.state()
         visible_all = line_of_sight(v.position, p_t, self.obstacles)
         if self.wind is not None:  # the pose as GPS (course, ground speed) and pitot (airspeed) and compass see it
-            w = v.wind if v.wind is not None else self.wind.now  # (before the first tick: the steady wind)
-            g = VehicleState(v.position, v.heading, v.speed, v.yaw_rate, w).ground_velocity()
-            course, ground = np.arctan2(g[:, 1], g[:, 0]), np.hypot(g[:, 0], g[:, 1])
+            course, ground, w = self.wind.ground_track(v)
         for n, i in enumerate(self.ids):
             visible = bool(visible_all[n])
             x, y = float(v.position[n, 0]), float(v.position[n, 1])

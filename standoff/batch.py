@@ -172,9 +172,7 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
         visible = line_of_sight(veh.position, p_t, sc.obstacles)
         course, gspeed = veh.heading, veh.speed  # still air: the air values are the ground values
         if wind is not None:
-            gv = VehicleState(veh.position, veh.heading, veh.speed, veh.yaw_rate,
-                              veh.wind if veh.wind is not None else wind.now).ground_velocity()
-            course, gspeed = np.arctan2(gv[..., 1], gv[..., 0]), np.hypot(gv[..., 0], gv[..., 1])
+            course, gspeed, _ = wind.ground_track(veh)
             if compensate:  # agents/agent.py: one estimator step per pose
                 w_est = wind_update(w_est, wind_measurement(gspeed, course, veh.speed, veh.heading), dt, g.wind_tau)
 

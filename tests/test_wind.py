@@ -143,8 +143,8 @@ def test_s8_vvf_mean_error_is_below_frews_in_the_same_wind() -> None:
 
 
 def test_s8_without_wind_compensation_the_range_error_grows() -> None:
-    """Same seeds, same gusts: compensation lowers the VVF's mean error by a fifth or more (measured: 0.38 vs
-    0.57 m; Frew's worst error halves too, 17 vs 34 m: docs/REPRODUCTION.md)."""
+    """Same seeds, same gusts: compensation lowers the VVF's mean error after 100 s by a fifth or more (0.38 vs
+    0.57 m, measured with a throwaway script; Frew's worst error halves too, 17 vs 34 m: docs/REPRODUCTION.md)."""
     on, off = run("s8_wind", "vvf")[0], run("s8_wind", "vvf", wind_compensation=False)[0]
     assert np.mean(_after(on, 100.0)) < 0.8 * np.mean(_after(off, 100.0))
     assert np.max(_after(on, 100.0)) < np.max(_after(off, 100.0))
