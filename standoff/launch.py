@@ -39,6 +39,7 @@ from standoff.netns import Hosts
 from standoff.recording import check_file, load_recording, recover
 from standoff.tables import Progress
 from standoff.transport import free_tcp_port, open_session
+from simworld.node import STARTUP_TIMEOUT as WORLD_STARTUP_TIMEOUT
 
 log = logging.getLogger("standoff.launch")
 GRACE = 5.0  # [s] between SIGINT and SIGKILL when stopping a child
@@ -251,7 +252,8 @@ class Supervisor:
 def stalled_text(tick: int, after: float, running: list[Child]) -> str:
     """Why a run was stopped for making no progress, with the last lines of every process still running."""
     tails = "\n".join(f"--- {c.name}:\n{c.tail()}" for c in running)
-    return f"the run is stuck: no new tick for {after:.0f} s (world at tick {tick}); last log lines:\n{tails}"
+    where = f"world at tick {tick}" if tick >= 0 else "no tick yet: stuck starting up"
+    return f"the run is stuck: no new tick for {after:.0f} s ({where}); last log lines:\n{tails}"
 
 
 def wait_listening(endpoint: str, timeout: float) -> None:
@@ -351,7 +353,7 @@ def main(args: argparse.Namespace) -> int:
         watch_args = argparse.Namespace(connect=connect, listen=watch_listen,
                                         mode=args.mode, run=run, secure_dir=secure_dir, user="launch")
         watcher = open_session(watch_args)
-        latest = {"tick": 0, "t": 0.0, "done": False}
+        latest = {"tick": -1, "t": 0.0, "done": False}  # tick -1: no clock seen yet
 
         def on_clock(s: Any) -> None:
             try:
@@ -365,9 +367,12 @@ def main(args: argparse.Namespace) -> int:
         sup = Supervisor(children, argv, logdir, args, lambda ev: event_pub.put(encode(ev, latest["tick"])))
         finish_deadline = None
         seen_tick, seen_at = -1, time.monotonic()
+        # Before the first clock the processes start, meet and (autopilots) arm: the world gives up on that by
+        # itself after its own start-up timeouts; the watchdog allows those plus its own.
+        first_tick_budget = args.stall_timeout + WORLD_STARTUP_TIMEOUT + (sc.sitl.ready_timeout if sc.autopilots else 0.0)
         while True:
             time.sleep(0.1)
-            progress(min(latest["tick"], sc.ticks), sc.ticks)
+            progress(max(0, min(latest["tick"], sc.ticks)), sc.ticks)
             world = sup.children.get("world")
             run_over = bool(latest["done"]) or (world is not None and world.proc.poll() == 0)
             reason = sup.poll(latest["t"], run_over)
@@ -375,9 +380,9 @@ def main(args: argparse.Namespace) -> int:
                 break
             if latest["tick"] != seen_tick:
                 seen_tick, seen_at = latest["tick"], time.monotonic()
-            elif seen_tick > 0 and not run_over and time.monotonic() - seen_at > args.stall_timeout:
+            elif not run_over and time.monotonic() - seen_at > (args.stall_timeout if seen_tick >= 0 else first_tick_budget):
                 # (the world's own barrier gives up on a silent agent after 10 s; much longer is a stuck run)
-                reason = stalled_text(seen_tick, args.stall_timeout, sup.running())
+                reason = stalled_text(seen_tick, time.monotonic() - seen_at, sup.running())
                 break
             sup.respawn_due(latest["t"], run_over)
             if not sup.pending and not [c for c in sup.running() if not infrastructure(c.name)]:

@@ -121,3 +121,45 @@ def wait_started(procs: Procs, then: float) -> None:
     while "start:" not in procs.log("world") and time.monotonic() < deadline:
         time.sleep(0.1)
     time.sleep(then)
+
+
+def wait_for_world_tick(launch_log: Path, run: str, tick: int, timeout: float) -> int:
+    """Block until the world of a launched run has published clock `tick` (read over Zenoh from the endpoint the
+    launcher's log names); the tick seen. A test that stops a process 'at tick N' stops it there, however loaded
+    the machine is."""
+    import argparse
+    import re
+    import threading
+
+    from protocol.codec import DecodeError, decode
+    from protocol.keys import Keys
+    from standoff.transport import open_session
+
+    deadline = time.monotonic() + timeout
+    ep = None
+    while ep is None and time.monotonic() < deadline:
+        m = re.search(r"started world \(pid \d+\):.* --listen (\S+)", launch_log.read_text(errors="replace"))
+        ep = m.group(1) if m else None
+        time.sleep(0.05)
+    assert ep is not None, "the launcher never started a world:\n" + launch_log.read_text(errors="replace")[-2000:]
+    seen = {"tick": -1}
+    reached = threading.Event()
+
+    def on_clock(s: Any) -> None:
+        try:
+            seen["tick"] = max(seen["tick"], decode(s.payload.to_bytes()).body.tick)
+        except DecodeError:
+            return
+        if seen["tick"] >= tick:
+            reached.set()
+
+    session = open_session(argparse.Namespace(connect=[ep], listen=["tcp/127.0.0.1:0"], mode="peer", run=run,
+                                              secure_dir=None), user="test")
+    try:
+        sub = session.declare_subscriber(Keys(run).clock, on_clock)
+        ok = reached.wait(max(0.0, deadline - time.monotonic()))
+        del sub
+    finally:
+        session.close()
+    assert ok, f"the world did not reach tick {tick} within {timeout:.0f} s (last seen {seen['tick']})"
+    return seen["tick"]

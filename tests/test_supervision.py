@@ -11,7 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from procs import CLI, ROOT, stop_launcher, with_text
+from procs import CLI, ROOT, stop_launcher, wait_for_world_tick, with_text
+from standoff.config import load_scenario
 from standoff.recording import iter_messages, load_recording
 
 ROLES = ROOT / "tests" / "data" / "roles.toml"
@@ -33,12 +34,7 @@ def launch_and_kill(cfg: Path, out: Path, kill_at_tick: int, *extra: str, timeou
             pid = int(m.group(1)) if m else None
             time.sleep(0.05)
         assert pid is not None, err.read_text()[-2000:]
-        world_log = out.with_suffix(".logs") / "world.log"
-        while time.monotonic() < deadline:  # the world logs its start; then the clock must pass kill_at_tick
-            if "start:" in (world_log.read_text(errors="replace") if world_log.exists() else ""):
-                break
-            time.sleep(0.05)
-        time.sleep(kill_at_tick * 0.05 / 15.0)  # lockstep runs this roles scenario at ~15-20x real time
+        wait_for_world_tick(err, load_scenario(cfg).name, kill_at_tick, max(1.0, deadline - time.monotonic()) + 60)
         os.kill(pid, sig)
         stdout, _ = p.communicate(timeout=timeout)
     finally:
@@ -96,7 +92,7 @@ def test_a_stuck_run_is_stopped_and_says_where(tmp_path: Path) -> None:
                              sig=signal.SIGSTOP, rc=1, timeout=120)
     m = re.search(r"the run is stuck: no new tick for 5 s \(world at tick (\d+)\)", log)
     assert m, log[-2000:]
-    assert 0 < int(m.group(1)) < 2000
+    assert 0 <= int(m.group(1)) < 2000
     assert "--- world:" in log and "--- agent:1:" in log and "--- record:" in log  # every process's last lines
     assert time.monotonic() - t0 < 90  # stopped by the watchdog, not by the test's timeout
     # what was recorded before the stall is kept, up to about the tick named (the launcher's view of the clock and
