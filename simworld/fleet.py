@@ -29,6 +29,7 @@ G = 9.80665  # [m/s^2]
 class Fleet(Protocol):
     ids: tuple[int, ...]
     reporting: bool
+    flies_in_world_air: bool  # the world's wind carries it (simulated here), or it has its own (an autopilot's simulator)
 
     def state(self) -> VehicleState: ...
 
@@ -39,6 +40,8 @@ class Fleet(Protocol):
 
 class SimulatedFleet:
     """Every UAV a unicycle under `limits`, all in one state of arrays (index = position in ids)."""
+
+    flies_in_world_air = True
 
     def __init__(self, ids: tuple[int, ...], initial: Mapping[int, tuple[float, float, float, float]], limits: Limits,
                  altitude: float = 0.0, windy: bool = False) -> None:
@@ -72,6 +75,7 @@ class AutopilotFleet:
     """Every UAV an autopilot on its own MAVLink link; the state is each one's newest telemetry."""
 
     reporting = True
+    flies_in_world_air = False
 
     def __init__(self, links: Mapping[int, AutopilotLink]) -> None:
         self.links = dict(links)

@@ -41,8 +41,9 @@ class World:
         self.obstacles = obstacles
         self.target = Target(target)
         # All vehicles in one state of arrays (index = position in uav_ids): one numpy call per tick.
+        in_our_air = fleet is None or fleet.flies_in_world_air  # not an autopilot's own simulator
         self.wind = (Wind((len(uav_ids),), wind, cruise, dt, generator_normal(stream(seed, STREAM_WIND), len(uav_ids)))
-                     if wind.active and fleet is None else None)
+                     if wind.active and in_our_air else None)
         self.fleet: Fleet = fleet if fleet is not None else SimulatedFleet(uav_ids, initial, limits, windy=self.wind is not None)
         self.vehicles = self.fleet.state()
 

@@ -64,6 +64,7 @@ class MetricsParams:
 ADAPTERS = ("zenoh", "mavlink")
 MAVLINK_COMMANDS = ("guided", "setpoint")
 VEHICLE_SOURCES = ("sim", "sitl", "mavlink")
+VEHICLE_MODELS = ("unicycle", "jsbsim")  # how the world flies its own UAVs ([vehicle] source = "sim")
 SITL_PORT, SITL_PORT_STEP = 5760, 10  # ArduPilot SITL instance k: SERIAL0 on 5760 + 10 k, SERIAL1 + 2, SERIAL2 + 3
 
 
@@ -124,6 +125,8 @@ class Scenario:
     vehicle_source: str = "sim"  # [vehicle] source: "sim" (the world flies them), "sitl" or "mavlink" (autopilots)
     sitl: SitlParams = SitlParams()
     wind: WindParams = WindParams()  # [wind]: the air the world's own vehicles fly in
+    vehicle_model: str = "unicycle"  # [vehicle] model: the world's airframe, "unicycle" or "jsbsim" (6-DOF)
+    fdm_rate: float = 120.0  # [Hz] [vehicle] rate_hz: JSBSim's step rate (a whole multiple of the tick rate)
 
     @property
     def autopilots(self) -> bool:
@@ -442,7 +445,14 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
     mavlink = _mavlink(top.sub("mavlink"))
     vt = top.sub("vehicle")
     vsource = vt.str_("source", "sim", choices=VEHICLE_SOURCES)
+    vmodel = vt.str_("model", "unicycle", choices=VEHICLE_MODELS)
+    fdm_rate = vt.num("rate_hz", 120.0, lo=0.0, lo_open=True, hi=2000.0)
     vt.close()
+    if vmodel != "unicycle" and vsource != "sim":
+        raise ConfigError(source, "vehicle.model", f"{vmodel!r} is a model the world flies; with source = {vsource!r} "
+                          "the autopilots fly their own")
+    if abs(fdm_rate * dt - round(fdm_rate * dt)) > 1e-6 or round(fdm_rate * dt) < 1:
+        raise ConfigError(source, "vehicle.rate_hz", f"{fdm_rate} Hz is not a whole number of steps per tick of {dt} s")
     wt = top.sub("wind")
     wind = WindParams(
         speed=wt.num("speed", 0.0, lo=0.0, hi=30.0),
@@ -507,6 +517,7 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
         decision=decision, uavs=tuple(uavs), target=target, obstacles=tuple(obstacles),
         metrics=metrics, links=links, paper=paper, text=text, mavlink=mavlink,
         target_filter=target_filter, graph=graph, vehicle_source=vsource, sitl=sitl, wind=wind,
+        vehicle_model=vmodel, fdm_rate=fdm_rate,
     )
 
 

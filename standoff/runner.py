@@ -16,6 +16,7 @@ from typing import Callable
 from agents.agent import Agent, AgentConfig
 from agents.inputs import InputBuffer
 from protocol.messages import Command, Status
+from protocol.frames import GeoOrigin
 from simworld.fleet import Fleet
 from simworld.links import LinkEmulator, LinkParams
 from simworld.world import World
@@ -24,10 +25,16 @@ from standoff.trace import Trace, TraceBuilder
 
 
 def build_world(sc: Scenario, fleet: Fleet | None = None) -> World:
-    """The scenario's world; `fleet`: who flies the UAVs (default: the world's own simulation)."""
+    """The scenario's world; `fleet`: who flies the UAVs (default: the world's own simulation, [vehicle] model)."""
+    initial = {u.id: (u.x, u.y, u.heading, u.speed) for u in sc.uavs}
+    if fleet is None and sc.vehicle_model == "jsbsim":
+        from simworld.jsbsim_fleet import JsbsimFleet  # imports JSBSim only where it flies
+
+        fleet = JsbsimFleet(sc.uav_ids, initial, sc.uavs[0].limits, GeoOrigin(*sc.mavlink.origin), sc.mavlink.altitude,
+                            sc.fdm_rate, (float(sc.wind.steady[0]), float(sc.wind.steady[1])))
     return World(
         uav_ids=sc.uav_ids,
-        initial={u.id: (u.x, u.y, u.heading, u.speed) for u in sc.uavs},
+        initial=initial,
         limits=sc.uavs[0].limits,  # the config gives every UAV the [airframe] limits
         sensors={u.id: u.sensor for u in sc.uavs},
         target=sc.target,
