@@ -155,6 +155,25 @@ def test_silent_peer_is_undecidable_and_keeps_the_role() -> None:
     assert d.should_share(5.0)  # a UAV that sees shares even when its peer is silent
 
 
+def test_a_dead_masters_last_tuple_in_flight_does_not_bring_it_back() -> None:
+    """The Master's process dies; its last tuple, sent just before, is delivered after the transport reported the
+    death (lockstep delivers a tick's messages at the next one). The Slave must take over, not stay the Slave of a
+    dead Master; a restarted peer's tuples still bring it back."""
+    d = layer()
+    d.receive_tuple(tup(2, 1, 0.0, 1, 1), now=0.0)  # UAV 2 sees, we do not: Master 2
+    d.decision_tick(0.0, 0, 0, 0, 15)
+    d.receive_tuple(tup(2, 2, 1.0, 1, 1), now=1.0)
+    d.decision_tick(1.0, 0, 0, 0, 15)
+    assert d.master == 2
+    d.peer_lost(2)
+    assert not d.receive_tuple(tup(2, 3, 1.1, 1, 1), now=1.1)  # in flight when it died
+    d.note_observation(1.2)
+    d.decision_tick(1.2, 0, 0, 0, 15)
+    assert d.master == 1 and d.role() == "master"  # alone and seeing: Master of itself
+    assert d.receive_tuple(tup(2, 1, 5.0, 1, 1), now=5.0)  # a respawned process (new seq, later time) is heard
+    assert 2 not in d.dead
+
+
 @pytest.mark.parametrize("lag_ticks", [1, 2, 3])
 def test_two_uavs_agree_on_the_master_despite_tuple_latency(lag_ticks: int) -> None:
     """Both acquire together; tuples arrive `lag_ticks` decision ticks late. Phi is time-aligned,

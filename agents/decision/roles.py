@@ -77,6 +77,7 @@ class DecisionLayer:
     streak: int = 0  # consecutive decision ticks with s = 1 (the observability history a tuple carries)
     history: deque[tuple[float, int, int, int]] = field(default_factory=lambda: deque(maxlen=64))  # own (t, s_now, s_prev, streak)
     dead: set[int] = field(default_factory=set)  # peers whose process the transport saw go, not heard since
+    lost_after: dict[int, float] = field(default_factory=dict)  # [s] a dead peer's tuples sent by then were in flight
 
     def note_observation(self, t_obs: float) -> None:
         """The own sensor delivered a target state measured at t_obs [s]."""
@@ -90,6 +91,8 @@ class DecisionLayer:
         if not abs(now - tup.t_send) < self.params.dt_sync:
             self.counters.tuples_discarded += 1
             return False
+        if tup.uav in self.dead and tup.t_send <= self.lost_after.get(tup.uav, -math.inf):
+            return False  # sent before the process died, delivered after: not a sign of life
         cur = self.peer_tuples.get(tup.uav)
         if cur is not None and tup.seq <= cur.seq and not tup.t_send > cur.t_send:  # a newer t_send with a lower
             #                                     seq is a restarted sender (respawned), not a reordering
@@ -109,10 +112,14 @@ class DecisionLayer:
         return bool(self.peer_ids) and len(self.alive_peers(now)) == len(self.peer_ids)
 
     def peer_lost(self, j: int) -> None:
-        """The transport saw peer j's process die: silent from now on."""
+        """The transport saw peer j's process die: silent from now on. Its tuples still in flight (sent up to dt_sync
+        after the newest we have: anything later fails the dt_sync check on arrival) do not bring it back; a
+        restarted process's do."""
         self.peer_rx_time[j] = -math.inf
         if j in self.peer_ids:
             self.dead.add(j)
+            cur = self.peer_tuples.get(j)
+            self.lost_after[j] = (cur.t_send if cur is not None else -math.inf) + self.params.dt_sync
 
     def observable(self, now: float) -> int:
         return int(now - self.last_obs_time <= self.params.obs_timeout)
