@@ -350,6 +350,16 @@ class AgentNode:
                 continue
             self.timing["wait_inputs_s"] += time.monotonic() - mark
             mark = time.monotonic()
+            if self.i not in c.live:
+                # The world is not waiting for us at this tick (we are rejoining, and it has not readmitted us yet):
+                # follow its clock without stepping. A command or status here would be flown or recorded at
+                # random, as the catch-up happens to meet the world's ticks.
+                del self.clocks[tick]
+                self.pose_ticks.discard(tick)
+                self.sensor_ticks.discard(tick)
+                tick += 1
+                since = time.monotonic()
+                continue
             if not self.ready(tick):
                 if tick not in self.pose_ticks or time.monotonic() - since < BARRIER_TIMEOUT:
                     continue
