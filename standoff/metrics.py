@@ -239,14 +239,14 @@ def role_changes(tr: Trace, decision_every: int) -> list[RoleChange]:
 
 def wind_figures(tr: Trace, i: int, settle: float = 60.0) -> dict[str, float | None]:
     """The wind UAV i flew in and how well its agent knew it: the estimate's error after `settle` [s]
-    (its filter's start-up) as RMS and max [m/s]; None where the agent made no estimate."""
+    (its filter's start-up) as RMS and max [m/s]; None where the agent made no estimate or the run ended before."""
     w = tr.uav_wind[i]  # type: ignore[index]
     speed = np.hypot(w[:, 0], w[:, 1])
     out: dict[str, float | None] = {"mean_speed_mps": float(np.mean(speed)), "max_speed_mps": float(np.max(speed)),
                                     "estimate_error_rms_mps": None, "estimate_error_max_mps": None}
     est = tr.wind_estimate[i] if tr.wind_estimate is not None else None
-    if est is not None and np.any(est):
-        late = tr.t >= settle
+    late = tr.t >= settle
+    if est is not None and np.any(est) and np.any(late):
         err = np.hypot(*(est[late] - w[late]).T)
         out["estimate_error_rms_mps"] = float(np.sqrt(np.mean(err**2)))
         out["estimate_error_max_mps"] = float(np.max(err))

@@ -17,6 +17,7 @@ from agents.guidance.params import GuidanceParams, Limits
 from simworld.vehicle import VehicleState, step_vehicle
 from simworld.wind import Gusts, WindParams, dryden_scales, generator_normal
 from standoff.batch import Randomise, run_batch
+from standoff.metrics import summarize
 from standoff.runner import run_scenario
 
 LIGHT = WindParams(speed=0.0, turbulence="light", altitude=100.0)
@@ -135,6 +136,14 @@ def test_s8_vvf_tracks_through_wind_gusts_and_occlusions() -> None:
         assert m["wind"]["max_speed_mps"] > 7.0  # there were gusts on top of the 6 m/s
         assert m["wind"]["estimate_error_rms_mps"] < 0.8  # and the agent followed them
     assert s["role_changes"] >= 4  # the roles still swap at the occlusions
+
+
+def test_a_windy_run_shorter_than_the_estimates_settling_time_has_no_estimate_figures() -> None:
+    """(The summary of a 30 s windy run crashed: the estimate's error was taken over the empty stretch after 60 s.)"""
+    sc = replace(scenario("s8_wind"), duration=30.0)
+    w = summarize(sc, run_scenario(sc))["uav"]["1"]["wind"]
+    assert w["estimate_error_rms_mps"] is None and w["estimate_error_max_mps"] is None
+    assert w["mean_speed_mps"] > 4.0  # the wind itself is still reported
 
 
 def test_s8_vvf_mean_error_is_below_frews_in_the_same_wind() -> None:
