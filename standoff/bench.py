@@ -128,9 +128,9 @@ def bench_latency(n: int = 2000) -> dict[str, float]:
             "rtt_p50_us": float(np.percentile(r, 50)), "rtt_p99_us": float(np.percentile(r, 99))}
 
 
-def bench_lockstep(n_uavs: int = 2, seconds: float = 200.0) -> dict[str, float]:
-    """Distributed lockstep run (world + n agents, no recorder): simulated s per wall s."""
-    sc = load_scenario(CONFIGS / "s3_occlusion.toml")
+def bench_lockstep(n_uavs: int = 2, seconds: float = 200.0, config: str = "s3_occlusion.toml") -> dict[str, float]:
+    """Distributed lockstep run (world + n agents, no recorder) of `config`: simulated s per wall s."""
+    sc = load_scenario(CONFIGS / config)
     text = sc.text.replace("duration = 800.0", f"duration = {seconds}")
     with tempfile.TemporaryDirectory() as d:
         cfg = Path(d) / "bench.toml"
@@ -158,6 +158,7 @@ def main(args: argparse.Namespace) -> int:
     runner = bench_runner()
     lat = bench_latency()
     s3 = bench_lockstep(2, 200.0)
+    s3_jsbsim = bench_lockstep(2, 200.0, "s3_jsbsim.toml")
     scaling = {n: bench_lockstep(n, 30.0) for n in (2, 4, 8)}
     mc_s3 = bench_montecarlo(1000)
     mc_n = [bench_montecarlo(r, 2, 120.0) for r in (50, 200, 1000, 4000)]
@@ -167,6 +168,8 @@ def main(args: argparse.Namespace) -> int:
         **runner,
         "lockstep_speed_factor": s3["speed_factor"],
         "lockstep_tick_ms": s3["tick_ms"],
+        "lockstep_speed_factor_jsbsim": s3_jsbsim["speed_factor"],
+        "lockstep_tick_ms_jsbsim": s3_jsbsim["tick_ms"],
         **lat,
         "agent_tick_us": bench_agent_tick(),
         "batch_uav_steps_per_s": bench_batch(),
@@ -185,6 +188,8 @@ def main(args: argparse.Namespace) -> int:
         "| measure | value |\n|---|---|\n"
         f"| **lockstep, separate processes over Zenoh**, S3 (world + 2 agents, 20 Hz, 200 s simulated, no recorder) | "
         f"{res['lockstep_speed_factor']:.1f} x real time ({res['lockstep_tick_ms']:.2f} ms per tick; goal 100 x) |\n"
+        f"| the same on the **JSBSim airframe** (`configs/s3_jsbsim.toml`: 2 JSBSim aircraft at 120 Hz in the world) | "
+        f"{res['lockstep_speed_factor_jsbsim']:.1f} x real time ({res['lockstep_tick_ms_jsbsim']:.2f} ms per tick; goal 10 x) |\n"
         f"| inter-process message latency, one way (half the round trip, 100 B, loopback TCP) | "
         f"p50 {res['latency_p50_us']:.0f} us, p99 {res['latency_p99_us']:.0f} us |\n"
         f"| in-process runner, S3 (2 UAVs, 20 Hz), simulated s per wall s | {res['inprocess_speed_factor']:.1f} x real time "

@@ -48,14 +48,16 @@ def _run(job: tuple[str, str, str] | tuple[str, str, str, str]) -> tuple[str, st
 
 
 WIND_RUNS = (("vvf", True), ("lvf", True), ("vvf", False), ("lvf", False))  # S8: law, wind compensation
+WIND_SCENARIOS = ("s8_wind", "s8_wind_jsbsim")  # the unicycle and the JSBSim airframe in the same air
+JSBSIM_RUNS = (("s1_jsbsim", "vvf"), ("s1_jsbsim", "lvf"), ("s3_jsbsim", "vvf"), ("s3_jsbsim", "lvf"))
 
 
-def _run_wind(job: tuple[str, str, bool]) -> tuple[str, str, dict[str, Any], Trace]:
-    """S8 with one law, wind compensation on or off (labelled law, or law-nocomp)."""
-    folder, law, on = job
-    sc = load_scenario(Path(folder) / "s8_wind.toml").with_law(law).with_wind_compensation(on)
+def _run_wind(job: tuple[str, str, str, bool]) -> tuple[str, str, dict[str, Any], Trace]:
+    """An S8 file with one law, wind compensation on or off (labelled law, or law-nocomp)."""
+    folder, name, law, on = job
+    sc = load_scenario(Path(folder) / f"{name}.toml").with_law(law).with_wind_compensation(on)
     tr = run_scenario(sc)
-    return "s8_wind", law if on else f"{law}-nocomp", summarize(sc, tr), tr
+    return name, law if on else f"{law}-nocomp", summarize(sc, tr), tr
 
 
 def _sweep(job: tuple[str, str, float]) -> dict[str, Any]:
@@ -180,6 +182,55 @@ def wind_section(w: Any, sc: dict[str, Any], S: Any, T: Any, R: float, mc: dict[
       "(issue 14): continuity >= 99.9 %, VVF max |r - R| after convergence <= 8 m, VVF's mean below Frew's. "
       "(SPEC's convergence time is when |r - r_final| last leaves 2 m; gusts push it late, so the row after 100 s, "
       "the end of the approach, is the stricter figure.)\n")
+    cols = wind_table(w, S, T, R, "s8_wind", s8.duration)
+    figures.distance_errors([(c, T("s8_wind", k)) for k, c in cols], R, figdir / "s8_wind_distance_error.png",
+                            "S8 (6 m/s wind, light turbulence): r - R, compensation on and off", ylim=40)
+    w("![S8 distance error](figures/s8_wind_distance_error.png)\n")
+    w("The same four runs on the 6-DOF airframe (`configs/s8_wind_jsbsim.toml`: JSBSim's atmosphere gets the same "
+      "steady wind and the same gusts; see the JSBSim section):\n")
+    wind_table(w, S, T, R, "s8_wind_jsbsim", s8.duration)
+    w(f"### Monte Carlo: S8, {MC_RUNS} randomised runs per law\n")
+    w("`standoff montecarlo configs/s8_wind.toml --runs 200 --guidance vvf,lvf` (compensation on; every run its own gusts):\n")
+    w("```")
+    w(stats_table({law: statistics(pr) for law, pr in mc.items()}))
+    w("```\n")
+    histograms(mc, figdir / "montecarlo_s8.png", f"S8 (wind): {MC_RUNS} runs per law")
+    w("![Monte Carlo S8](figures/montecarlo_s8.png)\n")
+
+
+def jsbsim_section(w: Any, sc: dict[str, Any], S: Any, T: Any, R: float, figdir: Path) -> None:
+    """S1 and S3 on the 6-DOF airframe beside the unicycle: the same guidance, a real airframe's inner loops."""
+    w("## The 6-DOF airframe: S1 and S3 on JSBSim\n")
+    w("`configs/s1_jsbsim.toml` and `configs/s3_jsbsim.toml` are S1 and S3 with `[vehicle] model = \"jsbsim\"`: every "
+      "UAV is a JSBSim aircraft (simworld/jsbsim/aircraft/standoff_uav: the Aerosonde's geometry and coefficients "
+      "from Beard & McLain, App. E, at 2 kg so it flies 7-23 m/s), stepped at 120 Hz under the 20 Hz guidance, "
+      "flown by inner loops built from JSBSim's own flight-control components (airspeed by throttle, the commanded "
+      "heading rate as a coordinated-turn bank limited to the airframe's turn rate, altitude hold). The agents are "
+      "unchanged: they see the pose and command airspeed and heading rate, as on the unicycle. Goals (issue 14): S1 in "
+      "the +-2 m band within 35 s with steady error <= 0.5 m; S3 continuity 100 %, max |r - R| after convergence "
+      "<= 5 m, role changes within 2 of the unicycle run.\n")
+    w("| scenario | law | airframe | convergence time [s] | steady error [m] | max \\|r-R\\| after convergence [m] | "
+      "continuity | role changes |")
+    w("|---|---|---|---|---|---|---|---|")
+    for n_j, n_u in (("s1_jsbsim", "s1_stationary"), ("s3_jsbsim", "s3_occlusion")):
+        for law in ("vvf", "lvf"):
+            for name, airframe in ((n_u, "unicycle"), (n_j, "JSBSim")):
+                m = S(name, law)
+                us = sorted(m["uav"])
+                per = lambda key, d: " / ".join(fmt(m["uav"][u][key], d) for u in us)  # noqa: E731
+                cont = " / ".join(f"{m['uav'][u]['continuity'] * 100:.2f} %" for u in us)
+                w(f"| {n_u} | {law} | {airframe} | {per('convergence_time_s', 1)} | {per('steady_state_error_m', 3)} | "
+                  f"{per('max_error_after_convergence_m', 2)} | {cont} | "
+                  f"{m.get('role_changes', 0)} |")
+    w("")
+    figures.distance_errors([("VVF, unicycle", T("s3_occlusion", "vvf")), ("VVF, JSBSim", T("s3_jsbsim", "vvf"))], R,
+                            figdir / "s3_jsbsim_distance_error.png", "S3: r - R, unicycle vs JSBSim airframe", ylim=30)
+    w("![S3 on JSBSim](figures/s3_jsbsim_distance_error.png)\n")
+    w("The JSBSim world's speed in lockstep, beside the unicycle's, is in docs/BENCHMARKS.md (`make bench`).\n")
+
+
+def wind_table(w: Any, S: Any, T: Any, R: float, name: str, duration: float) -> list[tuple[str, str]]:
+    """One S8 file's table: both laws, compensation on and off; the columns (key, label)."""
     cols = [("vvf", "VVF"), ("lvf", "Frew"), ("vvf-nocomp", "VVF, no compensation"), ("lvf-nocomp", "Frew, no compensation")]
     w("| | " + " | ".join(c for _, c in cols) + " |")
     w("|---|" + "---|" * len(cols))
@@ -191,40 +242,33 @@ def wind_section(w: Any, sc: dict[str, Any], S: Any, T: Any, R: float, mc: dict[
          lambda s, t: " / ".join(f"{s['uav'][u]['max_error_after_convergence_m']:.2f}" for u in ("1", "2"))),
         ("mean \\|r-R\\| after convergence UAV1 / UAV2 [m]",
          lambda s, t: " / ".join(fmt(s["uav"][u]["steady_state_error_m"], 2) for u in ("1", "2"))),
-        ("max \\|r-R\\| after 100 s [m]", lambda s, t: f"{_window_max(t, R, 100.0, s8.duration):.2f}"),
+        ("max \\|r-R\\| after 100 s [m]", lambda s, t: f"{_window_max(t, R, 100.0, duration):.2f}"),
         ("final phase error [deg]", lambda s, t: f"{s['final_phase_error_deg']:.2f}"),
     ]
     for label, cell in rows:
-        w(f"| {label} | " + " | ".join(cell(S("s8_wind", k), T("s8_wind", k)) for k, _ in cols) + " |")
+        w(f"| {label} | " + " | ".join(cell(S(name, k), T(name, k)) for k, _ in cols) + " |")
     w("")
-    figures.distance_errors([(c, T("s8_wind", k)) for k, c in cols], R, figdir / "s8_wind_distance_error.png",
-                            "S8 (6 m/s wind, light turbulence): r - R, compensation on and off", ylim=40)
-    w("![S8 distance error](figures/s8_wind_distance_error.png)\n")
-    w(f"### Monte Carlo: S8, {MC_RUNS} randomised runs per law\n")
-    w("`standoff montecarlo configs/s8_wind.toml --runs 200 --guidance vvf,lvf` (compensation on; every run its own gusts):\n")
-    w("```")
-    w(stats_table({law: statistics(pr) for law, pr in mc.items()}))
-    w("```\n")
-    histograms(mc, figdir / "montecarlo_s8.png", f"S8 (wind): {MC_RUNS} runs per law")
-    w("![Monte Carlo S8](figures/montecarlo_s8.png)\n")
+    return cols
 
 
 def main(args: argparse.Namespace) -> int:
     folder, docs = str(args.configs), Path(args.docs)
     figdir = docs / "figures"
-    jobs: list[Any] = [(folder, n, law) for n in SCENARIOS for law in LAWS] + [(folder, *b) for b in BEYOND]
+    jobs: list[Any] = ([(folder, n, law) for n in SCENARIOS for law in LAWS] + [(folder, *b) for b in BEYOND]
+                       + [(folder, *j) for j in JSBSIM_RUNS])
+    wind_jobs = [(folder, n, law, on) for n in WIND_SCENARIOS for law, on in WIND_RUNS]
     sweep_jobs = [(folder, law, w) for law in ("vvf", "lvf") for w in SWEEP_SPEEDS]
     t0 = time.monotonic()
     res: dict[tuple[str, str], tuple[dict[str, Any], Trace]] = {}
     progress = Progress("reproduce")
-    total = len(jobs) + len(WIND_RUNS) + len(sweep_jobs)
+    total = len(jobs) + len(wind_jobs) + len(sweep_jobs)
     with ProcessPoolExecutor(max_workers=max(1, os.cpu_count() or 1)) as pool:
         done = 0
         for name, law, summary, tr in pool.map(_run, jobs):
             res[(name, law)] = (summary, tr)
             done += 1
             progress(done, total)
-        for name, law, summary, tr in pool.map(_run_wind, [(folder, law, on) for law, on in WIND_RUNS]):
+        for name, law, summary, tr in pool.map(_run_wind, wind_jobs):
             res[(name, law)] = (summary, tr)
             done += 1
             progress(done, total)
@@ -239,7 +283,8 @@ def main(args: argparse.Namespace) -> int:
     mc_wind = {law: montecarlo(wind_sc, MC_RUNS, 0, law) for law in ("vvf", "lvf")}
     elapsed = time.monotonic() - t0
 
-    sc = {n: load_scenario(Path(folder) / f"{n}.toml") for n in SCENARIOS + tuple(b[0] for b in BEYOND) + ("s8_wind",)}
+    sc = {n: load_scenario(Path(folder) / f"{n}.toml")
+          for n in SCENARIOS + tuple(b[0] for b in BEYOND) + WIND_SCENARIOS + tuple(j[0] for j in JSBSIM_RUNS)}
     R = sc["s1_stationary"].uavs[0].guidance.radius
     S = lambda n, law: res[(n, law)][0]  # noqa: E731
     T = lambda n, law: res[(n, law)][1]  # noqa: E731
@@ -380,6 +425,7 @@ def main(args: argparse.Namespace) -> int:
 
     beyond(w, sc, S, T, R, mc, figdir)
     wind_section(w, sc, S, T, R, mc_wind, figdir)
+    jsbsim_section(w, sc, S, T, R, figdir)
 
     w("## paper_literal on every scenario\n")
     w("| scenario | max \\|r-R\\| in the last 20% of the run [m] |")
