@@ -126,3 +126,18 @@ def test_a_lockstep_jsbsim_run_is_reproducible_bit_for_bit(tmp_path: Path) -> No
     assert s["max_position_difference_vs_sim_m"] == 0.0
     for u in ("1", "2"):  # the agents' wind estimates work on the airframe too (pitot, compass, GPS through JSBSim)
         assert s["uav"][u]["wind"]["estimate_error_rms_mps"] < 1.0, s["uav"][u]["wind"]
+
+
+def test_s8_on_jsbsim_the_vvf_tracks_through_wind_gusts_and_occlusions() -> None:
+    """Issue 14 on the airframe: continuity >= 99.9 % per UAV, max |r - R| <= 8 m after the approach (100 s), in
+    S8's 6 m/s wind with light turbulence; the agents' wind estimate follows the gusts JSBSim flew in."""
+    sc = load_scenario(CONFIGS / "s8_wind_jsbsim.toml")
+    tr = run_scenario(sc)
+    s = summarize(sc, tr)
+    late = tr.t >= 100.0
+    assert np.max(np.abs(tr.range_and_los()[0][:, late] - 200.0)) <= 8.0
+    for u in ("1", "2"):
+        assert s["uav"][u]["continuity"] >= 0.999, s["uav"][u]["continuity"]
+        assert s["uav"][u]["wind"]["max_speed_mps"] > 7.0  # gusts on top of the 6 m/s
+        assert s["uav"][u]["wind"]["estimate_error_rms_mps"] < 1.0
+    assert s["role_changes"] >= 4
