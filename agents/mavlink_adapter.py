@@ -11,7 +11,12 @@ fixed-wing autopilot accepts, converting frames once, here (ENU world vs NED MAV
   the yaw rate (type mask 1479), for autopilots that take velocity setpoints.
 
 Pose: LOCAL_POSITION_NED ("local") or GLOBAL_POSITION_INT through the configured origin
-("global"), heading from ATTITUDE when it is of the same instant. In lockstep the command
+("global"); its heading is the course over the ground from that message's velocity (below 1 m/s,
+ATTITUDE's yaw), its airspeed VFR_HUD's and its yaw ATTITUDE's, so the agent can estimate the wind
+(ground minus air velocity) as it does from the world's poses. In wind the guidance commands
+airspeed and the *heading* rate; ArduPlane's GUIDED holds a *course*, so the heading rate is
+turned back into the course rate it stands for (chi' = psi' v_a cos(chi - psi) / v_g) for the
+course lead, unless the agent flies without wind compensation (then its rate is a course rate). In lockstep the command
 is confirmed before the tick is reported done (COMMAND_ACK, or the POSITION_TARGET echo);
 in real time it streams (re-sent every KEEPALIVE s if the agent has nothing newer).
 A NACK, a missing ack or a silent vehicle is logged and counted; the agent keeps running.
@@ -55,10 +60,12 @@ class AdapterCounters:
 
 class MavlinkAdapter:
     def __init__(self, uav_id: int, endpoint: str, params: MavlinkParams, dt: float, on_pose: Callable[[Pose], None],
-                 key: bytes | None = None, streams: bool = False, connect_timeout: float = 60.0) -> None:
+                 key: bytes | None = None, streams: bool = False, connect_timeout: float = 60.0,
+                 heading_rate_commands: bool = True) -> None:
         """`endpoint`: a pymavlink URL (udpout:HOST:PORT for the world's vehicles, tcp:HOST:PORT for an autopilot).
         `streams`: ask the autopilot for position and attitude at the guidance rate (an autopilot does not
-        stream to a link until told; the world's vehicles always do)."""
+        stream to a link until told; the world's vehicles always do). `heading_rate_commands`: the agent's rates are
+        heading rates whenever its poses carry airspeed (its wind compensation is on)."""
         self.uav, self.p, self.dt, self.on_pose = uav_id, params, dt, on_pose
         self.origin = GeoOrigin(*params.origin)
         self.streams = streams
@@ -76,6 +83,9 @@ class MavlinkAdapter:
         self.acks: dict[int, int] = {}  # command id -> result of its latest ack
         self.echo_ms = -1  # time_boot_ms of the latest POSITION_TARGET_LOCAL_NED echo
         self.attitude: tuple[int, float] | None = None  # (time_boot_ms, yaw [rad NED])
+        self.airspeed = 0.0  # [m/s] VFR_HUD's, latest; 0: none yet
+        self.heading_rate_commands = heading_rate_commands
+        self.air: tuple[float, float, float, float] | None = None  # latest pose's (airspeed, yaw, course, ground speed)
         self.last_cmd: tuple[float, float, float, float] | None = None  # (t, speed, yaw rate, heading)
         self.last_sent = 0.0
         self.stop = threading.Event()
@@ -90,7 +100,8 @@ class MavlinkAdapter:
         self.thread.start()
         if self.streams:
             pos = mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED if self.p.position == "local" else mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
-            request_intervals(self.conn, self.uav, {pos: 1.0 / self.dt, mav.MAVLINK_MSG_ID_ATTITUDE: 1.0 / self.dt})
+            request_intervals(self.conn, self.uav, {pos: 1.0 / self.dt, mav.MAVLINK_MSG_ID_ATTITUDE: 1.0 / self.dt,
+                                                    mav.MAVLINK_MSG_ID_VFR_HUD: 1.0 / self.dt})
         deadline = time.monotonic() + timeout
         with self.cond:
             while self.last_heartbeat is None and time.monotonic() < deadline and not self.stop.is_set():
@@ -129,9 +140,9 @@ class MavlinkAdapter:
                     0.0, 0.0, 0.0, vn, ve, 0.0, 0.0, 0.0, 0.0, 0.0, yaw_rate_enu_to_ned(yaw_rate))
             self._sent()
             return self._wait(lambda: self.echo_ms == ms) if confirm else True
-        lead = math.copysign(min(abs(yaw_rate) * TURN_LEAD, math.pi / 2), yaw_rate)  # [rad]
+        lead = math.copysign(min(abs(self._course_rate(yaw_rate)) * TURN_LEAD, math.pi / 2), yaw_rate)  # [rad]
         course_deg = math.degrees(heading_to_yaw(heading + lead)) % 360.0
-        accel = speed * abs(yaw_rate)  # [m/s^2] a = V omega: the autopilot slews at omega
+        accel = speed * abs(yaw_rate)  # [m/s^2] a = V omega: the autopilot slews at omega (in wind: v_a psi', the bank's)
         with self.lock:
             self.acks.pop(mav.MAV_CMD_GUIDED_CHANGE_SPEED, None)
             self.acks.pop(mav.MAV_CMD_GUIDED_CHANGE_HEADING, None)
@@ -147,6 +158,15 @@ class MavlinkAdapter:
         with self.lock:
             results = [self.acks.get(c) for c in (mav.MAV_CMD_GUIDED_CHANGE_SPEED, mav.MAV_CMD_GUIDED_CHANGE_HEADING)]
         return got and all(r == mav.MAV_RESULT_ACCEPTED for r in results)
+
+    def _course_rate(self, yaw_rate: float) -> float:
+        """[rad/s] the course rate a commanded rate stands for: itself, or in wind the heading rate turned back."""
+        with self.lock:
+            air = self.air
+        if not self.heading_rate_commands or air is None:
+            return yaw_rate
+        va, yaw, course, vg = air
+        return yaw_rate * va * max(math.cos(course - yaw), 0.3) / max(vg, 1.0)
 
     def _sent(self, n: int = 1) -> None:
         with self.lock:
@@ -232,6 +252,9 @@ class MavlinkAdapter:
         elif kind == "ATTITUDE":
             with self.lock:
                 self.attitude = (m.time_boot_ms, m.yaw)
+        elif kind == "VFR_HUD":
+            with self.lock:
+                self.airspeed = max(0.0, float(m.airspeed))
         elif kind == "LOCAL_POSITION_NED" and self.p.position == "local":
             x, y, _ = ned_to_enu(m.x, m.y, m.z)
             self._pose(m.time_boot_ms, x, y, m.vx, m.vy)
@@ -241,12 +264,16 @@ class MavlinkAdapter:
 
     def _pose(self, ms: int, x: float, y: float, vn: float, ve: float) -> None:
         with self.lock:
-            att = self.attitude
+            att, airspeed = self.attitude, self.airspeed
             self.counters.poses += 1
         speed = math.hypot(vn, ve)
-        if att is not None and att[0] == ms:
-            heading = yaw_to_heading(att[1])
-        else:
-            heading = math.atan2(vn, ve)  # course over ground, ENU (no wind: the heading)
+        yaw = yaw_to_heading(att[1]) if att is not None else None  # where the nose points [rad ENU]
+        # the course over the ground (GPS); nearly stopped it says nothing, and the nose does
+        heading = math.atan2(vn, ve) if speed > 1.0 or yaw is None else yaw
         t = ms / 1000.0
-        self.on_pose(Pose(self.uav, int(round(t / self.dt)), t, x, y, heading, speed))
+        if airspeed > 0.0 and yaw is not None:
+            with self.lock:
+                self.air = (airspeed, yaw, heading, speed)
+            self.on_pose(Pose(self.uav, int(round(t / self.dt)), t, x, y, heading, speed, airspeed, yaw))
+        else:
+            self.on_pose(Pose(self.uav, int(round(t / self.dt)), t, x, y, heading, speed))

@@ -102,8 +102,9 @@ class AgentNode:
         def on_pose(p: Pose) -> None:  # on the adapter's thread: hand it to the loop like a Zenoh pose
             self.inbox.q.put(Received("pose", self.i, Envelope("pose", p.tick, 0, p), "mavlink"))
 
+        spec = next(u for u in self.sc.uavs if u.id == self.i)
         return MavlinkAdapter(self.i, endpoint, m, self.sc.dt, on_pose, key, streams=self.sc.autopilots,
-                              connect_timeout=STARTUP_TIMEOUT)
+                              connect_timeout=STARTUP_TIMEOUT, heading_rate_commands=spec.guidance.wind_compensation)
 
     # ---- inputs
     def handle(self, r: Received) -> None:

@@ -38,7 +38,7 @@ from protocol.mavlink import (
 log = logging.getLogger("standoff.mavlink.vehicle")
 CLIENT_TTL = 10.0  # [s] a client that has been silent this long stops getting telemetry
 HEARTBEAT_PERIOD = 1.0  # [s] wall time
-VFR_HZ = 4.0  # [Hz] of simulated time
+VFR_HZ = 20.0  # [Hz] of simulated time: with every pose (the agent takes its airspeed with each; ArduPlane streams it at the rate asked)
 G = 9.80665  # [m/s^2]
 
 
@@ -130,19 +130,20 @@ class MavlinkVehicle:
         lat, lon, alt = self.origin.to_geodetic(x, y, self.altitude)
         roll = math.atan2(v_air * yaw_ned_rate, G)  # coordinated turn: bank into the turn
         hdg_cdeg = int(round(math.degrees(yaw) * 100)) % 36000
-        msgs = [
-            self.mav.attitude_encode(ms, roll, 0.0, yaw, 0.0, 0.0, yaw_ned_rate),
-            self.mav.local_position_ned_encode(ms, n, e, d, vn, ve, vd),
-            self.mav.global_position_int_encode(ms, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
-                                                int(round(self.altitude * 1000)), int(round(vn * 100)), int(round(ve * 100)),
-                                                int(round(vd * 100)), hdg_cdeg),
-        ]
+        # attitude and air data before the position: the receiver's pose (made on the position) then has them
+        msgs = [self.mav.attitude_encode(ms, roll, 0.0, yaw, 0.0, 0.0, yaw_ned_rate)]
         every = max(1, int(round(1.0 / (VFR_HZ * self.dt))))
         if tick % every == 0:
             msgs.append(self.mav.vfr_hud_encode(v_air, speed, hdg_cdeg // 100, 50, self.altitude, 0.0))
             if wind != (0.0, 0.0):  # direction it comes *from* [deg, compass]
                 from_deg = (math.degrees(math.atan2(wind[0], wind[1])) + 180.0) % 360.0
                 msgs.append(self.mav.wind_encode(from_deg, math.hypot(*wind), 0.0))
+        msgs += [
+            self.mav.local_position_ned_encode(ms, n, e, d, vn, ve, vd),
+            self.mav.global_position_int_encode(ms, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
+                                                int(round(self.altitude * 1000)), int(round(vn * 100)), int(round(ve * 100)),
+                                                int(round(vd * 100)), hdg_cdeg),
+        ]
         self._send(msgs)
 
     # ---- the MAVLink side

@@ -202,6 +202,30 @@ def test_in_wind_the_world_vehicle_reports_airspeed_air_heading_and_wind(links) 
     assert wind.speed == pytest.approx(5.0) and wind.direction == pytest.approx(216.87, abs=0.01)
 
 
+def test_in_wind_the_adapter_poses_course_and_air_data_and_flies_the_course_rate_a_heading_rate_stands_for(links) -> None:
+    """The agent's wind estimate needs course + ground speed (GPS) and airspeed + yaw (pitot, compass) in one pose;
+    its wind-compensated guidance commands a heading rate, which ArduPlane's course hold must get as the course
+    rate chi' = psi' v_a cos(chi - psi) / v_g."""
+    from agents.mavlink_adapter import TURN_LEAD
+
+    link = links(12, MavlinkParams(enabled=True))
+    assert link.adapter.start(5.0)
+    link.vehicle.telemetry(4, 0.2, 10.0, 20.0, 0.5, 18.0, 0.0, airspeed=14.0, yaw_air=0.2, wind=(3.0, 4.0))
+    deadline = time.monotonic() + 2
+    while not link.poses and time.monotonic() < deadline:
+        time.sleep(0.01)
+    p = link.poses[-1]
+    assert p.heading == pytest.approx(0.5, abs=1e-3) and p.speed == pytest.approx(18.0, abs=0.01)  # course, ground
+    assert p.airspeed == pytest.approx(14.0) and p.yaw == pytest.approx(0.2, abs=1e-6)
+    assert link.adapter.command(0.2, 14.0, 0.05, p.heading, confirm=True)
+    course_rate = 0.05 * 14.0 * math.cos(0.5 - 0.2) / 18.0
+    aimed = lambda: math.remainder(link.vehicle.target_heading - p.heading, 2 * math.pi)  # noqa: E731  [rad] the lead
+    assert aimed() == pytest.approx(course_rate * TURN_LEAD, abs=1e-4)
+    link.adapter.heading_rate_commands = False  # an agent without wind compensation commands course rates
+    assert link.adapter.command(0.25, 14.0, 0.05, p.heading, confirm=True)
+    assert aimed() == pytest.approx(0.05 * TURN_LEAD, abs=1e-4)
+
+
 def test_with_signing_an_unsigned_command_is_rejected_and_a_signed_one_accepted() -> None:
     v = MavlinkVehicle(1, "127.0.0.1", port(5), ORIGIN, 100.0, 0.05, key=KEY).start()
     try:
