@@ -138,10 +138,11 @@ def sitl_commands(sc: Scenario, args: argparse.Namespace, logdir: Path) -> dict[
 
     binary = sitl_binary(args, args.config)
     origin = GeoOrigin(*sc.mavlink.origin)
-    base_defaults = sc.sitl.defaults or str(binary.with_name("plane.parm"))
+    # (absolute: each instance runs in its own folder, where a path relative to ours would not be found)
+    base_defaults = str(Path(sc.sitl.defaults).resolve()) if sc.sitl.defaults else str(binary.with_name("plane.parm"))
     out = {}
     for u in sc.uavs:
-        folder = logdir / f"sitl{u.id}"
+        folder = (logdir / f"sitl{u.id}").resolve()
         folder.mkdir(parents=True, exist_ok=True)
         params = {"TKOFF_ALT": sc.altitude_of(u.id), **dict(sc.sitl.params)}
         (folder / "standoff.parm").write_text("".join(f"{k} {v:g}\n" for k, v in params.items()))

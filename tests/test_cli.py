@@ -34,3 +34,28 @@ def test_bad_config_is_a_clear_error(tmp_path: Path) -> None:
     p = standoff("sim", str(bad))
     assert p.returncode == 2
     assert "guidance.radius" in p.stderr and "bad.toml" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_sitl_instances_get_absolute_parameter_files_whatever_the_output_path(tmp_path, monkeypatch) -> None:
+    """Each SITL instance runs in its own folder: a recording path relative to ours (the default recordings/...)
+    once gave it a parameter file it could not find ("PANIC: Failed to load defaults")."""
+    import argparse
+    import os
+    from pathlib import Path
+
+    from standoff.config import load_scenario
+    from standoff.launch import sitl_commands
+
+    root = Path(__file__).resolve().parent.parent
+    fake = tmp_path / "arduplane"
+    fake.write_text("#!/bin/sh\n")
+    fake.chmod(0o755)
+    (tmp_path / "plane.parm").write_text("")
+    sc = load_scenario(root / "configs" / "s3_sitl_wind.toml")
+    monkeypatch.chdir(tmp_path)
+    cmds = sitl_commands(sc, argparse.Namespace(sitl=str(fake), config="s3_sitl_wind.toml"), Path("recordings/x.logs"))
+    for cmd, folder in cmds.values():
+        files = cmd[cmd.index("--defaults") + 1].split(",")
+        assert all(os.path.isabs(f) and Path(f).is_file() for f in files), files
+        assert folder.is_absolute()
+        assert "SIM_WIND_SPD 5" in Path(files[-1]).read_text()  # the scenario's overrides are in it
