@@ -88,6 +88,16 @@ class BlockRandom:
         return np.concatenate([g.uniform(lo, hi, (m, *tail)) for g, m in self.parts])
 
 
+def check_batchable(sc: Scenario) -> None:
+    """ValueError, naming why, for a scenario the vectorised runner cannot fly."""
+    if len({u.guidance for u in sc.uavs}) != 1:
+        raise ValueError("the batch runner flies one guidance law and gain set for every UAV")
+    if sc.vehicle_model != "unicycle" or sc.autopilots:
+        what = f"model = {sc.vehicle_model!r}" if sc.vehicle_model != "unicycle" else f"source = {sc.vehicle_source!r}"
+        raise ValueError(f"{sc.source}: the batch runner flies the unicycle, vectorised; [vehicle] {what} "
+                         "runs one scenario at a time (standoff sim, standoff launch)")
+
+
 def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
               progress: Callable[[int, int], None] | None = None, track: np.ndarray | None = None,
               first_run: int = 0) -> BatchTrace:
@@ -97,8 +107,7 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
     ids_a = np.array(ids)
     dp, fp = sc.decision, sc.target_filter
     g = sc.uavs[0].guidance
-    if len({u.guidance for u in sc.uavs}) != 1:
-        raise ValueError("the batch runner flies one guidance law and gain set for every UAV")
+    check_batchable(sc)
     lim = g.limits
     rng = BlockRandom(seed, first_run, runs)
     tgt = target_track(sc) if track is None else track

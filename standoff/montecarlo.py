@@ -18,7 +18,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from standoff.batch import BLOCK, BatchTrace, Randomise, run_batch, target_track
+from standoff.batch import BLOCK, BatchTrace, Randomise, check_batchable, run_batch, target_track
 from standoff.config import Scenario
 from standoff.metrics import changes_of, convergence_time, ideal_masters, phase_convergence_time, steady_state_error
 
@@ -98,6 +98,7 @@ def montecarlo(sc: Scenario, runs: int, seed: int = 0, law: str | None = None, m
     chunk's stored arrays stay near 0.2 GB. Chunks are whole blocks of random streams
     (batch.BLOCK runs), so run r is the same whatever the chunk size or the number of workers.
     """
+    check_batchable(sc.with_law(law) if law else sc)  # before any worker starts
     cores = workers or os.cpu_count() or 1
     if not chunk:
         cap = max(1, MAX_CHUNK_ELEMENTS // (len(sc.uav_ids) * sc.ticks))

@@ -141,3 +141,13 @@ def test_s8_on_jsbsim_the_vvf_tracks_through_wind_gusts_and_occlusions() -> None
         assert s["uav"][u]["wind"]["max_speed_mps"] > 7.0  # gusts on top of the 6 m/s
         assert s["uav"][u]["wind"]["estimate_error_rms_mps"] < 1.0
     assert s["role_changes"] >= 4
+
+
+def test_montecarlo_on_a_jsbsim_scenario_says_the_batch_runner_flies_the_unicycle() -> None:
+    import subprocess
+
+    from procs import CLI
+
+    r = subprocess.run(CLI + ["montecarlo", str(CONFIGS / "s1_jsbsim.toml"), "--runs", "4"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "batch runner flies the unicycle" in r.stderr and "model = 'jsbsim'" in r.stderr, r.stderr
