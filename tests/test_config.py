@@ -64,8 +64,9 @@ def test_duplicate_uav_ids_rejected() -> None:
 
 def test_every_shipped_config_loads(configs_dir: Path) -> None:
     names = sorted(p.stem for p in configs_dir.glob("*.toml"))
-    assert names == ["s1_stationary", "s2_fast", "s2_manoeuvring", "s3_occlusion", "s3_sitl", "s4_noisy",
-                     "s4_sitl", "s5_dual_occlusion", "s6_three_uavs", "s7_four_uavs_ring", "s8_wind"]
+    assert names == ["s1_jsbsim", "s1_stationary", "s2_fast", "s2_manoeuvring", "s3_jsbsim", "s3_occlusion", "s3_sitl",
+                     "s3_sitl_wind", "s4_noisy", "s4_sitl", "s5_dual_occlusion", "s6_three_uavs", "s7_four_uavs_ring",
+                     "s8_wind", "s8_wind_jsbsim"]
     for p in configs_dir.glob("*.toml"):
         assert load_scenario(p).ticks > 0
 
