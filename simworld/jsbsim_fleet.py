@@ -14,7 +14,6 @@ origin of the scenario ([mavlink] origin), exactly (protocol.frames.GeoOrigin).
 """
 from __future__ import annotations
 
-import logging
 import math
 import os
 from pathlib import Path
@@ -23,11 +22,10 @@ from typing import Any, Mapping
 import numpy as np
 
 from agents.guidance.params import Limits
-from protocol.frames import GeoOrigin
+from protocol.frames import GeoOrigin, heading_to_yaw, yaw_rate_enu_to_ned
 from protocol.messages import VehicleReport
 from simworld.vehicle import VehicleState
 
-log = logging.getLogger("standoff.jsbsim")
 ROOT = Path(__file__).resolve().parent / "jsbsim"  # JSBSim root: aircraft/standoff_uav/standoff_uav.xml
 AIRCRAFT = "standoff_uav"
 FT = 0.3048  # [m/ft]
@@ -92,8 +90,7 @@ def trim(airspeed: float, h_sl: float, limits: Limits, rate_hz: float) -> dict[s
     # The pitch loop's output at trim is elevator-trim + (-2)(theta_cmd - theta): carry its total as the feed-forward
     # so the real aircraft holds it with the loops' integrators at zero.
     return {"alpha": alpha, "elevator": fdm["fcs/elevator-pos-rad"] - 2.0 * theta, "elevator_pos": fdm["fcs/elevator-pos-rad"],
-            "throttle": fdm["ap/throttle-pos-norm"],
-            "airspeed": fdm["velocities/vt-fps"] * FT, "altitude": fdm["position/h-sl-ft"] * FT}
+            "throttle": fdm["ap/throttle-pos-norm"]}
 
 
 def _set_limits(fdm: Any, limits: Limits) -> None:
@@ -118,15 +115,16 @@ class JsbsimFleet:
         trims: dict[float, dict[str, float]] = {}
         for i in ids:
             x, y, heading, speed = initial[i]
-            tr = trims.get(speed) or trims.setdefault(speed, trim(speed, self.h_sl, limits, rate_hz))
+            if speed not in trims:  # one trim per start speed
+                trims[speed] = trim(speed, self.h_sl, limits, rate_hz)
+            tr = trims[speed]
             fdm = new_fdm(rate_hz)
             _set_limits(fdm, limits)
             fdm["ap/elevator-trim-rad"] = tr["elevator"]
             fdm["ap/throttle-trim-norm"] = tr["throttle"]
             lat, lon, _ = origin.to_geodetic(x, y, altitude)
-            _initial(fdm, lat, lon, self.h_sl, math.pi / 2 - heading, speed, tr, wind0)
+            _initial(fdm, lat, lon, self.h_sl, heading_to_yaw(heading), speed, tr, wind0)
             self.fdms.append(fdm)
-        self.wind = np.zeros((len(ids), 2))  # [m/s, world frame] the air each flies in over the current tick
         self.vs = self._read(None)
 
     def _read(self, wind: np.ndarray | None) -> VehicleState:
@@ -140,7 +138,7 @@ class JsbsimFleet:
             ae = (f["velocities/v-east-fps"] - f["atmosphere/total-wind-east-fps"]) * FT
             hdg[k] = math.atan2(an, ae)
             spd[k] = math.hypot(an, ae)
-            rate[k] = -f["velocities/psidot-rad_sec"]  # JSBSim's heading turns clockwise
+            rate[k] = yaw_rate_enu_to_ned(f["velocities/psidot-rad_sec"])  # (the same sign flip either way)
         return VehicleState(pos, hdg, spd, rate, wind)
 
     def state(self) -> VehicleState:
@@ -154,7 +152,7 @@ class JsbsimFleet:
         for k, f in enumerate(self.fdms):
             v = float(np.clip(np.nan_to_num(speed_cmd[k], nan=self.vs.speed[k]), lim.v_min, lim.v_max))
             f["ap/airspeed-cmd-mps"] = v
-            f["ap/heading-rate-cmd-rps"] = -float(np.nan_to_num(yaw_rate_cmd[k], nan=0.0))
+            f["ap/heading-rate-cmd-rps"] = yaw_rate_enu_to_ned(float(np.nan_to_num(yaw_rate_cmd[k], nan=0.0)))
             w = (0.0, 0.0) if wind is None else (float(wind[k, 0]), float(wind[k, 1]))
             f["atmosphere/wind-north-fps"] = w[1] / FT
             f["atmosphere/wind-east-fps"] = w[0] / FT

@@ -11,7 +11,8 @@
   Changed from the book, so the airframe flies the paper's Table 3 envelope (7-23 m/s):
   mass 2.0 kg (the book's 13.5 kg Aerosonde cruises at 35 m/s), inertias scaled with the
   mass (same geometry), k_motor 30 m/s (the book's 80 is for the heavier aircraft).
-  Trim at 15 m/s: alpha -0.6 deg, elevator -2.2 deg, throttle 0.53.
+  Trim (simworld.jsbsim_fleet.trim at the scenarios' 588 m): 7 m/s alpha 15.3 deg, elevator -14.3 deg,
+  throttle 0.20; 15 m/s alpha -0.35 deg, elevator -2.4 deg, throttle 0.53; 23 m/s alpha -2.7 deg, throttle 0.81.
 
   Inner loops (JSBSim flight-control components; the world sets the ap/*-cmd properties
   from the agent's airspeed and heading-rate commands every guidance tick):
