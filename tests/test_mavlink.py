@@ -288,12 +288,16 @@ def test_a_plain_pymavlink_client_sees_the_world_vehicles_match_the_truth(tmp_pa
     assert hb.custom_mode == 15 and hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED and hb.get_srcSystem() == 1
     sc, tr = load_recording(tmp_path / "gcs.mcap")
     assert len(local) > 500 and len(glob) > 500
+    # The read loop can stop between two messages of one tick (its own deadline), and UDP may drop
+    # a datagram on a loaded machine: compare the ticks both messages arrived for, and ask for nearly all.
+    both = sorted(set(local) & set(glob))
+    assert len(both) >= 0.99 * max(len(local), len(glob)), (len(both), len(local), len(glob))
     worst_local = worst_global = 0.0
-    for ms, m in local.items():
+    for ms in both:
+        m, g = local[ms], glob[ms]
         k = int(round(ms / 1000 / sc.dt))
         x, y = tr.pos[0, k]
         worst_local = max(worst_local, abs(m.y - x), abs(m.x - y))  # NED: x north, y east
-        g = glob[ms]
         e, n, _ = ORIGIN.to_local(g.lat / 1e7, g.lon / 1e7, g.alt / 1000)
         worst_global = max(worst_global, abs(e - x), abs(n - y))
     assert worst_local < 1e-3 and worst_global < 0.02  # float32 metres; degE7 integers (1.1 cm)
