@@ -8,7 +8,8 @@ relative position q = (x, y) [m], its ground heading psi [rad] and ground speed 
 
 A steady behaviour is periodic in that frame: q(T) = q(0), v(T) = v(0) and psi(T) = psi(0) +
 2 pi k, with k = 1 for motions that circle the target and k = 0 for those that do not (weaving
-or escorting beside it). The bound is the least long-run error any such motion has: the
+or escorting beside it; for v_min <= w <= v_max escorting on the circle is exact and is added
+analytically, `escort`). The bound is the least long-run error any such motion has: the
 time-mean of |r - R| (and, separately, its maximum), r = |q|. It is found by direct multiple
 shooting (RK4 on each of N intervals, piecewise-constant controls, the period free) with
 CasADi and IPOPT, from several starts in both families; every solution is then re-integrated
@@ -171,7 +172,7 @@ def _guesses(p: Problem, k: int, N: int) -> list[dict[str, Any]]:
                 out.append({"X": np.vstack([x, y, psi, v]), "U": U, "T": T})
     else:
         for phi0 in (math.pi / 2, math.pi / 4, 3 * math.pi / 4):
-            for amp, T in ((20.0, 60.0), (60.0, 120.0), (5.0, 30.0)):
+            for amp, T in ((20.0, 60.0), (60.0, 120.0), (5.0, 30.0), (0.0, 60.0)):  # amp 0: escorting (exact for w >= v_min)
                 t = np.linspace(0, T, N + 1)
                 s = amp * np.sin(2 * math.pi * t / T)  # weave along the circle's tangent at the station
                 x = p.R * math.cos(phi0) - s * math.sin(phi0)
@@ -186,10 +187,25 @@ def _guesses(p: Problem, k: int, N: int) -> list[dict[str, Any]]:
     return out
 
 
+def escort(p: Problem, N: int = 120, T: float = 60.0) -> dict[str, Any] | None:
+    """The motion that needs no optimiser: for v_min <= w <= v_max, fly beside the target at its speed on the
+    circle (error 0). An interior-point solver only approaches it (v sits on its bound), so it is a family of its
+    own, checked by the same re-integration as every solution."""
+    if not p.v_min <= p.w <= p.v_max:
+        return None
+    x0 = np.array([0.0, p.R, 0.0, p.w])
+    U = np.zeros((N, 2))
+    check = reintegrate(p, x0, U, T)
+    return {"family": "escort", "T": T, "X": [x0.tolist()] * (N + 1), "U": U.tolist(), **check}
+
+
 def bound_at(p: Problem, N: int = 120, log: Any = None) -> dict[str, Any]:
     """The best motion found for each objective (mean, max) over both families and every start."""
     best: dict[str, dict[str, Any] | None] = {"mean": None, "max": None}
     tried = 0
+    e = escort(p, N)
+    if e is not None:
+        best = {"mean": {"objective": "mean", **e}, "max": {"objective": "max", **e}}
     for objective in ("mean", "max"):
         for k in (1, 0):
             for g in _guesses(p, k, N):

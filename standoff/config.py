@@ -307,6 +307,9 @@ def _guidance(t: _Table, base: GuidanceParams, limits: Limits) -> GuidanceParams
         vc_max=t.num("vc_max", base.vc_max, lo=0.0, lo_open=True),
         turn_margin=t.num("turn_margin", base.turn_margin, lo=0.0, lo_open=True, hi=1.0),
         k_psi=t.num("k_psi", base.k_psi, lo=0.0),
+        fast_lo=t.num("fast_lo", base.fast_lo, lo=0.0),
+        fast_hi=t.num("fast_hi", base.fast_hi, lo=0.0),
+        station_band=t.num("station_band", base.station_band, lo=0.0, lo_open=True, hi=math.pi),
         lvf_v0=t.num("lvf_v0", base.lvf_v0, lo=0.0, lo_open=True),
         lvf_k=t.num("lvf_k", base.lvf_k, lo=0.0),
         lvf_c=t.num("lvf_c", base.lvf_c, lo=0.0, lo_open=True),
@@ -315,6 +318,8 @@ def _guidance(t: _Table, base: GuidanceParams, limits: Limits) -> GuidanceParams
         wind_tau=t.num("wind_tau", base.wind_tau, lo=0.0, lo_open=True),
         limits=limits,
     )
+    if g.fast_hi < g.fast_lo:
+        raise t.err("fast_hi", f"must be >= fast_lo ({g.fast_lo}), got {g.fast_hi}")
     t.close()
     return g
 

@@ -64,18 +64,21 @@ def load_bound(path: Path = BOUND_FILE) -> dict[float, dict[str, Any]]:
     return out
 
 
-def envelope(sc: Scenario, speeds: Sequence[float], laws: Sequence[str] = LAWS, duration: float = DURATION,
-             settle: float = SETTLE, sensor_range: float = SENSOR_RANGE, workers: int | None = None,
-             bound_file: Path = BOUND_FILE) -> list[dict[str, Any]]:
-    """One record per target speed: each law's steady mean/max error, range and spacing, and the bound."""
-    jobs = [(law, w) for w in speeds for law in laws]
-    with ProcessPoolExecutor(max_workers=workers or max(1, os.cpu_count() or 1)) as pool:
-        res = list(pool.map(_job, [(sc, law, w, duration, settle, sensor_range) for law, w in jobs]))
+def jobs(sc: Scenario, speeds: Sequence[float], laws: Sequence[str] = LAWS, duration: float = DURATION,
+         settle: float = SETTLE, sensor_range: float = SENSOR_RANGE) -> list[tuple[Scenario, str, float, float, float, float]]:
+    """The runs of an envelope, one per (law, speed), for `run_job` in any process pool."""
+    return [(sc, law, w, duration, settle, sensor_range) for w in speeds for law in laws]
+
+
+def rows_of(results: Sequence[dict[str, Any]], speeds: Sequence[float], laws: Sequence[str] = LAWS,
+            bound_file: Path = BOUND_FILE) -> list[dict[str, Any]]:
+    """One record per target speed from the runs' results: each law's steady mean/max error, range, spacing, and
+    the bound."""
     bound = load_bound(bound_file)
     rows = []
     for w in speeds:
         rec: dict[str, Any] = {"target_speed_mps": w}
-        for r in res:
+        for r in results:
             if r["w"] == w:
                 law = r["law"]
                 rec[f"{law}_mean_m"], rec[f"{law}_max_m"] = round(r["mean_m"], 4), round(r["max_m"], 4)
@@ -91,7 +94,24 @@ def envelope(sc: Scenario, speeds: Sequence[float], laws: Sequence[str] = LAWS, 
     return rows
 
 
-def _job(a: tuple[Scenario, str, float, float, float, float]) -> dict[str, Any]:
+def envelope(sc: Scenario, speeds: Sequence[float], laws: Sequence[str] = LAWS, duration: float = DURATION,
+             settle: float = SETTLE, sensor_range: float = SENSOR_RANGE, workers: int | None = None,
+             bound_file: Path = BOUND_FILE) -> list[dict[str, Any]]:
+    """One record per target speed: each law's steady mean/max error, range and spacing, and the bound."""
+    with ProcessPoolExecutor(max_workers=workers or max(1, os.cpu_count() or 1)) as pool:
+        res = list(pool.map(run_job, jobs(sc, speeds, laws, duration, settle, sensor_range)))
+    return rows_of(res, speeds, laws, bound_file)
+
+
+def holdable(sc: Scenario) -> float:
+    """[m/s] Fastest target around which the scenario's UAVs can fly the circle exactly."""
+    from standoff.bound import Problem, holdable_limit
+
+    lim = sc.uavs[0].limits
+    return holdable_limit(Problem(0.0, sc.uavs[0].guidance.radius, lim.v_min, lim.v_max, lim.a_max, lim.omega_max))
+
+
+def run_job(a: tuple[Scenario, str, float, float, float, float]) -> dict[str, Any]:
     return steady(*a)
 
 
@@ -111,6 +131,7 @@ def figure(rows: Sequence[dict[str, Any]], laws: Sequence[str], path: Path, hold
         if hold:
             ax.axvline(hold, color="k", lw=0.8, ls=":", label=f"circle holdable up to {hold:.2f} m/s")
         ax.set_yscale("symlog", linthresh=1.0)
+        ax.set_ylim(bottom=0.0)  # errors are >= 0 (symlog would show an empty negative half)
         ax.set_xlabel("target speed [m/s]")
         ax.set_ylabel("[m]")
         ax.set_title(title, fontsize=10)
@@ -128,11 +149,7 @@ def main(args: Any) -> int:
         raise ValueError(f"--speeds: target speeds must be >= 0, got {speeds}")
     rows = envelope(sc, speeds, laws, args.duration, args.settle, args.sensor_range, args.workers)
     if args.figure:
-        from standoff.bound import Problem, holdable_limit
-
-        lim = sc.uavs[0].limits
-        hold = holdable_limit(Problem(0.0, sc.uavs[0].guidance.radius, lim.v_min, lim.v_max, lim.a_max, lim.omega_max))
-        figure(rows, laws, Path(args.figure), hold)
+        figure(rows, laws, Path(args.figure), holdable(sc))
     if args.json:
         print(json.dumps(rows, indent=2))
     else:
@@ -146,4 +163,4 @@ def main(args: Any) -> int:
     return 1 if any(r["below_bound"] for r in rows) else 0
 
 
-__all__ = ["envelope", "steady", "straight", "load_bound", "main"]
+__all__ = ["envelope", "jobs", "rows_of", "run_job", "holdable", "steady", "straight", "load_bound", "figure", "main"]

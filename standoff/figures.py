@@ -136,18 +136,3 @@ def roles(tr: Trace, path: Path, title: str) -> Path:
     a2.legend(fontsize=7)
     return save_figure(fig, path)
 
-
-def speed_sweep(rows: Sequence[dict], path: Path) -> Path:
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for law in sorted({r["law"] for r in rows}):
-        sel = [r for r in rows if r["law"] == law]
-        w = [r["target_speed"] for r in sel]
-        ax.plot(w, [r["mean_error_m"] for r in sel], "o" + LAW_STYLE.get(law, "-"), label=f"{law} mean |r-R|")
-        ax.plot(w, [r["max_error_m"] for r in sel], "s" + LAW_STYLE.get(law, "-"), alpha=0.6, label=f"{law} max |r-R|")
-    ax.set_yscale("symlog", linthresh=1.0)
-    ax.set_xlabel("target speed [m/s]")
-    ax.set_ylabel("range error after 150 s [m]")
-    ax.set_title("Graceful degradation: error vs target speed (5 deg/s yaw limit, R = 200 m)")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    return save_figure(fig, path)

@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from standoff import figures
+from standoff import envelope, figures
+from standoff.bound import DEFAULT_SPEEDS
 from standoff.config import load_scenario
 from standoff.metrics import summarize
 from standoff.montecarlo import histograms, montecarlo, statistics, stats_table
@@ -28,7 +29,6 @@ from standoff.trace import Trace
 
 SCENARIOS = ("s1_stationary", "s2_manoeuvring", "s2_fast", "s3_occlusion", "s4_noisy")
 LAWS = ("vvf", "lvf", "paper_literal")
-SWEEP_SPEEDS = (0.0, 1.0, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0)  # [m/s]
 
 
 BEYOND: tuple[tuple[str, ...], ...] = (  # (scenario, law[, target filter: labelled law+filter])
@@ -58,16 +58,6 @@ def _run_wind(job: tuple[str, str, str, bool]) -> tuple[str, str, dict[str, Any]
     sc = load_scenario(Path(folder) / f"{name}.toml").with_law(law).with_wind_compensation(on)
     tr = run_scenario(sc)
     return name, law if on else f"{law}-nocomp", summarize(sc, tr), tr
-
-
-def _sweep(job: tuple[str, str, float]) -> dict[str, Any]:
-    """Constant-speed target (no manoeuvres): range error after the approach, both UAVs."""
-    folder, law, w = job
-    sc = load_scenario(Path(folder) / "s2_manoeuvring.toml").with_law(law)
-    sc = replace(sc, duration=300.0, target=replace(sc.target, speed0=w, manoeuvres=()))
-    tr = run_scenario(sc)
-    err = np.abs(tr.range_and_los()[0] - sc.uavs[0].guidance.radius)[:, tr.t >= 150.0]
-    return {"law": law, "target_speed": w, "mean_error_m": float(np.mean(err)), "max_error_m": float(np.max(err))}
 
 
 def _window_max(tr: Trace, radius: float, a: float, b: float) -> float:
@@ -257,7 +247,8 @@ def main(args: argparse.Namespace) -> int:
     jobs: list[Any] = ([(folder, n, law) for n in SCENARIOS for law in LAWS] + [(folder, *b) for b in BEYOND]
                        + [(folder, *j) for j in JSBSIM_RUNS])
     wind_jobs = [(folder, n, law, on) for n in WIND_SCENARIOS for law, on in WIND_RUNS]
-    sweep_jobs = [(folder, law, w) for law in ("vvf", "lvf") for w in SWEEP_SPEEDS]
+    env_sc = load_scenario(Path(folder) / "s2_manoeuvring.toml")
+    sweep_jobs = envelope.jobs(env_sc, DEFAULT_SPEEDS)
     t0 = time.monotonic()
     res: dict[tuple[str, str], tuple[dict[str, Any], Trace]] = {}
     progress = Progress("reproduce")
@@ -273,10 +264,11 @@ def main(args: argparse.Namespace) -> int:
             done += 1
             progress(done, total)
         sweep = []
-        for row in pool.map(_sweep, sweep_jobs):
+        for row in pool.map(envelope.run_job, sweep_jobs):
             sweep.append(row)
             done += 1
             progress(done, total)
+    env_rows = envelope.rows_of(sweep, DEFAULT_SPEEDS)
     mc_sc = load_scenario(Path(folder) / "s3_occlusion.toml")
     mc = {law: montecarlo(mc_sc, MC_RUNS, 0, law) for law in ("vvf", "lvf")}
     wind_sc = load_scenario(Path(folder) / "s8_wind.toml")
@@ -297,7 +289,8 @@ def main(args: argparse.Namespace) -> int:
     for n in ("s2_manoeuvring", "s2_fast", "s3_occlusion", "s4_noisy"):
         scenario_figures(sc[n], [(law, T(n, law)) for law in ("vvf", "lvf")], figdir, n, ylim=None if n == "s2_fast" else 30)
     f.trajectories(sc["s3_occlusion"], T("s3_occlusion", "lvf"), figdir / "s3_occlusion_trajectory_lvf.png", "S3 trajectories (Frew LVF)")
-    f.speed_sweep(sweep, figdir / "speed_sweep.png")
+    hold = envelope.holdable(env_sc)
+    envelope.figure(env_rows, envelope.LAWS, figdir / "speed_envelope.png", hold)
 
     # ---- the report
     L: list[str] = []
@@ -358,30 +351,44 @@ def main(args: argparse.Namespace) -> int:
     w("![S2 phase error](figures/s2_manoeuvring_phase_error.png)\n")
     w("![S2 speeds](figures/s2_manoeuvring_speeds_vvf.png)\n")
 
-    w("## S2-fast — graceful degradation with target speed\n")
+    w("## Fast targets — the speed envelope and its bound\n")
+    g0 = sc["s1_stationary"].uavs[0].guidance
+    w(f"A {R:.0f} m circle can be flown exactly around a target moving straight at w only while "
+      f"w <= sqrt(v_min R omega_max) - v_min = **{hold:.2f} m/s** (where the UAV flies against the target its ground "
+      "speed must stay >= v_min while its turn rate u^2 / (R (u - w)) stays <= omega_max). From v_min (7 m/s) on, a UAV "
+      "can instead fly beside the target on the circle, exactly. Between the two neither is possible.\n")
+    w("The **bound** (`make bound`, standoff/bound.py, cached in agents/guidance/data/bound.json) is the least steady "
+      "error of any periodic motion under the limits that the optimiser (CasADi/IPOPT, direct multiple shooting, 42 starts "
+      "per speed in the circling and non-circling families, plus the exact escort) found; every solution is re-flown on a "
+      "20x finer grid and those figures are what it holds. The laws fly `standoff envelope` (S2's limits, gains and "
+      "starts, a target moving straight from t = 0, 900 s, error after 400 s, the worse UAV):\n")
+    w("| target speed [m/s] | VVF mean / max [m] | Frew mean / max [m] | bound mean / max [m] | VVF spacing error [deg] |")
+    w("|---|---|---|---|---|")
+    for r in env_rows:
+        b = "—" if r["bound_mean_m"] is None else f"{r['bound_mean_m']:.2f} / {r['bound_max_m']:.2f}"
+        w(f"| {r['target_speed_mps']:g} | {r['vvf_mean_m']:.2f} / {r['vvf_max_m']:.2f} | {r['lvf_mean_m']:.2f} / "
+          f"{r['lvf_max_m']:.2f} | {b} | {r.get('vvf_spacing_deg', 0.0):.1f} |")
+    w("")
+    w(f"Up to {g0.fast_lo:g} m/s the VVF circles (at the relative speed the yaw limit can hold, `holdable_circling_speed`; "
+      "beyond the holdable speed it loops out a little on the side where it flies against the target). From there it "
+      "stops circling: the UAVs keep stations on the target's track, one behind and one ahead (180 deg apart, the "
+      "consensus offsets); slower than v_min they weave across the track there, from v_min on they fly beside the target. "
+      "No law is below the bound at any speed (a law under it would mean the search missed a motion).\n")
+    w("![speed envelope](figures/speed_envelope.png)\n")
     tr_f = T("s2_fast", "vvf")
     err_f = np.abs(tr_f.range_and_los()[0] - R)
-    w("Range error of S2-fast (VVF) after the approach (t > 120 s), binned by the target's speed at that moment:\n")
-    w("| target speed [m/s] | time in bin [s] | mean \\|r-R\\| UAV1 / UAV2 [m] | max \\|r-R\\| UAV1 / UAV2 [m] |")
-    w("|---|---|---|---|")
+    w("### S2-fast (6 -> 2 -> 7 m/s)\n")
+    w("Range error after the approach (t > 120 s), binned by the target's speed at that moment (VVF / Frew):\n")
+    w("| target speed [m/s] | time in bin [s] | VVF mean UAV1 / UAV2 [m] | VVF max UAV1 / UAV2 [m] | Frew mean UAV1 / UAV2 [m] | Frew max UAV1 / UAV2 [m] |")
+    w("|---|---|---|---|---|---|")
+    tr_fl = T("s2_fast", "lvf")
+    err_fl = np.abs(tr_fl.range_and_los()[0] - R)
     for lo, hi in ((0.0, 2.1), (2.1, 5.0), (5.0, 6.5), (6.5, 8.1)):
         m = (tr_f.t > 120.0) & (tr_f.target[:, 3] >= lo) & (tr_f.target[:, 3] < hi)
         if m.any():
-            w(f"| {lo:g}-{hi:g} | {m.sum() * sc['s2_fast'].dt:.0f} | "
-              f"{' / '.join(f'{np.mean(err_f[i, m]):.2f}' for i in range(2))} | {' / '.join(f'{np.max(err_f[i, m]):.1f}' for i in range(2))} |")
+            cells = [f"{' / '.join(f'{fn(e[i, m]):.1f}' for i in range(2))}" for e in (err_f, err_fl) for fn in (np.mean, np.max)]
+            w(f"| {lo:g}-{hi:g} | {m.sum() * sc['s2_fast'].dt:.0f} | {cells[0]} | {cells[1]} | {cells[2]} | {cells[3]} |")
     w("")
-    w("Constant-speed sweep (S2 geometry, no manoeuvres, 300 s, error over 150-300 s, both UAVs):\n")
-    w("| target speed [m/s] | VVF mean [m] | VVF max [m] | Frew mean [m] | Frew max [m] |")
-    w("|---|---|---|---|---|")
-    for ws in SWEEP_SPEEDS:
-        rv = next(r for r in sweep if r["law"] == "vvf" and r["target_speed"] == ws)
-        rl = next(r for r in sweep if r["law"] == "lvf" and r["target_speed"] == ws)
-        w(f"| {ws:g} | {rv['mean_error_m']:.2f} | {rv['max_error_m']:.2f} | {rl['mean_error_m']:.2f} | {rl['max_error_m']:.2f} |")
-    w("")
-    w("Up to ~2.5 m/s the VVF holds the circle (it circles at the relative speed the 5 deg/s limit can hold, "
-      "`holdable_circling_speed`); beyond ~3.7 m/s no speed in 7..23 m/s can hold a 200 m circle around the target, and "
-      "the error grows with target speed while the track is kept (continuity 100%).\n")
-    w("![speed sweep](figures/speed_sweep.png)\n")
     w("![S2-fast distance error](figures/s2_fast_distance_error.png)\n")
 
     w("## S3 — occlusion, role transition\n")

@@ -41,16 +41,19 @@ def test_s2_vvf_manoeuvre_errors_below_frew_at_each_manoeuvre() -> None:
             assert v["uav"][uav]["manoeuvre_error_m"][at] < f["uav"][uav]["manoeuvre_error_m"][at], (uav, at)
 
 
-def test_s2_fast_errors_stay_bounded_and_grow_with_target_speed() -> None:
+def test_s2_fast_errors_stay_bounded_and_at_7_mps_the_vvf_keeps_stations_better_than_frew() -> None:
     tr, s = run("s2_fast", "vvf")
+    tl, _ = run("s2_fast", "lvf")
     R = 200.0
     err = np.abs(tr.range_and_los()[0] - R)
+    err_l = np.abs(tl.range_and_los()[0] - R)
     settled = tr.t > 120.0
     assert np.max(err[:, settled]) < 0.9 * R  # bounded: the UAVs never lose the target or overfly it
+    fast = tr.t >= 650.0  # the target speeds up to 7 m/s (= v_min): the VVF stops circling and flies beside it
+    after = tr.t >= 700.0  # once there
     for i in range(2):
-        slow = settled & (tr.target[:, 3] < 2.5)
-        fast = settled & (tr.target[:, 3] > 6.5)
-        assert np.mean(err[i, fast]) > np.mean(err[i, slow])
+        assert np.max(err[i, fast]) < np.max(err_l[i, fast])
+        assert np.max(err[i, after]) < 15.0 < np.max(err_l[i, after])
     assert min(m["continuity"] for m in s["uav"].values()) == 1.0
 
 

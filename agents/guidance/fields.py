@@ -78,6 +78,66 @@ def holdable_circling_speed(target_speed: Array, p: GuidanceParams) -> Array:
     return np.where((disc >= 0.0) & (u_hi >= lo), u_hi, np.clip(2.0 * w, lo, hi))
 
 
+def fast_weight(target_speed: Array, p: GuidanceParams) -> Array:
+    """sigma(w) in [0, 1]: how far the VVF has traded circling for station keeping (smoothstep over
+    [fast_lo, fast_hi] of the target speed w [m/s]; 0 below, 1 above)."""
+    x = np.clip((np.asarray(target_speed, dtype=float) - p.fast_lo) / max(p.fast_hi - p.fast_lo, 1e-9), 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def below_v_min(target_speed: Array, p: GuidanceParams) -> Array:
+    """1 while a target is slower than the UAV can fly (it cannot just fly beside it), 0 from v_min on
+    (a linear ramp over the last 0.2 m/s)."""
+    return 1.0 - np.clip((np.asarray(target_speed, dtype=float) - (p.limits.v_min - 0.2)) / 0.2, 0.0, 1.0)
+
+
+def station(theta: Array, vel_t: Array, theta_peers: Array, adj: Array, delta: Array, p: GuidanceParams) -> tuple[Array, Array]:
+    """This UAV's station on the target's track: its LOS angle theta_s [rad] and how far past it we are, phi [rad].
+
+    Stations: LOS angles chi_t + 2 pi k / n (chi_t the target's course; k = 0 behind the target,
+    for two UAVs the other ahead of it). Which one is ours follows from the formation's phase as
+    we and our neighbours see it, circmean(theta_i, theta_j + Delta_ij): every UAV computes the
+    same phase up to its own offset, so they pick different stations, consistent with the
+    consensus. phi > 0: past it in the circling direction.
+    """
+    chi = np.arctan2(vel_t[..., 1], vel_t[..., 0])
+    n = 1.0 + sum_last(adj)
+    phase = np.arctan2(np.sin(theta) + sum_last(adj * np.sin(theta_peers + delta)),
+                       np.cos(theta) + sum_last(adj * np.cos(theta_peers + delta)))
+    theta_s = chi + np.round(wrap(phase - chi) * n / (2.0 * np.pi)) * 2.0 * np.pi / n
+    return theta_s, p.direction * wrap(theta - theta_s)
+
+
+def station_speed(phi: Array, v_circ: Array, p: GuidanceParams) -> Array:
+    """Tangential speed [m/s, along CIRC] that takes a UAV phi [rad] past its station back to it: the
+    circling speed until within station_band, then a ramp to rest on it."""
+    return v_circ * np.clip(-phi / p.station_band, -1.0, 1.0)
+
+
+def weave_velocity(V: Array, theta: Array, vel_t: Array, p: GuidanceParams) -> Array:
+    """The field's velocity V (..., 2) [m/s, world frame], made flyable where it is slower than v_min.
+
+    Holding a station beside a target slower than v_min, the UAV cannot fly V. The speed it has in
+    excess goes along the circle's tangent (the one direction that leaves the range unchanged to
+    first order): V + alpha CIRC with |V + alpha CIRC| = v_min, on the side the field's own
+    tangential motion relative to the target points to. That motion changes sign at the station,
+    so the UAV turns back each time it crosses it: a bang-bang weave along the circle. It is
+    weighted by |cos(theta - chi_t)|: ahead of and behind the target the tangent runs across the
+    track (a sideways swing the UAV can always fly); abeam it runs along it, where a swing would
+    have to be a reversal.
+    """
+    cx, cy = p.direction * np.sin(theta), -p.direction * np.cos(theta)  # CIRC
+    vc = V[..., 0] * cx + V[..., 1] * cy
+    side = np.where((V[..., 0] - vel_t[..., 0]) * cx + (V[..., 1] - vel_t[..., 1]) * cy >= 0.0, 1.0, -1.0)
+    vv = V[..., 0] ** 2 + V[..., 1] ** 2
+    # |V + alpha c|^2 = v_min^2: alpha^2 + 2 vc alpha + |V|^2 - v_min^2 = 0, one root of each sign while |V| < v_min
+    root = np.sqrt(np.maximum(vc * vc - vv + p.limits.v_min**2, 0.0))
+    alpha = np.where(vv < p.limits.v_min**2, -vc + side * root, 0.0)
+    chi = np.arctan2(vel_t[..., 1], vel_t[..., 0])
+    alpha = alpha * np.abs(np.cos(theta - chi))
+    return np.stack([V[..., 0] + alpha * cx, V[..., 1] + alpha * cy], axis=-1)
+
+
 def vvf_velocity(
     rel: Array,
     vel_t: Array,
@@ -105,6 +165,10 @@ def vvf_velocity(
       periodic phase error the consensus has to fight.
     * v_c: k_coord * lambda * omega_c * r, saturated smoothly at vc_max; its sign follows the
       circling direction so the phase error is driven to 0 for CW and CCW alike.
+    * fast targets: beyond the speed where the circle can be held (holdable_circling_speed), the
+      circling speed is traded, by fast_weight(|v_t|), for station_speed: the UAVs circle on to
+      stations on the target's track (ahead of and behind it) and stop there, moving with it
+      (exact when |v_t| >= v_min; below that, guidance_step weaves along the circle's tangent).
     """
     # los_frame by components (the same arithmetic, without building the (..., 2) unit vectors)
     r = np.hypot(rel[..., 0], rel[..., 1])
@@ -113,7 +177,8 @@ def vvf_velocity(
     e = r - p.radius
     lam = smoothing_lambda(e, p.mu)
     v_pi = p.va_max * np.tanh((p.kp * e + p.ki * integral) / p.va_max)
-    v_circ = np.minimum(p.v_cruise, holdable_circling_speed(np.hypot(vel_t[..., 0], vel_t[..., 1]), p))
+    w_t = np.hypot(vel_t[..., 0], vel_t[..., 1])
+    v_circ = np.minimum(p.v_cruise, holdable_circling_speed(w_t, p))
 
     outside = e > 0.0
     d = np.sqrt(np.maximum(r * r - p.radius * p.radius, 0.0))
@@ -124,6 +189,10 @@ def vvf_velocity(
 
     v_a = np.where(outside, lam * v_pi + (1.0 - lam) * tan_a, v_pi)
     v_e = np.where(outside, lam * v_circ + (1.0 - lam) * tan_e, lam * v_circ)
+    sigma = fast_weight(w_t, p)
+    if np.any(sigma > 0.0):  # a fast target (the scenarios' slow ones never pay for this): keep a station instead
+        _, phi = station(theta, vel_t, theta_peers, adj, delta, p)
+        v_e = (1.0 - sigma) * v_e + sigma * below_v_min(w_t, p) * lam * station_speed(phi, v_circ, p)
 
     w_c = consensus_omega(theta, theta_peers, adj, delta)
     v_c_raw = p.direction * p.k_coord * lam * w_c * r
