@@ -249,15 +249,13 @@ class AgentNode:
                 pubs["tuple"].put(encode(msg, tick, n))
             else:
                 pubs["target"].put(encode(msg, tick, n))
-        status = with_link_counters(out.status, self.links)
         offsets = [self.peer_clocks.offset(j) for j in self.sc.uav_ids if j != self.i]
-        status = replace(status, rejected_payloads=self.inbox.rejected_total,
-                         clock_offset=max(offsets, key=abs, default=0.0))
+        more: dict[str, Any] = dict(rejected_payloads=self.inbox.rejected_total, clock_offset=max(offsets, key=abs, default=0.0))
         if self.adapter is not None:
             ac = self.adapter.counters
-            status = replace(status, autopilot_acks=ac.acks_accepted, autopilot_refused=ac.acks_refused,
-                             autopilot_unanswered=ac.ack_timeouts, autopilot_link_losses=ac.heartbeat_losses)
-        pubs["status"].put(encode(status, tick))
+            more.update(autopilot_acks=ac.acks_accepted, autopilot_refused=ac.acks_refused,
+                        autopilot_unanswered=ac.ack_timeouts, autopilot_link_losses=ac.heartbeat_losses)
+        pubs["status"].put(encode(with_link_counters(out.status, self.links, **more), tick))
         if self.adapter is not None:  # the vehicle takes it first; in lockstep, confirmed before the barrier closes
             c = out.command
             self.adapter.command(c.t, c.speed, c.yaw_rate, heading, confirm=not rt)

@@ -11,7 +11,7 @@ Tick semantics (shared with the distributed lockstep runtime):
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Callable
+from typing import Any, Callable
 
 from agents.agent import Agent, AgentConfig
 from agents.inputs import InputBuffer
@@ -58,11 +58,12 @@ def link_emulators(sc: Scenario, dst: int) -> dict[int, LinkEmulator]:
     return {src: LinkEmulator(src, dst, sc.links.get((src, dst), LinkParams()), sc.seed) for src in sc.uav_ids if src != dst}
 
 
-def with_link_counters(status: Status, links_in: dict[int, LinkEmulator]) -> Status:
-    """The status with the counters of the links into that UAV (the transport, not the agent, knows them)."""
+def with_link_counters(status: Status, links_in: dict[int, LinkEmulator], **more: Any) -> Status:
+    """The status with the counters of the links into that UAV (the transport, not the agent, knows them), and
+    any `more` fields the process knows, in one copy (a Status has ~40 fields: each copy costs ~20 us a tick)."""
     return replace(status, link_offered=sum(e.counters.sent for e in links_in.values()),
                    link_dropped=sum(e.counters.dropped for e in links_in.values()),
-                   link_delayed=sum(e.counters.delayed for e in links_in.values()))
+                   link_delayed=sum(e.counters.delayed for e in links_in.values()), **more)
 
 
 def run_scenario(sc: Scenario, progress: Callable[[int, int], None] | None = None) -> Trace:
