@@ -139,3 +139,19 @@ def test_n_uavs_spread_to_2pi_over_n(n: int) -> None:
     err = np.angle(np.exp(1j * (theta[:, None] - theta[others] - delta)))
     assert np.all(np.abs(err) < math.radians(3.0)), np.degrees(err)
     assert np.all(np.abs(np.hypot(s.position[:, 0], s.position[:, 1]) - 200.0) < 1.0)
+
+
+def test_fast_target_stations_are_distinct_and_match_the_consensus_offsets() -> None:
+    """Every UAV picks its station on the target's track from the formation's phase as it sees it: two UAVs
+    always pick stations 180 deg apart (the consensus offset), whatever their positions and the target's course."""
+    from agents.guidance.fields import station
+
+    rng = np.random.default_rng(3)
+    p = GuidanceParams()
+    for _ in range(2000):
+        th1, th2, chi = rng.uniform(-np.pi, np.pi, 3)
+        vel = np.array([7.0 * np.cos(chi), 7.0 * np.sin(chi)])
+        s1, _ = station(np.array(th1), vel, np.array([th2]), np.ones(1), np.array([-np.pi]), p)
+        s2, _ = station(np.array(th2), vel, np.array([th1]), np.ones(1), np.array([np.pi]), p)
+        assert abs(np.cos(s1 - s2) + 1.0) < 1e-9  # 180 deg apart
+        assert max(abs(np.sin(s1 - chi)), abs(np.sin(s2 - chi))) < 1e-9  # both on the target's track (behind, ahead)
