@@ -172,7 +172,7 @@ def _guesses(p: Problem, k: int, N: int) -> list[dict[str, Any]]:
                 out.append({"X": np.vstack([x, y, psi, v]), "U": U, "T": T})
     else:
         for phi0 in (math.pi / 2, math.pi / 4, 3 * math.pi / 4):
-            for amp, T in ((20.0, 60.0), (60.0, 120.0), (5.0, 30.0), (0.0, 60.0)):  # amp 0: escorting (exact for w >= v_min)
+            for amp, T in ((20.0, 60.0), (60.0, 120.0), (5.0, 30.0)):
                 t = np.linspace(0, T, N + 1)
                 s = amp * np.sin(2 * math.pi * t / T)  # weave along the circle's tangent at the station
                 x = p.R * math.cos(phi0) - s * math.sin(phi0)

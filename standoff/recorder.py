@@ -196,7 +196,7 @@ class McapSink:
 def main(sc: Scenario, out: Path, args: argparse.Namespace) -> int:
     keys = Keys(args.run or sc.name)
     stop = stop_event()
-    q: queue.SimpleQueue[tuple[str, bytes, int]] = queue.SimpleQueue()  # C-level: cheap per message
+    q: queue.SimpleQueue[tuple[str, bytes, int]] = queue.SimpleQueue()  # C-level, as the inbox's
     sink = McapSink(out, sc, keys, "realtime" if args.realtime else "lockstep")
     done_at: float | None = None
     epoch: float | None = None  # [s] the run's, from its first clock

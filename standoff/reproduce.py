@@ -248,11 +248,11 @@ def main(args: argparse.Namespace) -> int:
                        + [(folder, *j) for j in JSBSIM_RUNS])
     wind_jobs = [(folder, n, law, on) for n in WIND_SCENARIOS for law, on in WIND_RUNS]
     env_sc = load_scenario(Path(folder) / "s2_manoeuvring.toml")
-    sweep_jobs = envelope.jobs(env_sc, DEFAULT_SPEEDS)
+    env_jobs = envelope.jobs(env_sc, DEFAULT_SPEEDS)
     t0 = time.monotonic()
     res: dict[tuple[str, str], tuple[dict[str, Any], Trace]] = {}
     progress = Progress("reproduce")
-    total = len(jobs) + len(wind_jobs) + len(sweep_jobs)
+    total = len(jobs) + len(wind_jobs) + len(env_jobs)
     with ProcessPoolExecutor(max_workers=max(1, os.cpu_count() or 1)) as pool:
         done = 0
         for name, law, summary, tr in pool.map(_run, jobs):
@@ -263,12 +263,12 @@ def main(args: argparse.Namespace) -> int:
             res[(name, law)] = (summary, tr)
             done += 1
             progress(done, total)
-        sweep = []
-        for row in pool.map(envelope.run_job, sweep_jobs):
-            sweep.append(row)
+        env_results = []
+        for row in pool.map(envelope.run_job, env_jobs):
+            env_results.append(row)
             done += 1
             progress(done, total)
-    env_rows = envelope.rows_of(sweep, DEFAULT_SPEEDS)
+    env_rows = envelope.rows_of(env_results, DEFAULT_SPEEDS)
     mc_sc = load_scenario(Path(folder) / "s3_occlusion.toml")
     mc = {law: montecarlo(mc_sc, MC_RUNS, 0, law) for law in ("vvf", "lvf")}
     wind_sc = load_scenario(Path(folder) / "s8_wind.toml")
@@ -352,14 +352,14 @@ def main(args: argparse.Namespace) -> int:
     w("![S2 speeds](figures/s2_manoeuvring_speeds_vvf.png)\n")
 
     w("## Fast targets — the speed envelope and its bound\n")
-    g0 = sc["s1_stationary"].uavs[0].guidance
+    g0, v_min = env_sc.uavs[0].guidance, env_sc.uavs[0].limits.v_min
     w(f"A {R:.0f} m circle can be flown exactly around a target moving straight at w only while "
       f"w <= sqrt(v_min R omega_max) - v_min = **{hold:.2f} m/s** (where the UAV flies against the target its ground "
-      "speed must stay >= v_min while its turn rate u^2 / (R (u - w)) stays <= omega_max). From v_min (7 m/s) on, a UAV "
+      f"speed must stay >= v_min while its turn rate u^2 / (R (u - w)) stays <= omega_max). From v_min ({v_min:g} m/s) on, a UAV "
       "can instead fly beside the target on the circle, exactly. Between the two neither is possible.\n")
     w("The **bound** (`make bound`, standoff/bound.py, cached in agents/guidance/data/bound.json) is the least steady "
-      "error of any periodic motion under the limits that the optimiser (CasADi/IPOPT, direct multiple shooting, 42 starts "
-      "per speed in the circling and non-circling families, plus the exact escort) found; every solution is re-flown on a "
+      "error of any periodic motion under the limits that the optimiser (CasADi/IPOPT, direct multiple shooting, several "
+      "starts per speed in the circling and non-circling families, plus the exact escort) found; every solution is re-flown on a "
       "20x finer grid and those figures are what it holds. The laws fly `standoff envelope` (S2's limits, gains and "
       "starts, a target moving straight from t = 0, 900 s, error after 400 s, the worse UAV):\n")
     w("| target speed [m/s] | VVF mean / max [m] | Frew mean / max [m] | bound mean / max [m] | VVF spacing error [deg] |")
@@ -372,8 +372,11 @@ def main(args: argparse.Namespace) -> int:
     w(f"Up to {g0.fast_lo:g} m/s the VVF circles (at the relative speed the yaw limit can hold, `holdable_circling_speed`; "
       "beyond the holdable speed it loops out a little on the side where it flies against the target). From there it "
       "stops circling: the UAVs keep stations on the target's track, one behind and one ahead (180 deg apart, the "
-      "consensus offsets); slower than v_min they weave across the track there, from v_min on they fly beside the target. "
-      "No law is below the bound at any speed (a law under it would mean the search missed a motion).\n")
+      "consensus offsets); slower than v_min they weave across the track there, from v_min on they fly beside the target "
+      "where they are.\n")
+    below = [f"{r['target_speed_mps']:g} m/s: {', '.join(r['below_bound'])}" for r in env_rows if r["below_bound"]]
+    w("A law below the bound would mean the search missed a motion: " + ("none is, at any speed.\n" if not below
+      else "**" + "; ".join(below) + "** (the bound must be improved there).\n"))
     w("![speed envelope](figures/speed_envelope.png)\n")
     tr_f = T("s2_fast", "vvf")
     err_f = np.abs(tr_f.range_and_los()[0] - R)

@@ -41,7 +41,7 @@ def test_s2_vvf_manoeuvre_errors_below_frew_at_each_manoeuvre() -> None:
             assert v["uav"][uav]["manoeuvre_error_m"][at] < f["uav"][uav]["manoeuvre_error_m"][at], (uav, at)
 
 
-def test_s2_fast_errors_stay_bounded_and_at_7_mps_the_vvf_keeps_stations_better_than_frew() -> None:
+def test_s2_fast_errors_stay_bounded_and_at_7_mps_the_vvf_flies_beside_the_target_better_than_frew() -> None:
     tr, s = run("s2_fast", "vvf")
     tl, _ = run("s2_fast", "lvf")
     R = 200.0

@@ -91,6 +91,13 @@ def below_v_min(target_speed: Array, p: GuidanceParams) -> Array:
     return 1.0 - np.clip((np.asarray(target_speed, dtype=float) - (p.limits.v_min - 0.2)) / 0.2, 0.0, 1.0)
 
 
+def station_weight(target_speed: Array, p: GuidanceParams) -> Array:
+    """How far a UAV holds a station (and weaves there) rather than circles: fast_weight while the target is
+    slower than v_min; 0 from v_min on, where it flies beside the target where it is. The field and guidance_step
+    both take it from here."""
+    return fast_weight(target_speed, p) * below_v_min(target_speed, p)
+
+
 def station(theta: Array, vel_t: Array, theta_peers: Array, adj: Array, delta: Array, p: GuidanceParams) -> tuple[Array, Array]:
     """This UAV's station on the target's track: its LOS angle theta_s [rad] and how far past it we are, phi [rad].
 
@@ -166,9 +173,10 @@ def vvf_velocity(
     * v_c: k_coord * lambda * omega_c * r, saturated smoothly at vc_max; its sign follows the
       circling direction so the phase error is driven to 0 for CW and CCW alike.
     * fast targets: beyond the speed where the circle can be held (holdable_circling_speed), the
-      circling speed is traded, by fast_weight(|v_t|), for station_speed: the UAVs circle on to
-      stations on the target's track (ahead of and behind it) and stop there, moving with it
-      (exact when |v_t| >= v_min; below that, guidance_step weaves along the circle's tangent).
+      circling is given up, by fast_weight(|v_t|). While the target is slower than v_min the UAVs
+      circle on to stations on its track (ahead of and behind it, station_speed) and stop there,
+      where guidance_step weaves along the circle's tangent; from v_min on they fly beside the
+      target wherever they are (no tangential term: exact).
     """
     # los_frame by components (the same arithmetic, without building the (..., 2) unit vectors)
     r = np.hypot(rel[..., 0], rel[..., 1])
@@ -192,7 +200,7 @@ def vvf_velocity(
     sigma = fast_weight(w_t, p)
     if np.any(sigma > 0.0):  # a fast target (the scenarios' slow ones never pay for this): keep a station instead
         _, phi = station(theta, vel_t, theta_peers, adj, delta, p)
-        v_e = (1.0 - sigma) * v_e + sigma * below_v_min(w_t, p) * lam * station_speed(phi, v_circ, p)
+        v_e = (1.0 - sigma) * v_e + station_weight(w_t, p) * lam * station_speed(phi, v_circ, p)
 
     w_c = consensus_omega(theta, theta_peers, adj, delta)
     v_c_raw = p.direction * p.k_coord * lam * w_c * r

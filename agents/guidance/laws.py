@@ -110,7 +110,7 @@ def guidance_step(g: GuidanceInput, p: GuidanceParams, dt: float) -> GuidanceOut
         V3 = _velocity_field(np.stack([rel, rel + step, rel - step]), g, p, theta)
         V, V_fwd, V_bwd = V3[0], V3[1], V3[2]
         w_t = np.hypot(g.target_velocity[..., 0], g.target_velocity[..., 1])
-        sigma = fields.fast_weight(w_t, p) * fields.below_v_min(w_t, p)
+        sigma = fields.station_weight(w_t, p)
         if np.any(sigma > 0.0):  # a target slower than v_min, held at a station: near it, weave
             Vw = fields.weave_velocity(V, theta, g.target_velocity, p)
             V = V + sigma[..., None] * (Vw - V)

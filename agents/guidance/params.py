@@ -37,7 +37,7 @@ class GuidanceParams:
     vc_max: float = 6.0  # [m/s] smooth saturation of the coordination speed
     turn_margin: float = 0.95  # [-] fraction of omega_max the field may ask for
     k_psi: float = 0.8  # [1/s] heading loop gain (VVF: with feed-forward; LVF: alone)
-    # --- VVF beyond the holdable circle (fast targets; SPEC sect. 2, DESIGN "Fast targets") ---
+    # --- VVF beyond the holdable circle (fast targets; not in SPEC: DESIGN.md "Fast targets") ---
     fast_lo: float = 6.64  # [m/s] target speed from which circling is traded for station keeping ...
     fast_hi: float = 6.65  # [m/s] ... and at which the trade is complete (smoothstep in between)
     station_band: float = 0.5  # [rad] a UAV slows from circling to rest within this angle of its station
