@@ -69,11 +69,13 @@ class Roster:
         return session.liveliness().declare_subscriber(f"{self.keys.prefix}/*/**", self.on_sample, history=True)
 
     def wait(self, which: str, roles: set[str], timeout: float, stop: threading.Event | None = None) -> set[str]:
-        """Wait until every role is in `alive` or `ready`; returns the ones still missing (empty: all there)."""
+        """Wait until every role is alive, or ready (= ready *and* alive, as `is_ready`); returns the ones still
+        missing (empty: all there). Ready alone is not enough: a liveliness history can deliver a process's
+        ready token before its alive token, and a world that started then would count that agent gone at tick 0."""
         deadline = time.monotonic() + timeout
         with self.cond:
             while True:
-                have = self.alive if which == "alive" else self.ready
+                have = self.alive if which == "alive" else self.ready & self.alive
                 missing = roles - have
                 if not missing or time.monotonic() > deadline or (stop is not None and stop.is_set()):
                     return missing

@@ -100,3 +100,32 @@ def test_a_stuck_run_is_stopped_and_says_where(tmp_path: Path) -> None:
     _, tr = load_recording(tmp_path / "stuck.mcap")
     assert int(m.group(1)) - 10 <= len(tr.t) <= int(m.group(1)) + 4
     assert np.array_equal(tr.t, np.arange(len(tr.t)) * 0.05)  # no tick missing
+
+
+def test_ready_means_ready_and_alive_whatever_order_the_tokens_arrive_in() -> None:
+    """A world restarted under running agents learns their tokens from the liveliness history, in no set order.
+    Had it started on `ready` alone it would find an agent not yet alive at tick 0 and fly its UAV straight
+    (the world_restart fault cell once differed from the undisturbed run by 1.87 m that way)."""
+    import threading
+
+    import zenoh
+
+    from protocol.keys import Keys
+    from standoff.roster import Roster
+    from standoff.transport import zenoh_config
+
+    keys = Keys("roster_order")
+    with zenoh.open(zenoh_config("peer", ["tcp/127.0.0.1:0"], [])) as s:
+        roster = Roster(keys)
+        sub = roster.subscribe(s)
+        ready = s.liveliness().declare_token(f"{keys.prefix}/ready/agent/1")  # ready first, on purpose
+        got: list[set[str]] = []
+        waiter = threading.Thread(target=lambda: got.append(roster.wait("ready", {"agent/1"}, 10.0)))
+        waiter.start()
+        time.sleep(1.0)
+        assert waiter.is_alive(), "wait('ready') returned for a process that is not alive"
+        assert not roster.is_ready("agent/1")
+        alive = s.liveliness().declare_token(keys.alive("agent/1"))
+        waiter.join(5.0)
+        assert got == [set()] and roster.is_ready("agent/1")
+        del ready, alive, sub
