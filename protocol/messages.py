@@ -39,7 +39,12 @@ class TargetState:
     speed: float  # [m/s]
     heading: float  # [rad]
     source: int  # id of the UAV whose sensor produced it (a filter's estimate: the UAV whose filter)
-    cov: tuple[float, ...] = ()  # 4x4 covariance of [x, y, vx, vy], upper triangle by rows (10 values); () for a raw measurement
+    cov: tuple[float, ...] = ()  # covariance of [x, y, vx, vy] (10 values) or [x, y, vx, vy, turn_rate] (15), upper
+    # triangle by rows; () for a raw measurement
+    turn_rate: float = 0.0  # [rad/s, counter-clockwise] a ct / imm filter's estimate (0: none, or straight)
+    modes: tuple[float, ...] = ()  # an imm filter's mode probabilities (cv, ct); () for any other source
+    mode_states: tuple[float, ...] = ()  # an imm filter's per-mode estimates, for mode-matched fusion: per mode
+    # [x, y, vx, vy, turn_rate] then its covariance's 15 upper-triangle entries (20 values a mode); () otherwise
 
 
 @dataclass(frozen=True)

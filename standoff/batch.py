@@ -17,12 +17,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
 from agents.decision.priority import INVALID, arbitrate, next_streak
-from agents.estimation.cv import cv_predict
+from agents.estimation import imm
 from agents.estimation.update import fuse_share, own_update
 from agents.estimation.wind import wind_measurement, wind_update
 from agents.geometry import any_last, sum_last, wrap
@@ -143,9 +143,8 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
     filtered = fp.filtered
     own = np.full((N, n, 5), np.nan)  # raw: newest own measurement t, x, y, speed, heading
     shared = np.full((N, n, 5), np.nan)  # raw: newest share of each sender (receivers read every other sender's)
-    pending_share: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # sent mask, state, cov
-    fx = np.zeros((N, n, 4))
-    fP = np.broadcast_to(np.eye(4), (N, n, 4, 4)).copy()
+    pending_share: tuple[Any, ...] | None = None  # sent mask, what was sent (the track, or raw), when
+    ftr = imm.empty((N, n), fp)  # each UAV's track (cv, ct or imm)
     f_t = np.full((N, n), -np.inf)  # time of the filter state (-inf: no track yet)
     last_own = np.full((N, n), -np.inf)
     last_shared = np.full((N, n), -np.inf)
@@ -195,16 +194,15 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
             pending_tup = None
             tup_vx, tup_vy = tup["speed"] * np.cos(tup["heading"]), tup["speed"] * np.sin(tup["heading"])  # for dead reckoning
         if pending_share is not None:
-            sent, sx, sP = pending_share
+            sent, sx, st = pending_share
             if filtered:
                 for j in range(n):
                     recv = sent[:, j][:, None] & not_self[:, j][None, :]  # (N, n) receivers of sender j
-                    if recv.any():
-                        x2 = np.broadcast_to(sx[:, j, None, :4], fx.shape)
-                        P2 = np.broadcast_to(sP[:, j, None], fP.shape)
-                        t2 = np.broadcast_to(sx[:, j, None, 4], f_t.shape)
-                        fx, fP, f_t, used = fuse_share(fx, fP, f_t, last_own, x2, P2, t2, recv, fp)
-                        last_shared = np.where(used, np.maximum(last_shared, sx[:, j, 4][:, None]), last_shared)
+                    if recv.any():  # the sender's whole track (mode-matched fusion, as the agents' shares)
+                        theirs = imm.Track(*(np.broadcast_to(a[:, j, None], (N, n) + a.shape[2:]) for a in sx))
+                        t2 = np.broadcast_to(st[:, j, None], f_t.shape)
+                        ftr, f_t, used = fuse_share(ftr, f_t, last_own, theirs, t2, recv, fp)
+                        last_shared = np.where(used, np.maximum(last_shared, st[:, j][:, None]), last_shared)
             else:
                 shared = np.where(sent[..., None], sx, shared)
             pending_share = None
@@ -220,7 +218,7 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
             mh = wrap(tgt[k, 2] + noise[..., 3])
             last_obs = np.where(meas_ok, t, last_obs)
             if filtered:
-                fx, fP, f_t, _ = own_update(fx, fP, f_t, meas_ok, t, np.stack([mx, my], -1), ms, mh, fp)
+                ftr, f_t, _ = own_update(ftr, f_t, meas_ok, t, np.stack([mx, my], -1), ms, mh, fp)
                 last_own = np.where(meas_ok, t, last_own)
             else:
                 own = np.where(meas_ok[..., None], np.stack([np.full((N, n), t), mx, my, ms, mh], -1), own)
@@ -263,16 +261,15 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
             send = meas_ok & observable & (~slave | mode_dual | ~peer_all)
         if send.any():
             if filtered:
-                px, pP = cv_predict(fx, fP, np.maximum(t - f_t, 0.0), fp.accel_psd)
-                pending_share = (send, np.concatenate([px, np.full((N, n, 1), t)], -1), pP)
+                pending_share = (send, imm.predict(ftr, np.maximum(t - f_t, 0.0), fp), np.full((N, n), t))
             else:
                 pending_share = (send, np.stack([np.full((N, n), t), mx, my, ms, mh], -1), np.zeros(0))
 
         # 5. the state guidance steers on
         if filtered:
             has = np.isfinite(f_t)
-            ex, _ = cv_predict(fx, fP, np.where(has, np.maximum(t - f_t, 0.0), 0.0), fp.accel_psd)
-            est_p, est_v = ex[..., :2], ex[..., 2:]
+            ex, _ = imm.combine(imm.predict(ftr, np.where(has, np.maximum(t - f_t, 0.0), 0.0), fp))
+            est_p, est_v = ex[..., :2], ex[..., 2:4]
             age = t - np.maximum(last_own, last_shared)
         else:
             est_p, est_v, age, has = _select_raw(own, shared, not_self, master, ids_a, t, dp.obs_timeout)

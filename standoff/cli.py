@@ -225,7 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("sim", help="run a scenario in-process and print its metrics")
     s.add_argument("config", help="scenario TOML file (configs/*.toml)")
     s.add_argument("--guidance", choices=LAWS, help="fly every UAV with this law instead of the configured one")
-    s.add_argument("--filter", choices=FILTER_MODELS, help="target filter of every agent: raw (the paper) or cv")
+    s.add_argument("--filter", choices=FILTER_MODELS, help="target filter of every agent: raw (the paper), cv, ct (coordinated turn) or imm (both)")
     s.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     s.set_defaults(func=cmd_sim)
 

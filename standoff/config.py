@@ -498,6 +498,16 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
         sigma_pos=ft.num("sigma_pos", sensor.sigma_pos if sensor.sigma_pos > 0 else FilterParams.sigma_pos, lo=0.0, lo_open=True),
         sigma_vel0=ft.num("sigma_vel0", FilterParams.sigma_vel0, lo=0.0, lo_open=True),
         gate=ft.num("gate", FilterParams.gate, lo=0.0, lo_open=True),
+        turn_psd=ft.num("turn_psd", FilterParams.turn_psd, lo=0.0, lo_open=True),
+        mode_accel_psd=ft.num("mode_accel_psd", FilterParams.mode_accel_psd, lo=0.0, lo_open=True),
+        sigma_turn0=ft.num("sigma_turn0", FilterParams.sigma_turn0, lo=0.0, lo_open=True),
+        sojourn_cv=ft.num("sojourn_cv", FilterParams.sojourn_cv, lo=0.0, lo_open=True),
+        sojourn_ct=ft.num("sojourn_ct", FilterParams.sojourn_ct, lo=0.0, lo_open=True),
+        measure_heading=ft.bool_("measure_heading", False) if "measure_heading" in ft.data else None,  # absent: the model says
+        sigma_speed=ft.num("sigma_speed", sensor.sigma_speed if sensor.sigma_speed > 0 else FilterParams.sigma_speed,
+                           lo=0.0, lo_open=True),
+        sigma_heading=ft.num("sigma_heading", sensor.sigma_heading if sensor.sigma_heading > 0 else FilterParams.sigma_heading,
+                             lo=0.0, lo_open=True),
     )
     ft.close()
     graph = _graph(top.sub("formation"), tuple(ids))

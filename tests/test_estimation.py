@@ -92,7 +92,7 @@ def test_covariance_travels_in_a_share_and_bad_ones_are_refused() -> None:
     assert unpack_cov(tuple(bad)) is None
     f = FilteredTarget(1, FilterParams(model="cv"))
     assert not f.put_shared(TargetState(1.0, 0.0, 0.0, 0.0, 0.0, 2, tuple(bad)))
-    assert f.shares_rejected == 1 and f.x is None  # refused, nothing adopted
+    assert f.shares_rejected == 1 and f.track is None  # refused, nothing adopted
 
 
 def noisy_track(f: FilteredTarget, rng: np.random.Generator, t0: float, t1: float, v: tuple[float, float],

@@ -56,6 +56,14 @@ def test_a_batch_with_the_filter_flies_like_the_agents_through_a_dual_occlusion(
     assert_batch_equals_inprocess(sc)
 
 
+@pytest.mark.parametrize("model", ["ct", "imm"])
+def test_a_batch_with_a_turn_filter_flies_like_the_agents_through_a_turn(tmp_path: Path, model: str) -> None:
+    """The turn models too, with mode-matched fusion of the shares: canopy A and the 90 deg turn at 250 s."""
+    sc = load_scenario(noise_free("s5_dual_occlusion.toml", tmp_path, 300.0)).with_filter(model)
+    assert sc.target_filter.uses_heading and len(sc.target_filter.modes) == (2 if model == "imm" else 1)
+    assert_batch_equals_inprocess(sc)
+
+
 def test_a_batch_of_three_uavs_flies_like_the_inprocess_runner() -> None:
     sc = replace(load_scenario(CONFIGS / "s6_three_uavs.toml"), duration=80.0)
     assert_batch_equals_inprocess(sc)

@@ -14,22 +14,48 @@ import numpy as np
 
 from agents.geometry import Array
 
-MODELS = ("raw", "cv")
+MODELS = ("raw", "cv", "ct", "imm")
 
 
 @dataclass(frozen=True)
 class FilterParams:
     """[target_filter]: how an agent turns measurements and peers' shares into the state it steers on."""
 
-    model: str = "raw"  # raw: the newest measurement dead-reckoned (the paper); cv: this filter
+    model: str = "raw"  # raw: the newest measurement dead-reckoned (the paper); cv, ct (agents/estimation/ct.py), imm (both)
     accel_psd: float = 0.02  # [m^2/s^3] q, white-acceleration noise of the target model
     sigma_pos: float = 1.0  # [m] measurement noise per axis the filter assumes
     sigma_vel0: float = 3.0  # [m/s] std of the velocity a new track starts with
     gate: float = 100.0  # [-] squared Mahalanobis distance of a measurement beyond which the track restarts
+    # ct and imm (agents/estimation/ct.py, imm.py); defaults tuned on S5's canopy C (DESIGN.md)
+    turn_psd: float = 1e-5  # [rad^2/s^3] q_w, random walk of the turn rate within a turn
+    mode_accel_psd: float = 0.002  # [m^2/s^3] ct and both imm modes: white acceleration (the turn rate and the
+    # mode switches explain the manoeuvres, so it is small: a turn's start then shows as a turn, not as noise)
+    sigma_turn0: float = 0.05  # [rad/s] spread of the turn rates a target may turn at (a new track, the CV mode)
+    sojourn_cv: float = 10.0  # [s] imm: mean time the target keeps going straight before it turns
+    sojourn_ct: float = 60.0  # [s] imm: mean time a turn lasts
+    measure_heading: bool | None = None  # also update on the sensor's speed and heading; None: yes for ct and
+    # imm (a turn shows in the heading seconds before it shows in the positions), no for cv
+    sigma_speed: float = 1.0  # [m/s] speed noise the filter assumes (with measure_heading)
+    sigma_heading: float = 0.07  # [rad] heading noise the filter assumes (with measure_heading)
 
     @property
     def filtered(self) -> bool:
         return self.model != "raw"
+
+    @property
+    def uses_heading(self) -> bool:
+        """Whether the filter updates on the measured speed and heading (measure_heading, or the model's default)."""
+        return self.model in ("ct", "imm") if self.measure_heading is None else self.measure_heading
+
+    @property
+    def modes(self) -> tuple[str, ...]:
+        """The motion models of the track: one for cv and ct, both (mixed) for imm."""
+        return {"raw": ("cv",), "cv": ("cv",), "ct": ("ct",), "imm": ("cv", "ct")}[self.model]  # raw: unused
+
+    @property
+    def dim(self) -> int:
+        """State dimension: [px, py, vx, vy] for cv, with the turn rate omega for ct and imm."""
+        return 5 if self.model in ("ct", "imm") else 4
 
 
 _SHIFT = np.zeros((4, 4))
@@ -44,9 +70,14 @@ def cv_predict(x: Array, P: Array, dt: Array, q: float) -> tuple[Array, Array]:
     """Predict (x, P) forward by dt [s] (..., broadcast); dt = 0 leaves them unchanged."""
     d = np.asarray(dt, dtype=float)[..., None, None]
     F = _EYE4 + d * _SHIFT
-    Q = q * (d * d * d * _Q3 + d * d * _Q2 + d * _Q1)
     xp = np.einsum("...ij,...j->...i", F, x)
-    return xp, F @ P @ np.swapaxes(F, -1, -2) + Q
+    return xp, F @ P @ np.swapaxes(F, -1, -2) + accel_noise(dt, q)
+
+
+def accel_noise(dt: Array, q: float) -> Array:
+    """Q (..., 4, 4) of white acceleration of psd q [m^2/s^3] per axis over dt [s], on [px, py, vx, vy]."""
+    d = np.asarray(dt, dtype=float)[..., None, None]
+    return q * (d * d * d * _Q3 + d * d * _Q2 + d * _Q1)
 
 
 def _inv2(S: Array) -> Array:
@@ -60,8 +91,8 @@ def _inv2(S: Array) -> Array:
 def kf_update_position(x: Array, P: Array, z: Array, sigma: float) -> tuple[Array, Array, Array]:
     """Kalman update with a position measurement z (..., 2) of noise sigma [m] per axis.
 
-    Returns (x, P, d2) with d2 the squared Mahalanobis distance of the innovation (for gating).
-    Joseph form, so P stays symmetric positive definite whatever the rounding.
+    Any state whose first two entries are the position (..., n). Returns (x, P, d2) with d2 the squared
+    Mahalanobis distance of the innovation (for gating). Joseph form, so P stays symmetric positive definite whatever the rounding.
     """
     Rm = sigma * sigma * _EYE4[:2, :2]
     S = P[..., :2, :2] + Rm
@@ -70,7 +101,8 @@ def kf_update_position(x: Array, P: Array, z: Array, sigma: float) -> tuple[Arra
     d2 = np.einsum("...i,...ij,...j->...", innov, Si, innov)
     K = P[..., :, :2] @ Si  # (..., 4, 2)
     xn = x + np.einsum("...ij,...j->...i", K, innov)
-    IKH = _EYE4 - np.concatenate([K, np.zeros(K.shape[:-1] + (2,))], axis=-1)
+    n = x.shape[-1]  # 4, or 5 with the turn rate (agents/estimation/ct.py)
+    IKH = (_EYE4 if n == 4 else np.eye(n)) - np.concatenate([K, np.zeros(K.shape[:-1] + (n - 2,))], axis=-1)
     Pn = IKH @ P @ np.swapaxes(IKH, -1, -2) + K @ Rm @ np.swapaxes(K, -1, -2)
     return xn, 0.5 * (Pn + np.swapaxes(Pn, -1, -2)), d2
 

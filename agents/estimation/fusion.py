@@ -14,7 +14,8 @@ import numpy as np
 
 from agents.geometry import Array
 
-_IU = np.triu_indices(4)
+_IU = {4: np.triu_indices(4), 5: np.triu_indices(5)}  # [x, y, vx, vy] and with the turn rate omega
+_DIM_OF = {10: 4, 15: 5}  # entries of the upper triangle -> dimension
 
 
 def covariance_intersection(x1: Array, P1: Array, x2: Array, P2: Array) -> tuple[Array, Array, Array]:
@@ -31,16 +32,19 @@ def covariance_intersection(x1: Array, P1: Array, x2: Array, P2: Array) -> tuple
 
 
 def pack_cov(P: Array) -> tuple[float, ...]:
-    """The 10 upper-triangle entries of a 4x4 covariance, row by row (what a TargetShare carries)."""
-    return tuple(float(v) for v in np.asarray(P)[_IU])
+    """The upper-triangle entries of a 4x4 (10) or 5x5 (15, with the turn rate) covariance, row by row
+    (what a TargetShare carries)."""
+    P = np.asarray(P)
+    return tuple(float(v) for v in P[_IU[P.shape[-1]]])
 
 
 def unpack_cov(c: tuple[float, ...]) -> Array | None:
-    """The 4x4 covariance from its 10 entries; None unless it is a valid (symmetric positive definite) one."""
-    if len(c) != 10:
+    """The covariance from its 10 or 15 entries; None unless it is a valid (symmetric positive definite) one."""
+    n = _DIM_OF.get(len(c))
+    if n is None:
         return None
-    P = np.zeros((4, 4))
-    P[_IU] = c
+    P = np.zeros((n, n))
+    P[_IU[n]] = c
     P = P + np.triu(P, 1).T
     if not np.all(np.isfinite(P)):
         return None

@@ -12,9 +12,10 @@ import math
 
 import numpy as np
 
-from agents.estimation.cv import FilterParams, cv_predict, initial_state, position_sigma
+from agents.estimation import imm
+from agents.estimation.cv import FilterParams, position_sigma
 from agents.estimation.fusion import pack_cov, unpack_cov
-from agents.estimation.update import fuse_share, own_update
+from agents.estimation.update import fuse_share, own_update, share_state
 from agents.geometry import Array
 from protocol.messages import SOURCE_NONE, SOURCE_OWN, SOURCE_PREDICTED, SOURCE_SHARED, TargetState
 
@@ -23,33 +24,38 @@ class FilteredTarget:
     def __init__(self, uav_id: int, params: FilterParams) -> None:
         self.uav_id = uav_id
         self.p = params
-        self.x: Array | None = None  # (4,) [m, m/s] at time self.t
-        self.P: Array | None = None  # (4, 4)
+        self.track: imm.Track | None = None  # per-mode states at time self.t (one mode for cv and ct)
         self.t = -math.inf  # [s] time the state refers to
         self.last_own = -math.inf  # [s] newest own measurement fused
         self.last_shared = -math.inf  # [s] newest peer share fused
         self.restarts = 0  # own measurement outside the gate: the track restarted there
         self.shares_rejected = 0  # invalid covariance, or outside the gate while we see ourselves
-        self._version = 0  # bumped on every change of (x, P, t)
-        self._memo: tuple[tuple[float, int], tuple[Array, Array]] | None = None
+        self._version = 0  # bumped on every change of (track, t)
+        self._memo: tuple[tuple[float, int], tuple[imm.Track, Array, Array]] | None = None
 
-    def _at(self, t: float) -> tuple[Array, Array]:
-        assert self.x is not None and self.P is not None
+    def _at(self, t: float) -> tuple[imm.Track, Array, Array]:
+        """(the track predicted to t, its combined state, covariance)."""
+        assert self.track is not None
         key = (t, self._version)
         if self._memo is None or self._memo[0] != key:  # select, sigma and share ask for the same time
-            self._memo = (key, cv_predict(self.x, self.P, np.array(max(t - self.t, 0.0)), self.p.accel_psd))
+            tr = imm.predict(self.track, np.array(max(t - self.t, 0.0)), self.p)
+            self._memo = (key, (tr, *imm.combine(tr)))
         return self._memo[1]
 
-    def _state(self) -> tuple[Array, Array]:
+    def _state(self) -> imm.Track:
         """The track for the pure updates (any placeholder while there is none: t = -inf marks it)."""
-        return (self.x, self.P) if self.x is not None and self.P is not None else (np.zeros(4), np.eye(4))
+        return self.track if self.track is not None else imm.empty((), self.p)
+
+    @property
+    def mode_probabilities(self) -> tuple[float, ...]:
+        """The newest mode probabilities (cv, ct) of an imm track; (1.0,) for a one-model filter, () before any."""
+        return () if self.track is None else tuple(float(m) for m in self.track.mu)
 
     def put_own(self, ts: TargetState) -> None:
-        if self.x is not None and ts.t < self.t:
+        if self.track is not None and ts.t < self.t:
             return  # older than what the filter holds: nothing to add
-        x, P = self._state()
-        self.x, self.P, t_f, restarted = own_update(x, P, np.array(self.t), np.array(True), ts.t, np.array([ts.x, ts.y]),
-                                                    np.array(ts.speed), np.array(ts.heading), self.p)
+        self.track, t_f, restarted = own_update(self._state(), np.array(self.t), np.array(True), ts.t,
+                                                np.array([ts.x, ts.y]), np.array(ts.speed), np.array(ts.heading), self.p)
         self.restarts += int(restarted)
         self.t = float(t_f)
         self._version += 1
@@ -57,46 +63,73 @@ class FilteredTarget:
 
     def put_shared(self, ts: TargetState) -> bool:
         """Fuse a peer's share; a share without covariance is a raw measurement (a peer without a filter)."""
-        if ts.cov:
+        v = (ts.speed * math.cos(ts.heading), ts.speed * math.sin(ts.heading))
+        mu2 = np.array(ts.modes) if ts.modes else None
+        if ts.mode_states and mu2 is not None:  # an imm peer: its modes one by one
+            modes = _unpack_modes(ts.mode_states, len(ts.modes))
+            if modes is None:
+                self.shares_rejected += 1
+                return False
+            x2, P2 = modes
+        elif ts.cov:
             P2 = unpack_cov(ts.cov)
             if P2 is None:
                 self.shares_rejected += 1
                 return False
-            x2 = np.array([ts.x, ts.y, ts.speed * math.cos(ts.heading), ts.speed * math.sin(ts.heading)])
+            x2 = np.array([ts.x, ts.y, *v, ts.turn_rate][:P2.shape[0]])
         else:
-            x2, P2 = initial_state(np.array([ts.x, ts.y]), ts.speed, ts.heading, self.p)
-        x, P = self._state()
-        xn, Pn, t_f, used = fuse_share(x, P, np.array(self.t), np.array(self.last_own), x2, P2, np.array(ts.t),
-                                       np.array(True), self.p)
+            start = imm.start(np.array([ts.x, ts.y]), np.array(ts.speed), np.array(ts.heading), self.p)
+            x2, P2 = start.x[0], start.P[0]
+        share = share_state(x2, P2, mu2, self.p)
+        tr, t_f, used = fuse_share(self._state(), np.array(self.t), np.array(self.last_own), share,
+                                   np.array(ts.t), np.array(True), self.p)
         if not used:
             self.shares_rejected += 1  # outside the gate while we see it ourselves: trust our sensor
             return False
-        self.x, self.P, self.t = xn, Pn, float(t_f)
+        self.track, self.t = tr, float(t_f)
         self._version += 1
         self.last_shared = max(self.last_shared, ts.t)
         return True
 
     def select(self, now: float, fresh: float, preferred_peer: int = 0) -> tuple[TargetState | None, str, float]:
         """(estimate predicted to now, source label, age of the newest information [s])."""
-        if self.x is None:
+        if self.track is None:
             return None, SOURCE_NONE, math.inf
-        x, _ = self._at(now)
+        _, x, _ = self._at(now)
         age_own, age_shared = now - self.last_own, now - self.last_shared
         source = SOURCE_OWN if age_own <= fresh else SOURCE_SHARED if age_shared <= fresh else SOURCE_PREDICTED
         est = TargetState(now, float(x[0]), float(x[1]), float(math.hypot(x[2], x[3])),
-                          float(math.atan2(x[3], x[2])), self.uav_id)
+                          float(math.atan2(x[3], x[2])), self.uav_id, turn_rate=float(imm.turn_rate(x)))
         return est, source, min(age_own, age_shared)
 
     def sigma(self, now: float) -> float:
         """1-sigma position uncertainty of the estimate at now [m] (0 before any information)."""
-        if self.x is None:
+        if self.track is None:
             return 0.0
-        return float(position_sigma(self._at(now)[1]))
+        return float(position_sigma(self._at(now)[2]))
 
     def share(self, now: float) -> TargetState | None:
-        """The estimate at now with its covariance, to send to the peers."""
-        if self.x is None:
+        """The estimate at now with its covariance (and an imm's mode probabilities), to send to the peers."""
+        if self.track is None:
             return None
-        x, P = self._at(now)
+        tr, x, P = self._at(now)
+        imm_track = len(self.p.modes) > 1
+        modes = tuple(float(m) for m in tr.mu) if imm_track else ()
+        states = tuple(v for m in range(len(modes)) for v in (*map(float, tr.x[m]), *pack_cov(tr.P[m]))) if imm_track else ()
         return TargetState(now, float(x[0]), float(x[1]), float(math.hypot(x[2], x[3])),
-                           float(math.atan2(x[3], x[2])), self.uav_id, pack_cov(P))
+                           float(math.atan2(x[3], x[2])), self.uav_id, pack_cov(P), float(imm.turn_rate(x)), modes, states)
+
+
+def _unpack_modes(values: tuple[float, ...], M: int) -> tuple[Array, Array] | None:
+    """Per-mode states (M, 5) and covariances (M, 5, 5) from a share's mode_states; None if malformed."""
+    if M < 1 or len(values) != M * 20:
+        return None
+    xs, Ps = [], []
+    for m in range(M):
+        chunk = values[20 * m:20 * (m + 1)]
+        P = unpack_cov(chunk[5:])
+        if P is None:
+            return None
+        xs.append(chunk[:5])
+        Ps.append(P)
+    return np.array(xs, dtype=float), np.array(Ps)

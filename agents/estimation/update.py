@@ -1,53 +1,73 @@
 """The filter's two updates as pure functions, vectorised over leading dimensions.
 
 The agent's FilteredTarget calls them on one track (shape ()), the batch runner on
-runs x UAVs: one implementation of when a track starts, restarts, fuses or refuses.
-A track with t_f = -inf does not exist yet.
+runs x UAVs: one implementation of when a track starts, restarts, fuses or refuses, for
+every model (cv, ct, imm: a track is an agents/estimation/imm.Track). A track with t_f = -inf
+does not exist yet.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from agents.estimation.cv import FilterParams, cv_predict, initial_state, kf_update_position
-from agents.estimation.fusion import covariance_intersection
+from agents.estimation import imm
+from agents.estimation.cv import FilterParams
+from agents.estimation.imm import Track
 from agents.geometry import Array
 
 STALE_OWN = 1.0  # [s] a share outside the gate is refused while our own sensor saw the target this recently
 
 
-def own_update(x: Array, P: Array, t_f: Array, ok: Array, t: float, z: Array, speed: Array, heading: Array,
-               p: FilterParams) -> tuple[Array, Array, Array, Array]:
-    """Own position measurement z (..., 2) at t [s] where `ok`: start a track, or predict and update;
-    a measurement outside the gate restarts the track there (our own sensor wins).
-    Returns (x, P, t_f, restarted)."""
-    x0, P0 = initial_state(z, speed, heading, p)
+def own_update(tr: Track, t_f: Array, ok: Array, t: float, z: Array, speed: Array, heading: Array,
+               p: FilterParams) -> tuple[Track, Array, Array]:
+    """Own position measurement z (..., 2) (and, with measure_heading, its speed and heading) at t [s]
+    where `ok`: start a track, or predict and update; a measurement outside the gate restarts the track
+    there (our own sensor wins). Returns (track, t_f, restarted)."""
+    fresh = imm.start(z, speed, heading, p)
     has = np.isfinite(t_f)
-    xp, Pp = cv_predict(x, P, np.where(has, np.maximum(t - t_f, 0.0), 0.0), p.accel_psd)
-    xu, Pu, d2 = kf_update_position(xp, Pp, z, p.sigma_pos)
+    pred = imm.predict(tr, np.where(has, np.maximum(t - t_f, 0.0), 0.0), p)
+    upd, d2 = imm.update_position(pred, z, p)
+    if p.uses_heading:
+        upd = imm.update_velocity(upd, speed, heading, p)
     restart = ~has | (d2 > p.gate)
-    xn = np.where(restart[..., None], x0, xu)
-    Pn = np.where(restart[..., None, None], P0, Pu)
-    return (np.where(ok[..., None], xn, x), np.where(ok[..., None, None], Pn, P), np.where(ok, t, t_f),
-            ok & has & restart)
+    new = imm.where(restart, fresh, upd)
+    return imm.where(ok, new, tr), np.where(ok, t, t_f), ok & has & restart
 
 
-def fuse_share(x: Array, P: Array, t_f: Array, last_own: Array, x2: Array, P2: Array, t2: Array, recv: Array,
-               p: FilterParams) -> tuple[Array, Array, Array, Array]:
-    """A peer's estimate (x2, P2) valid at t2 [s], where `recv`: both are brought to the later time and
-    fused by covariance intersection. Without a track we adopt it; outside the gate we refuse it if
-    our own sensor saw the target within STALE_OWN, and adopt it otherwise. Returns (x, P, t_f, used)."""
+def share_state(x2: Array, P2: Array, mu2: Array | None, p: FilterParams) -> Track:
+    """A peer's estimate as a track of this filter: per mode (x2 (..., M, n), P2 (..., M, n, n), an imm
+    peer's) or one Gaussian (x2 (..., n), P2 (..., n, n)) held by every mode; a 4-state lifted (turn rate
+    0, the prior's uncertainty), a 5-state cut to 4; mode probabilities of a peer without them: the chain's."""
+    M = len(p.modes)
+    per_mode = mu2 is not None and x2.ndim >= 2 and x2.shape[-2] == M and P2.ndim == x2.ndim + 1
+    if not per_mode:
+        x2, P2 = x2[..., None, :], P2[..., None, :, :]
+    if x2.shape[-1] < p.dim:
+        x2, P2 = imm.lift(x2, P2, p)
+    elif x2.shape[-1] > p.dim:
+        x2, P2 = x2[..., :p.dim], P2[..., :p.dim, :p.dim]
+    if mu2 is None or mu2.shape[-1] != M:
+        mu2 = np.broadcast_to(imm.stationary(p), x2.shape[:-2] + (M,))
+    if not per_mode:
+        x2, P2 = np.repeat(x2, M, -2), np.repeat(P2, M, -3)
+    return Track(np.asarray(mu2, dtype=float), x2, P2)
+
+
+def fuse_share(tr: Track, t_f: Array, last_own: Array, share: Track, t2: Array, recv: Array,
+               p: FilterParams) -> tuple[Track, Array, Array]:
+    """A peer's track (see share_state) valid at t2 [s], where `recv`: both are brought to the later time
+    and fused mode by mode by covariance intersection. Without a track we adopt it; outside the gate we
+    refuse it if our own sensor saw the target within STALE_OWN, and adopt it otherwise.
+    Returns (track, t_f, used)."""
     has = np.isfinite(t_f)
     tc = np.where(has, np.maximum(t_f, t2), t2)
-    x2, P2 = cv_predict(x2, P2, tc - t2, p.accel_psd)
-    x1, P1 = cv_predict(x, P, np.where(has, tc - t_f, 0.0), p.accel_psd)
-    x1 = np.where(has[..., None], x1, x2)
-    P1 = np.where(has[..., None, None], P1, P2)
-    xc, Pc, _ = covariance_intersection(x1, P1, x2, P2)
-    innov = x2[..., :2] - x1[..., :2]
-    d2 = np.einsum("...i,...ij,...j->...", innov, np.linalg.inv(P1[..., :2, :2] + P2[..., :2, :2]), innov)
+    theirs = imm.predict(share, tc - t2, p)
+    x2c, P2c = imm.combine(theirs)
+    ours = imm.where(has, imm.predict(tr, np.where(has, tc - t_f, 0.0), p), theirs)
+    x1, P1 = imm.combine(ours)
+    innov = x2c[..., :2] - x1[..., :2]
+    d2 = np.einsum("...i,...ij,...j->...", innov, np.linalg.inv(P1[..., :2, :2] + P2c[..., :2, :2]), innov)
     far = d2 > p.gate
     take = ~has | (far & (tc - last_own > STALE_OWN))
-    xn = np.where(take[..., None], x2, np.where(far[..., None], x1, xc))
-    Pn = np.where(take[..., None, None], P2, np.where(far[..., None, None], P1, Pc))
+    new = imm.where(take, theirs, imm.where(far, ours, imm.fuse(ours, theirs)))
     use = recv & (take | ~far)
-    return np.where(use[..., None], xn, x), np.where(use[..., None, None], Pn, P), np.where(use, tc, t_f), use
+    return imm.where(use, new, tr), np.where(use, tc, t_f), use
