@@ -1,6 +1,7 @@
 """Target filter (constant velocity), covariance intersection, shared covariances (issue 7)."""
 from __future__ import annotations
 
+from dataclasses import replace
 import math
 
 import numpy as np
@@ -136,3 +137,163 @@ def test_a_share_refreshes_a_peer_that_sees_nothing() -> None:
     est, source, age = blind.select(50.1, 0.5)
     assert est is not None and source == "shared" and age == pytest.approx(0.1)
     assert abs(est.x - 50.1) < 1.0 and blind.sigma(50.1) == pytest.approx(seer.sigma(50.1), rel=0.05)
+
+
+# ---- turn models (issue 17): ct, imm
+
+
+def turning_track(f: FilteredTarget, seed: int, hide: tuple[float, float] = (0.0, 0.0), t_end: float = 75.0,
+                  noise: bool = True) -> dict[str, list[float]]:
+    """10 Hz measurements (S5's noise: 6 m, 1 m/s, 0.07 rad) of a 2.5 m/s target going east, turning right at
+    1.5 deg/s from 30 to 70 s (S5's canopy-C manoeuvre); per tick: the error [m] and the CT mode probability."""
+    rng = np.random.default_rng(seed)
+    x = y = h = 0.0
+    v, dt = 2.5, 0.1
+    out: dict[str, list[float]] = {"t": [], "err": [], "mu_ct": []}
+    for k in range(int(round(t_end / dt))):
+        t = k * dt
+        n = rng.standard_normal(4) * (1.0 if noise else 0.0)
+        if not hide[0] <= t < hide[1]:
+            f.put_own(TargetState(t, x + 6 * n[0], y + 6 * n[1], max(0.0, v + n[2]), h + 0.07 * n[3], 1))
+        est, _, _ = f.select(t, 0.5)
+        assert est is not None
+        out["t"].append(t)
+        out["err"].append(math.hypot(est.x - x, est.y - y))
+        out["mu_ct"].append(f.mode_probabilities[-1])
+        w = -math.radians(1.5) if 30.0 <= t < 70.0 else 0.0
+        x, y, h = x + v * math.cos(h) * dt, y + v * math.sin(h) * dt, h + w * dt
+    return out
+
+
+def test_ct_predict_equals_stone_soups_constant_turn_model() -> None:
+    """Mean, Jacobian and noise of our coordinated turn against Stone Soup's ConstantTurn (the field's library)."""
+    import datetime
+
+    from stonesoup.models.transition.nonlinear import ConstantTurn
+    from stonesoup.types.state import State
+
+    from agents.estimation.ct import ct_predict
+
+    rng = np.random.default_rng(11)
+    order = [0, 2, 1, 3, 4]  # ours [x, y, vx, vy, w] <-> Stone Soup's [x, vx, y, vy, w]
+    # (not at omega ~ 0: there Stone Soup's finite-difference Jacobian is off, by 0.19 at omega = 1e-7, dt = 0.1;
+    # the series branch is checked against the turn terms' limit below)
+    for w, dt in [(0.1, 0.5), (-0.03, 2.0), (0.003, 0.1), (-0.002, 30.0), (0.4, 7.0)]:
+        x = np.array([rng.normal(0, 50), rng.normal(0, 50), rng.normal(0, 3), rng.normal(0, 3), w])
+        a = rng.normal(size=(5, 5))
+        P = a @ a.T + 0.1 * np.eye(5)
+        q, q_w = 0.02, 1e-5
+        m = ConstantTurn(linear_noise_coeffs=np.array([q, q]), turn_noise_coeff=q_w)
+        ti = datetime.timedelta(seconds=dt)
+        s = State(x[order][:, None])
+        mean = np.asarray(m.function(s, time_interval=ti, noise=False), float).ravel()[order]
+        J = np.asarray(m.jacobian(s, time_interval=ti), float)[np.ix_(order, order)]
+        Q = np.asarray(m.covar(time_interval=ti), float)[np.ix_(order, order)]
+        xp, Pp = ct_predict(x, P, np.array(dt), q, q_w)
+        assert np.allclose(xp, mean, atol=1e-9)
+        # Stone Soup's Jacobian is a finite difference (its d px / d px is 0.9999994): agreement to ~1e-4
+        assert np.allclose(Pp, J @ P @ J.T + Q, rtol=1e-4, atol=1e-4 * np.abs(Pp).max())
+
+
+def test_ct_predict_is_continuous_through_zero_turn_rate() -> None:
+    """Either side of the series switch (|omega dt| = 1e-4) mean and covariance agree, and at omega = 0 the
+    mean is the straight line, with d(position)/d(omega) = dt^2/2 (-vy, vx)."""
+    from agents.estimation.ct import SMALL_TURN, ct_predict
+
+    dt = 2.0
+    P = np.eye(5)
+    lo = ct_predict(np.array([1.0, 2.0, 3.0, -1.5, 0.99 * SMALL_TURN / dt]), P, np.array(dt), 0.02, 1e-5)
+    hi = ct_predict(np.array([1.0, 2.0, 3.0, -1.5, 1.01 * SMALL_TURN / dt]), P, np.array(dt), 0.02, 1e-5)
+    assert np.allclose(lo[0], hi[0], atol=1e-6) and np.allclose(lo[1], hi[1], atol=1e-6)
+    x0, P0 = ct_predict(np.array([1.0, 2.0, 3.0, -1.5, 0.0]), np.diag([0, 0, 0, 0, 1.0]), np.array(dt), 0.0, 0.0)
+    assert np.allclose(x0, [1.0 + 6.0, 2.0 - 3.0, 3.0, -1.5, 0.0])
+    assert np.allclose(P0[:2, 4], [dt * dt / 2 * 1.5, dt * dt / 2 * 3.0])  # the turn rate's column of F
+
+
+def test_ct_filter_equals_stone_soups_extended_kalman_filter_on_a_noisy_turn() -> None:
+    """The whole ct filter (position updates, EKF prediction) against Stone Soup's EKF on the same measurements."""
+    import datetime
+
+    from stonesoup.models.measurement.linear import LinearGaussian
+    from stonesoup.models.transition.nonlinear import ConstantTurn
+    from stonesoup.predictor.kalman import ExtendedKalmanPredictor
+    from stonesoup.types.detection import Detection
+    from stonesoup.types.hypothesis import SingleHypothesis
+    from stonesoup.types.state import GaussianState
+    from stonesoup.updater.kalman import KalmanUpdater
+
+    p = FilterParams(model="ct", sigma_pos=6.0, measure_heading=False, gate=1e9)
+    f = FilteredTarget(1, p)
+    order = [0, 2, 1, 3, 4]
+    t0 = datetime.datetime(2026, 1, 1)
+    predictor = ExtendedKalmanPredictor(ConstantTurn(linear_noise_coeffs=np.array([p.mode_accel_psd] * 2),
+                                                     turn_noise_coeff=p.turn_psd))
+    updater = KalmanUpdater(LinearGaussian(ndim_state=5, mapping=(0, 2), noise_covar=np.eye(2) * p.sigma_pos ** 2))
+    rng = np.random.default_rng(12)
+    x = y = h = 0.0
+    state = None
+    for k in range(400):
+        t = 0.1 * k
+        z = (x + 6 * rng.normal(), y + 6 * rng.normal())
+        f.put_own(TargetState(t, z[0], z[1], 2.5, 0.0, 1))
+        when = t0 + datetime.timedelta(seconds=t)
+        if state is None:
+            assert f.track is not None
+            state = GaussianState(f.track.x[0][order][:, None], f.track.P[0][np.ix_(order, order)], timestamp=when)
+        else:
+            pred = predictor.predict(state, timestamp=when)
+            state = updater.update(SingleHypothesis(pred, Detection(np.array([[z[0]], [z[1]]]), timestamp=when,
+                                                                    measurement_model=updater.measurement_model)))
+        x, y, h = x + 2.5 * math.cos(h) * 0.1, y + 2.5 * math.sin(h) * 0.1, h - math.radians(1.5) * 0.1
+    ours = f.track.x[0]
+    theirs = np.asarray(state.state_vector, float).ravel()[order]
+    assert np.allclose(ours, theirs, rtol=1e-5, atol=1e-4)  # (its finite-difference Jacobian: ~1e-6 relative)
+    assert np.allclose(f.track.P[0], np.asarray(state.covar, float)[np.ix_(order, order)], rtol=1e-3, atol=1e-7)
+    assert abs(ours[4] + math.radians(1.5)) < math.radians(0.3)  # and both learnt the turn rate
+
+
+def test_imm_carries_a_hidden_turn_that_cv_drives_straight_through() -> None:
+    """Hidden 7 s into the turn for 27 s (S5's canopy C): the IMM's error stays a fraction of the CV filter's."""
+    imm_err, cv_err = [], []
+    for seed in range(4):
+        for model, errs in (("imm", imm_err), ("cv", cv_err)):
+            tr = turning_track(FilteredTarget(1, FilterParams(model=model, sigma_pos=6.0)), seed, hide=(37.0, 64.0))
+            errs.append(max(e for t, e in zip(tr["t"], tr["err"]) if 37.0 <= t < 65.0))
+    # measured (seeds 0-3): imm 6-12 m, cv 31-36 m
+    assert max(imm_err) < 15.0 and min(cv_err) > 25.0
+    assert np.mean(imm_err) < 0.4 * np.mean(cv_err)
+
+
+def test_imm_mode_probability_switches_to_the_turn_and_back() -> None:
+    """CT becomes the likelier mode within 4 s of the turn's start and CV again within 30 s of its end
+    (measured, seeds 0-5: 0-2.8 s and 6-24 s); a straight stretch before the turn leans CV."""
+    for seed in range(6):
+        tr = turning_track(FilteredTarget(1, FilterParams(model="imm", sigma_pos=6.0)), seed, t_end=110.0)
+        t, mu = np.array(tr["t"]), np.array(tr["mu_ct"])
+        on = t[(t >= 30.0) & (mu > 0.5)]
+        assert on.size and on[0] - 30.0 <= 4.0, seed
+        off = t[(t >= 70.0) & (mu < 0.5)]
+        assert off.size and off[0] - 70.0 <= 30.0, seed
+        assert np.mean(mu[(t >= 15.0) & (t < 30.0)]) < 0.5, seed  # straight: CV
+
+
+def test_an_imm_share_carries_its_modes_and_a_malformed_one_is_refused() -> None:
+    seer, blind = FilteredTarget(1, FilterParams(model="imm", sigma_pos=6.0)), FilteredTarget(2, FilterParams(model="imm"))
+    turning_track(seer, 3, t_end=45.0)
+    share = seer.share(45.0)
+    assert share is not None and len(share.cov) == 15 and len(share.modes) == 2 and len(share.mode_states) == 40
+    back = decode(encode(TargetShare(1, 450, 45.0, share), 450)).body.target
+    assert back == share  # turn rate, modes and per-mode states survive the wire
+    assert share.turn_rate < -0.01  # it knows the target turns right (-1.5 deg/s = -0.026 rad/s)
+    assert blind.put_shared(back)
+    assert blind.mode_probabilities == pytest.approx(share.modes)  # adopted: it had no track
+    est, _, _ = blind.select(45.0, 0.5)
+    assert est is not None and est.turn_rate == pytest.approx(share.turn_rate, abs=1e-9)
+    bad = replace(share, mode_states=share.mode_states[:-1])
+    assert not FilteredTarget(3, FilterParams(model="imm")).put_shared(bad)
+    worse = list(share.mode_states)
+    worse[5] = -1.0  # a mode covariance that is not positive definite
+    fresh = FilteredTarget(3, FilterParams(model="imm"))
+    assert not fresh.put_shared(replace(share, mode_states=tuple(worse))) and fresh.track is None
+    with pytest.raises(Exception, match="out_of_range"):
+        decode(encode(TargetShare(1, 450, 45.0, replace(share, modes=(1.5, -0.5))), 450))
