@@ -17,6 +17,8 @@ from agents.decision.targets import TargetStore
 from agents.estimation import FilteredTarget, FilterParams, wind_measurement, wind_update
 from agents.geometry import dead_reckon
 from agents.guidance import GuidanceInput, GuidanceParams, guidance_step
+from agents.guidance import phasing
+from agents.guidance.phasing import PhasingParams
 from agents.timing import StepTiming
 from protocol.messages import (
     Command,
@@ -41,6 +43,8 @@ class AgentConfig:
     dt: float = 0.05  # [s] guidance period
     target_filter: FilterParams = field(default_factory=FilterParams)
     neighbours: tuple[int, ...] | None = None  # whose phase the consensus uses (a_ij = 1); None: every peer
+    phasing: PhasingParams = field(default_factory=PhasingParams)  # [formation] phasing
+    obstacles: tuple[tuple[float, float, float], ...] = ()  # the map the phasing predicts with: (x [m], y [m], radius [m])
 
     def peers(self) -> tuple[int, ...]:
         return tuple(j for j in self.uav_ids if j != self.uav_id)
@@ -70,6 +74,10 @@ class Agent:
         self.share_seq = 0
         n = len(cfg.uav_ids)
         self.offsets = {j: (cfg.uav_id - j) * 2.0 * math.pi / n for j in self.peers}  # Delta_ij [rad]
+        self.bends = np.zeros(n)  # [rad] the phasing's slot bends (all 0: the paper's pattern)
+        self.next_phasing = 0.0  # [s] when the phasing chooses again
+        obs = np.array(cfg.obstacles, dtype=float).reshape(-1, 3)
+        self.map_centers, self.map_radii = obs[:, :2], obs[:, 2]
         self.wind: np.ndarray | None = None  # (2,) [m/s, world frame] filtered wind estimate; None: none yet
         self.last_pose_t: float | None = None  # [s] of the pose the wind estimate last took
 
@@ -101,10 +109,15 @@ class Agent:
         windy = g.wind_compensation and pose.airspeed > 0.0
         if windy:
             self._estimate_wind(pose)
+        due = self.cfg.phasing.active and t >= self.next_phasing - 1e-9  # on the phasing's grid, as in the batch
+        if due:
+            self.next_phasing = (math.floor(t / self.cfg.phasing.every + 1e-9) + 1) * self.cfg.phasing.every
         if est is None:
             # Nothing known about the target yet: loiter on a circle of radius R where we are.
             v_cmd, w_cmd, e, theta = g.v_cruise, g.direction * g.v_cruise / g.radius, 0.0, 0.0
         else:
+            if due:
+                self._choose_phasing(t, pose, est.x, est.y, est.speed, est.heading)
             peer_theta, peer_a, peer_offset = self._peer_phase(t, est.x, est.y)
             gi = GuidanceInput(
                 position=np.array([pose.x, pose.y]),
@@ -168,6 +181,27 @@ class Agent:
         self.last_pose_t = pose.t
         meas = wind_measurement(np.array(pose.speed), np.array(pose.heading), np.array(pose.airspeed), np.array(pose.yaw))
         self.wind = wind_update(self.wind, meas, dt, self.cfg.guidance.wind_tau)
+
+    def _choose_phasing(self, t: float, pose: Pose, xt: float, yt: float, speed: float, heading: float) -> None:
+        """Occlusion-aware phasing (agents/guidance/phasing.py) on our estimate and the phases we hear."""
+        p, ids = self.cfg.phasing, self.cfg.uav_ids
+        theta, known = np.zeros(len(ids)), np.zeros(len(ids), bool)
+        alive = set(self.decision.alive_peers(t))
+        for k, j in enumerate(ids):
+            if j == self.cfg.uav_id:
+                theta[k], known[k] = math.atan2(yt - pose.y, xt - pose.x), True
+            elif j in alive:
+                tup = self.decision.peer_tuples[j]
+                xj, yj = dead_reckon(tup.x, tup.y, tup.speed, tup.heading, t - tup.t_send)
+                theta[k], known[k] = math.atan2(yt - yj, xt - xj), True
+        g = self.cfg.guidance
+        self.bends = phasing.choose(np.array([xt, yt]), np.array([speed * math.cos(heading), speed * math.sin(heading)]),
+                                    theta, known, self.bends, g.radius, g.direction * g.v_cruise / g.radius,
+                                    self.map_centers, self.map_radii, p)
+        me = ids.index(self.cfg.uav_id)
+        n = len(ids)
+        self.offsets = {j: (self.cfg.uav_id - j) * 2.0 * math.pi / n + float(self.bends[me] - self.bends[ids.index(j)])
+                        for j in self.peers}
 
     def peer_lost(self, j: int) -> None:
         """The transport saw peer j's process die: treat it as silent from now on."""

@@ -63,3 +63,18 @@ def any_last(x: ArrayLike) -> NDArray[np.bool_]:
     for j in range(1, a.shape[-1]):
         acc = acc | a[..., j]
     return acc
+
+
+def segment_disc_distance(a: ArrayLike, b: ArrayLike, centers: ArrayLike) -> Array:
+    """Distance [m] from each disc centre (k, 2) to the segment a -> b ((..., 2) each); shape (..., k)."""
+    # Written by components: reductions over a last axis of length 2 cost more than the arithmetic.
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    c = np.asarray(centers, dtype=float)
+    ax, ay = a[..., 0, None], a[..., 1, None]
+    abx, aby = b[..., 0, None] - ax, b[..., 1, None] - ay
+    cx, cy = c[:, 0] - ax, c[:, 1] - ay  # centre relative to a
+    L2 = abx * abx + aby * aby
+    t = np.where(L2 > 0, (cx * abx + cy * aby) / np.where(L2 > 0, L2, 1.0), 0.0)
+    t = np.clip(t, 0.0, 1.0)
+    return np.hypot(cx - t * abx, cy - t * aby)

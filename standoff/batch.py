@@ -23,6 +23,7 @@ import numpy as np
 
 from agents.decision.priority import INVALID, arbitrate, next_streak
 from agents.estimation import imm
+from agents.guidance import phasing
 from agents.estimation.update import fuse_share, own_update
 from agents.estimation.wind import wind_measurement, wind_update
 from agents.geometry import any_last, sum_last, wrap
@@ -155,6 +156,12 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
     if sc.graph is not None:
         nbr = np.array([[j in sc.graph[i] for j in ids] for i in ids]) & not_self
     delta = (ids_a[:, None] - ids_a[None, :]) * 2.0 * math.pi / n  # Delta_ij [rad]
+    delta_run = np.broadcast_to(delta, (N, n, n))  # ... as each run's receivers fly it (the phasing bends it)
+    phase_p = sc.phasing
+    phase_every = max(1, round(phase_p.every / dt))
+    bends = np.zeros((N, n, n))  # (run, receiver, slot) [rad] each receiver's pattern
+    map_c = np.array([o.center for o in sc.obstacles], dtype=float).reshape(-1, 2)
+    map_r = np.array([o.radius for o in sc.obstacles], dtype=float)
 
     Kd = (K + pub_every - 1) // pub_every
     out = BatchTrace(ids, np.arange(K) * dt, np.zeros((N, n, K), np.float32), np.zeros((N, K), np.float32),
@@ -283,8 +290,17 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
         yj = tup["y"] + tup_vy * age_tup
         th_peer = np.arctan2(est_p[..., 1][:, :, None] - yj[:, None, :], est_p[..., 0][:, :, None] - xj[:, None, :])
         adj = (alive_rs & nbr[None]).astype(float)
+        if phase_p.active and k % phase_every == 0:  # agents/agent.py _choose_phasing, every receiver at once
+            own_th = np.arctan2(est_p[..., 1] - veh.position[..., 1], est_p[..., 0] - veh.position[..., 0])
+            theta_rs = np.where(eye, own_th[:, :, None], th_peer)
+            chosen = phasing.choose(est_p, est_v, theta_rs, alive_rs | eye, bends, g.radius,
+                                    g.direction * g.v_cruise / g.radius, map_c, map_r, phase_p)
+            bends = np.where(has[..., None], chosen, bends)
+            # receiver i flies Delta_ij = (i - j) 2 pi / n + b(i)_i - b(i)_j with its own pattern b(i)
+            own_b = np.diagonal(bends, axis1=1, axis2=2)  # (N, n): b(i)_i
+            delta_run = delta[None] + own_b[:, :, None] - bends
         gi = GuidanceInput(veh.position, course, gspeed, np.where(has[..., None], est_p, 0.0),
-                           np.where(has[..., None], est_v, 0.0), th_peer, adj, np.broadcast_to(delta, (N, n, n)), integral,
+                           np.where(has[..., None], est_v, 0.0), th_peer, adj, delta_run, integral,
                            *((w_est, veh.heading, veh.speed) if compensate else (None, None, None)))
         go = guidance_step(gi, g, dt)
         v_cmd = np.where(has, go.speed_cmd, g.v_cruise)

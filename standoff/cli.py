@@ -8,6 +8,7 @@ import sys
 from typing import Any, Sequence
 
 from agents.estimation.cv import MODELS as FILTER_MODELS
+from agents.guidance.phasing import PHASINGS
 from agents.guidance.params import LAWS
 from standoff.config import ConfigError, load_scenario
 
@@ -53,6 +54,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
         sc = sc.with_law(args.guidance)
     if args.filter:
         sc = sc.with_filter(args.filter)
+    if args.phasing:
+        sc = sc.with_phasing(args.phasing)
     tr = run_scenario(sc, progress=None if args.json else Progress(sc.name))
     summary = summarize(sc, tr)
     if args.json:
@@ -93,6 +96,8 @@ def scenario_for_flight(args: argparse.Namespace) -> Any:
         sc = sc.with_adapter(args.adapter or "mavlink", args.mavlink_command)
     if args.filter:
         sc = sc.with_filter(args.filter)
+    if args.phasing:
+        sc = sc.with_phasing(args.phasing)
     return sc
 
 
@@ -131,6 +136,10 @@ def cmd_record(args: argparse.Namespace) -> int:
         args.realtime = args.realtime or meta.get("clock") == "realtime"
     else:
         sc = load_scenario(args.config)
+    if args.filter:
+        sc = sc.with_filter(args.filter)
+    if args.phasing:
+        sc = sc.with_phasing(args.phasing)
     return record_main(sc, Path(args.output), args)
 
 
@@ -213,6 +222,7 @@ def add_flight_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mavlink-command", choices=("guided", "setpoint"),
                    help="MAVLink command form: ArduPlane GUIDED_CHANGE_SPEED/HEADING or SET_POSITION_TARGET_LOCAL_NED")
     p.add_argument("--filter", choices=FILTER_MODELS, help="every agent's target filter, overriding [target_filter] model")
+    p.add_argument("--phasing", choices=PHASINGS, help="the formation's phasing, overriding [formation] phasing")
     p.add_argument("--mavlink-key", metavar="FILE",
                    help="MAVLink 2 signing key file (64 hex digits); default $STANDOFF_MAVLINK_KEY")
 
@@ -226,6 +236,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("config", help="scenario TOML file (configs/*.toml)")
     s.add_argument("--guidance", choices=LAWS, help="fly every UAV with this law instead of the configured one")
     s.add_argument("--filter", choices=FILTER_MODELS, help="target filter of every agent: raw (the paper), cv, ct (coordinated turn) or imm (both)")
+    s.add_argument("--phasing", choices=PHASINGS,
+                   help="formation phasing: paper (2 pi / n always) or occlusion_aware (bent to keep a line of sight)")
     s.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     s.set_defaults(func=cmd_sim)
 
@@ -234,6 +246,7 @@ def build_parser() -> argparse.ArgumentParser:
     mc.add_argument("--runs", type=_positive_int, default=100, help="runs per guidance law (default 100)")
     mc.add_argument("--guidance", help="law, or laws to compare on identical seeds, comma-separated (e.g. vvf,lvf)")
     mc.add_argument("--filter", choices=FILTER_MODELS, help="target filter of every agent (default: the config's)")
+    mc.add_argument("--phasing", choices=PHASINGS, help="formation phasing of every run (default: the config's)")
     mc.add_argument("--seed", type=int, default=0, help="base seed of the start states and sensor noise")
     mc.add_argument("--start-jitter", type=float, default=100.0, metavar="M", help="UAV starts drawn in a disc of this radius [m]")
     mc.add_argument("--heading-jitter", type=float, default=180.0, metavar="DEG", help="start headings within +- this [deg]")
@@ -271,6 +284,8 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("-o", "--output", required=True, help="MCAP file to write")
     rec.add_argument("--realtime", action="store_true", help="the run is in real time (log times = receipt times)")
     rec.add_argument("--recover", metavar="FILE", help="rewrite a recording whose recorder was killed into a complete file")
+    rec.add_argument("--filter", choices=FILTER_MODELS, help="the run's target filter override (recorded, so the file says what flew)")
+    rec.add_argument("--phasing", choices=PHASINGS, help="the run's phasing override (recorded)")
     add_transport_args(rec)
     rec.set_defaults(func=cmd_record)
 

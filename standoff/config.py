@@ -17,6 +17,7 @@ from agents.decision.roles import DecisionParams
 from agents.estimation.cv import MODELS as FILTER_MODELS
 from agents.estimation.cv import FilterParams
 from agents.guidance.params import LAWS, GuidanceParams, Limits
+from agents.guidance.phasing import PHASINGS, PhasingParams
 from simworld.links import LinkParams
 from simworld.obstacles import Obstacle
 from simworld.sensor import SensorParams
@@ -122,6 +123,7 @@ class Scenario:
     text: str = ""  # the file's text, kept for recordings and reports
     target_filter: FilterParams = FilterParams()
     graph: dict[int, tuple[int, ...]] | None = None  # [formation] graph: whom each UAV listens to; None: complete
+    phasing: PhasingParams = PhasingParams()  # [formation] phasing: the paper's, or occlusion-aware
     vehicle_source: str = "sim"  # [vehicle] source: "sim" (the world flies them), "sitl" or "mavlink" (autopilots)
     sitl: SitlParams = SitlParams()
     wind: WindParams = WindParams()  # [wind]: the air the world's own vehicles fly in
@@ -165,8 +167,14 @@ class Scenario:
         m = replace(self.mavlink, enabled=self.mavlink.enabled or adapter == "mavlink", command=command or self.mavlink.command)
         return replace(self, mavlink=m, uavs=tuple(replace(u, adapter=adapter) for u in self.uavs))
 
+    def with_phasing(self, mode: str) -> "Scenario":
+        """The scenario with the formation's phasing set to `mode` ("paper" or "occlusion_aware")."""
+        if mode not in PHASINGS:
+            raise ConfigError(self.source, "formation.phasing", f"unknown phasing {mode!r}; one of {', '.join(PHASINGS)}")
+        return replace(self, phasing=replace(self.phasing, mode=mode))
+
     def with_filter(self, model: str) -> "Scenario":
-        """The scenario with every agent's target filter set to `model` (raw or cv)."""
+        """The scenario with every agent's target filter set to `model` (raw, cv, ct or imm)."""
         if model not in FILTER_MODELS:
             raise ConfigError(self.source, "target_filter.model", f"unknown model {model!r}; one of {', '.join(FILTER_MODELS)}")
         return replace(self, target_filter=replace(self.target_filter, model=model))
@@ -510,7 +518,9 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
                              lo=0.0, lo_open=True),
     )
     ft.close()
-    graph = _graph(top.sub("formation"), tuple(ids))
+    formation = top.sub("formation")
+    phasing = _phasing(formation)
+    graph = _graph(formation, tuple(ids))
 
     mt = top.sub("metrics")
     metrics = MetricsParams(
@@ -531,9 +541,27 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
         name=name, source=source, description=description, duration=duration, dt=dt, seed=seed,
         decision=decision, uavs=tuple(uavs), target=target, obstacles=tuple(obstacles),
         metrics=metrics, links=links, paper=paper, text=text, mavlink=mavlink,
-        target_filter=target_filter, graph=graph, vehicle_source=vsource, sitl=sitl, wind=wind,
+        target_filter=target_filter, graph=graph, phasing=phasing, vehicle_source=vsource, sitl=sitl, wind=wind,
         vehicle_model=vmodel, fdm_rate=fdm_rate,
     )
+
+
+def _phasing(t: _Table) -> PhasingParams:
+    """[formation] phasing = "paper" | "occlusion_aware", with its limits (agents/guidance/phasing.py)."""
+    d = PhasingParams()
+    p = PhasingParams(
+        mode=t.str_("phasing", d.mode, choices=PHASINGS),
+        max_bend_deg=t.num("max_bend_deg", d.max_bend_deg, lo=0.0, hi=180.0),
+        bend_step_deg=t.num("bend_step_deg", d.bend_step_deg, lo=0.0, lo_open=True, hi=180.0),
+        min_separation_deg=t.num("min_separation_deg", d.min_separation_deg, lo=0.0, hi=180.0),
+        horizon=t.num("phasing_horizon", d.horizon, lo=0.0, lo_open=True, hi=600.0),
+        sample=t.num("phasing_sample", d.sample, lo=0.0, lo_open=True),
+        every=t.num("phasing_every", d.every, lo=0.0, lo_open=True),
+        hysteresis=t.num("phasing_hysteresis", d.hysteresis, lo=0.0),
+    )
+    if p.sample > p.horizon:
+        raise t.err("phasing_sample", f"must be at most phasing_horizon ({p.horizon:g} s), got {p.sample:g}")
+    return p
 
 
 def _graph(t: _Table, ids: tuple[int, ...]) -> dict[int, tuple[int, ...]] | None:

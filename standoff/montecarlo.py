@@ -212,6 +212,8 @@ def main(args: Any) -> int:
     sc = load_scenario(args.config)
     if args.filter:
         sc = sc.with_filter(args.filter)
+    if args.phasing:
+        sc = sc.with_phasing(args.phasing)
     laws = [x.strip() for x in args.guidance.split(",")] if args.guidance else [sc.uavs[0].guidance.law]
     rnd = Randomise(start_jitter=args.start_jitter, heading_jitter=math.radians(args.heading_jitter))
     if args.duration:
@@ -222,13 +224,14 @@ def main(args: Any) -> int:
                                   args.workers, args.chunk, Progress(f"{sc.name} {law} x{args.runs}"))
     stats = {law: statistics(pr) for law, pr in per_run.items()}
     print(f"{sc.name}: {args.runs} runs per law, seed {args.seed}, start jitter {rnd.start_jitter:g} m, "
-          f"heading jitter +-{args.heading_jitter:g} deg, filter {sc.target_filter.model}\n")
+          f"heading jitter +-{args.heading_jitter:g} deg, filter {sc.target_filter.model}, "
+          f"phasing {sc.phasing.mode}\n")
     print(stats_table(stats))
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     (out / "montecarlo.json").write_text(json.dumps(
         {"scenario": sc.name, "runs": args.runs, "seed": args.seed, "randomise": asdict(rnd),
-         "target_filter": sc.target_filter.model, "statistics": stats, "per_run": per_run}, indent=1))
+         "target_filter": sc.target_filter.model, "phasing": sc.phasing.mode, "statistics": stats, "per_run": per_run}, indent=1))
     png = histograms(per_run, out / "histograms.png", f"{sc.name}: {args.runs} runs per law")
     print(f"\nwrote {out / 'montecarlo.json'} and {png}")
     return 0

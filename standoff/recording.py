@@ -58,7 +58,12 @@ def scenario_of(path: str | Path) -> tuple[Scenario, dict[str, str]]:
     """The scenario a recording ran (its embedded config) and its metadata (run, clock, seed, versions)."""
     p = Path(path)
     meta = read_metadata(p)
-    return parse_scenario(meta["config"], f"{p} (embedded config)"), meta
+    sc = parse_scenario(meta["config"], f"{p} (embedded config)")
+    if meta.get("target_filter", sc.target_filter.model) != sc.target_filter.model:  # a --filter the run flew
+        sc = sc.with_filter(meta["target_filter"])
+    if meta.get("phasing", sc.phasing.mode) != sc.phasing.mode:
+        sc = sc.with_phasing(meta["phasing"])
+    return sc, meta
 
 
 def load_recording(path: str | Path) -> tuple[Scenario, Trace]:

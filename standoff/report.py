@@ -44,7 +44,8 @@ def summary_markdown(summary: dict[str, Any], meta: dict[str, str], figs: dict[s
 
     L = [f"# Run report: {meta.get('run', '?')} ({summary['scenario']})\n",
          f"Recording `{summary['recording']}`; clock {meta.get('clock', '?')}, seed {meta.get('seed', '?')}, "
-         f"standoff {meta.get('software_version', '?')}, protocol v{meta.get('protocol_version', '?')}. "
+         f"standoff {meta.get('software_version', '?')}, protocol v{meta.get('protocol_version', '?')}; "
+         f"target filter {summary.get('target_filter', '?')}, phasing {summary.get('phasing', '?')}. "
          "Metrics as defined in SPEC sect. 4 (`standoff/metrics.py`), from the recorded ground truth and statuses.\n",
          "```", metrics_table(summary), "```\n"]
     if summary.get("role_change_times_s"):

@@ -50,7 +50,8 @@ def build_world(sc: Scenario, fleet: Fleet | None = None) -> World:
 def agent_config(sc: Scenario, uav_id: int) -> AgentConfig:
     spec = next(u for u in sc.uavs if u.id == uav_id)
     return AgentConfig(uav_id=uav_id, uav_ids=sc.uav_ids, guidance=spec.guidance, decision=sc.decision, dt=sc.dt,
-                       target_filter=sc.target_filter, neighbours=None if sc.graph is None else sc.graph[uav_id])
+                       target_filter=sc.target_filter, neighbours=None if sc.graph is None else sc.graph[uav_id],
+                       phasing=sc.phasing, obstacles=tuple((o.center[0], o.center[1], o.radius) for o in sc.obstacles))
 
 
 def link_emulators(sc: Scenario, dst: int) -> dict[int, LinkEmulator]:

@@ -1,0 +1,136 @@
+"""Occlusion-aware phasing: bend the formation's 2 pi / n spacing so that some UAV keeps the target in sight.
+
+The paper's formation holds theta_i - theta_j = Delta_ij = (i - j) 2 pi / n and circles the
+target, so its pattern of slots sweeps round at Omega = direction v / R. Where the obstacles
+around the target block opposite phases at once (S3 with random starts: 1.2 s a run on
+average, p95 9.7 s), every UAV goes blind together. An agent that knows the obstacles (the
+scenario's map) can predict, for its target estimate, which phases will be blocked over the
+next `horizon` seconds, and pick among patterns that move one UAV's slot by up to `max_bend`
+(never closer than `min_separation` to any other slot) the one with the least predicted
+all-blocked time; the paper's pattern wins ties, and the current one is kept unless another
+saves `hysteresis` seconds. The pattern is a set of bends b (n,) [rad]: slot_j = phi +
+(j - 1) 2 pi / n + b_j, i.e. Delta_ij = (i - j) 2 pi / n + b_i - b_j.
+
+Every agent evaluates the rule itself, on its own estimate and the phases it hears, at the
+same instants (multiples of `every`), so agreeing inputs give the same pattern without a
+message for it. Pure functions over numpy arrays, leading dims broadcast (the batch runner
+calls them on runs x UAVs).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from agents.geometry import Array, segment_disc_distance
+
+PHASINGS = ("paper", "occlusion_aware")
+
+
+@dataclass(frozen=True)
+class PhasingParams:
+    """[formation] phasing and its limits."""
+
+    mode: str = "paper"  # "paper": Delta_ij = (i - j) 2 pi / n always; "occlusion_aware": this module
+    max_bend_deg: float = 60.0  # [deg] how far one UAV's slot may move from the 2 pi / n pattern
+    bend_step_deg: float = 15.0  # [deg] the grid of bends tried
+    min_separation_deg: float = 90.0  # [deg] no two slots closer than this
+    horizon: float = 30.0  # [s] look-ahead of the blocked-phase prediction
+    sample: float = 1.0  # [s] its time step
+    every: float = 1.0  # [s] how often the pattern is chosen again
+    hysteresis: float = 2.0  # [s] of predicted all-blocked time another pattern must save to replace the current one
+
+    @property
+    def active(self) -> bool:
+        return self.mode == "occlusion_aware"
+
+
+@lru_cache(maxsize=64)
+def candidates(n: int, max_bend_deg: float, step_deg: float, min_sep_deg: float) -> np.ndarray:
+    """Bend patterns (C, n) [rad]: the paper's (all 0) first, then one UAV's slot moved by +-step..max_bend,
+    keeping every pair of slots at least min_separation apart (so no pattern asks for less)."""
+    base = np.arange(n) * 2.0 * math.pi / n
+    out = [np.zeros(n)]
+    k_max = int(math.floor(max_bend_deg / step_deg + 1e-9))
+    for j in range(n):
+        for k in range(1, k_max + 1):
+            for sign in (1.0, -1.0):
+                b = np.zeros(n)
+                b[j] = sign * math.radians(k * step_deg)
+                if n < 2 or min_separation(base + b) >= math.radians(min_sep_deg) - 1e-9:
+                    out.append(b)
+    return np.array(out)
+
+
+def min_separation(slots: Array) -> Array:
+    """Smallest circular distance [rad] between any two slots (..., n)."""
+    s = np.asarray(slots, dtype=float)
+    d = np.abs(np.mod(s[..., :, None] - s[..., None, :] + math.pi, 2.0 * math.pi) - math.pi)
+    n = s.shape[-1]
+    d = d + np.eye(n) * 10.0  # not against itself
+    return d.min(axis=(-1, -2))
+
+
+def blocked(target: Array, theta: Array, radius: float, centers: Array, radii: Array) -> Array:
+    """True where a UAV on the circle of `radius` [m] about `target` (..., 2) at LOS angle theta (...)
+    [rad, from the UAV to the target] has its line of sight crossed by an obstacle disc (the world's test)."""
+    if len(radii) == 0:
+        return np.zeros(np.broadcast_shapes(np.shape(theta), np.shape(target)[:-1]), dtype=bool)
+    t = np.asarray(target, dtype=float)
+    th = np.asarray(theta, dtype=float)
+    uav = t - radius * np.stack([np.cos(th), np.sin(th)], -1)
+    t = np.broadcast_to(t, uav.shape)
+    return np.any(segment_disc_distance(uav, t, centers) < radii, axis=-1)
+
+
+def formation_phase(theta: Array, known: Array, bends: Array) -> Array:
+    """phi (...) [rad]: where the pattern's reference slot is now, the mean over the UAVs whose LOS angle is
+    known (..., n) of theta_j - (j - 1) 2 pi / n - (b_j - mean b). The mean is taken of the differences to the
+    first known UAV, each wrapped, so UAVs far from their slots (before the spacing has converged) do not
+    cancel out as a circular mean of the raw angles would."""
+    n = theta.shape[-1]
+    centred = bends - bends.mean(-1, keepdims=True)
+    ref = theta - np.arange(n) * 2.0 * math.pi / n - centred
+    first = np.take_along_axis(ref, np.argmax(known, -1)[..., None], -1)  # (..., 1)
+    d = np.mod(ref - first + math.pi, 2.0 * math.pi) - math.pi
+    w = known.astype(float)
+    return first[..., 0] + (w * d).sum(-1) / np.maximum(w.sum(-1), 1.0)
+
+
+def all_blocked_time(target: Array, velocity: Array, phi: Array, bends: Array, radius: float, omega: float,
+                     centers: Array, radii: Array, p: PhasingParams) -> Array:
+    """Predicted seconds in the horizon with every slot blocked, for patterns bends (..., C, n):
+    the target moves on at its velocity, the pattern turns at omega [rad/s] from phi."""
+    n = bends.shape[-1]
+    tau = np.arange(0.0, p.horizon + 1e-9, p.sample)  # (T,)
+    centred = bends - bends.mean(-1, keepdims=True)
+    slots = (phi[..., None, None, None] + np.arange(n) * 2.0 * math.pi / n + centred[..., None, :]
+             + omega * tau[:, None])  # (..., C, T, n)
+    where = target[..., None, None, None, :] + velocity[..., None, None, None, :] * tau[:, None, None]  # (..., 1, T, 1, 2)
+    hid = blocked(where, slots, radius, centers, radii)  # (..., C, T, n)
+    return np.all(hid, axis=-1).sum(-1) * p.sample
+
+
+def choose(target: Array, velocity: Array, theta: Array, known: Array, current: Array, radius: float, omega: float,
+           centers: Array, radii: Array, p: PhasingParams) -> Array:
+    """The bends (..., n) [rad] to fly: the candidate with the least predicted all-blocked time, the
+    current pattern unless another saves `hysteresis` s, the paper's pattern on a tie with it.
+
+    target, velocity (..., 2) [m, m/s]: the estimate; theta (..., n) [rad] each UAV's LOS angle as this
+    agent knows it (its own, its peers' dead-reckoned), known (..., n) which of them it knows;
+    current (..., n) the bends flown now."""
+    n = theta.shape[-1]
+    cand = candidates(n, p.max_bend_deg, p.bend_step_deg, p.min_separation_deg)  # (C, n)
+    phi = formation_phase(theta, known, current)
+    lead = phi.shape
+    pats = np.concatenate([np.broadcast_to(cand, lead + cand.shape), current[..., None, :]], -2)  # current last
+    cost = all_blocked_time(target, velocity, phi, pats, radius, omega, centers, radii, p)  # (..., C + 1)
+    best = np.argmin(cost[..., :-1], axis=-1)  # first minimum: the paper's pattern on a tie
+    best_cost = np.take_along_axis(cost[..., :-1], best[..., None], -1)[..., 0]
+    keep = cost[..., -1] - best_cost < p.hysteresis
+    if p.hysteresis <= 0:
+        keep = np.zeros_like(keep)
+    chosen = cand[best]
+    return np.where(keep[..., None], current, chosen)

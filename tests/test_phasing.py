@@ -1,0 +1,124 @@
+"""Occlusion-aware phasing (issue 17): the blocked-phase prediction, the spacing rule's limits, and what it buys."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from agents.guidance.phasing import PhasingParams, blocked, candidates, choose, min_separation
+from simworld.obstacles import Obstacle, line_of_sight
+from standoff.batch import Randomise, run_batch
+from standoff.config import load_scenario
+from standoff.metrics import summarize
+from standoff.runner import run_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+OPPOSITE = ROOT / "tests" / "data" / "phasing.toml"
+
+
+def test_blocked_phases_are_the_worlds_line_of_sight_test() -> None:
+    """The agents' prediction of which phases are blocked is the world's cylinder test, on random layouts."""
+    rng = np.random.default_rng(0)
+    seen = 0
+    for _ in range(20):
+        obs = tuple(Obstacle((float(x), float(y)), float(r))
+                    for x, y, r in zip(rng.uniform(-250, 250, 4), rng.uniform(-250, 250, 4), rng.uniform(5, 60, 4)))
+        target = rng.uniform(-100, 100, 2)
+        theta = rng.uniform(-math.pi, math.pi, 500)
+        R = float(rng.uniform(100, 300))
+        uav = target - R * np.stack([np.cos(theta), np.sin(theta)], -1)
+        expect = ~line_of_sight(uav, target, obs)
+        got = blocked(target, theta, R, np.array([o.center for o in obs]), np.array([o.radius for o in obs]))
+        assert np.array_equal(got, expect)
+        seen += int(0 < expect.sum() < expect.size)
+    assert seen >= 10  # most layouts block some phases and clear others: the comparison is not vacuous
+
+
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(2, 6), max_bend=st.floats(0, 120), step=st.floats(5, 60), min_sep=st.floats(10, 120), seed=st.integers(0, 2**16))
+def test_the_spacing_rule_never_asks_for_less_than_the_minimum_separation(n: int, max_bend: float, step: float,
+                                                                          min_sep: float, seed: int) -> None:
+    """Every candidate pattern, and whatever choose() returns for random targets, phases and obstacles,
+    keeps all slots at least min_separation apart (where the paper's pattern itself does: 360/n >= it)."""
+    if 360.0 / n < min_sep:
+        return  # no pattern of n could; the paper's is kept (candidates starts with it)
+    cand = candidates(n, max_bend, step, min_sep)
+    assert np.array_equal(cand[0], np.zeros(n))
+    slots = np.arange(n) * 2 * math.pi / n + cand
+    assert np.all(min_separation(slots) >= math.radians(min_sep) - 1e-9)
+    assert np.all(np.abs(cand) <= math.radians(max_bend) + 1e-12)
+    rng = np.random.default_rng(seed)
+    p = PhasingParams("occlusion_aware", max_bend, step, min_sep, horizon=20.0)
+    centers, radii = rng.uniform(-200, 200, (5, 2)), rng.uniform(10, 80, 5)
+    b = choose(rng.uniform(-50, 50, (7, 2)), rng.uniform(-3, 3, (7, 2)), rng.uniform(-math.pi, math.pi, (7, n)),
+               rng.random((7, n)) < 0.7, np.zeros((7, n)), 200.0, 0.075, centers, radii, p)
+    assert np.all(min_separation(np.arange(n) * 2 * math.pi / n + b) >= math.radians(min_sep) - 1e-9)
+
+
+def test_choose_keeps_the_papers_pattern_where_nothing_is_blocked_and_bends_where_both_would_be() -> None:
+    p = PhasingParams("occlusion_aware")
+    c, r = np.array([[100.0, 0.0], [-100.0, 0.0]]), np.array([20.0, 20.0])
+    current = np.zeros(2)
+    # formation on the obstacles' axis: UAV 1 looking +x from (-200, 0), UAV 2 looking -x: both blocked now
+    b = choose(np.zeros(2), np.zeros(2), np.array([0.0, math.pi]), np.ones(2, bool), current, 200.0, 0.075, c, r, p)
+    assert np.abs(b).max() > 0 and min_separation(np.array([0.0, math.pi]) + b) >= math.radians(90) - 1e-9
+    # no obstacles near: the paper's pattern
+    far = choose(np.array([5000.0, 0.0]), np.zeros(2), np.array([0.0, math.pi]), np.ones(2, bool), current, 200.0,
+                 0.075, c, r, p)
+    assert np.array_equal(far, np.zeros(2))
+
+
+def test_occlusion_aware_phasing_keeps_one_uav_seeing_where_the_papers_formation_goes_blind() -> None:
+    """Opposite obstacles about a parked target: the paper's formation is blind together twice a revolution;
+    the bent formation almost never (measured: 38.3 s against 0.75 s in 300 s), and the batch runner flies the
+    same rule as the agents."""
+    sc = load_scenario(OPPOSITE)
+    paper, aware = sc.with_phasing("paper"), sc.with_phasing("occlusion_aware")
+    sp, sa = summarize(paper, run_scenario(paper)), summarize(aware, tr := run_scenario(aware))
+    assert sp["both_occluded_s"] > 30.0 and sa["both_occluded_s"] < 2.0
+    cont = lambda s: min(u["continuity"] for u in (s["uav"].values() if isinstance(s["uav"], dict) else s["uav"]))  # noqa: E731
+    assert cont(sa) > 0.99 > 0.9 > cont(sp)
+    r, _ = tr.range_and_los()
+    assert np.max(np.abs(r[:, int(100 / sc.dt):] - 200.0)) < 5.0  # still on the circle while it bends
+    b = run_batch(aware, 1, 0, Randomise(start_jitter=0.0, heading_jitter=0.0))
+    assert np.max(np.abs(b.r[0] - r)) < 1e-3
+
+
+def test_agents_as_processes_fly_the_phasing_as_in_process(tmp_path: Path) -> None:
+    """`standoff launch --phasing occlusion_aware`: each agent process bends its own offsets on its own inputs;
+    the recorded run is the in-process one, and the recording says which phasing flew."""
+    from procs import launch
+    from standoff.recording import load_recording
+
+    summary = launch(OPPOSITE, tmp_path / "p.mcap", "--phasing", "occlusion_aware")
+    sc, tr = load_recording(tmp_path / "p.mcap")
+    ref = run_scenario(load_scenario(OPPOSITE).with_phasing("occlusion_aware"))
+    assert np.max(np.abs(tr.pos - ref.pos)) <= 1e-9
+    assert summary["both_occluded_s"] < 2.0 and sc.phasing.mode == "occlusion_aware"
+    assert summary["phasing"] == "occlusion_aware"  # what `standoff report` prints, from the recorded override
+
+
+def test_montecarlo_statistics_show_the_phasing_on_the_same_seeds(tmp_path: Path) -> None:
+    """`standoff montecarlo --phasing`: same seeds, the all-occluded time per run falls where the formation
+    is what goes blind (tests/data/phasing.toml, starts jittered by 50 m and 30 deg)."""
+    import json
+    import subprocess
+
+    from procs import CLI
+
+    out = {}
+    for mode in ("paper", "occlusion_aware"):
+        r = subprocess.run(CLI + ["montecarlo", str(OPPOSITE), "--runs", "6", "--phasing", mode, "--start-jitter", "50",
+                                  "--heading-jitter", "30", "--workers", "1", "-o", str(tmp_path / mode)],
+                           cwd=ROOT, capture_output=True, text=True, timeout=300, start_new_session=True)
+        assert r.returncode == 0, r.stderr[-2000:]
+        assert f"phasing {mode}" in r.stdout
+        out[mode] = json.loads((tmp_path / mode / "montecarlo.json").read_text())
+        assert out[mode]["phasing"] == mode
+    occ = {m: [run["all_occluded_s"] for run in d["per_run"]["vvf"]] for m, d in out.items()}
+    assert np.mean(occ["occlusion_aware"]) < 0.2 * np.mean(occ["paper"])
+    cont = {m: [run["continuity"] for run in d["per_run"]["vvf"]] for m, d in out.items()}
+    assert min(cont["occlusion_aware"]) >= min(cont["paper"])
