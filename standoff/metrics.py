@@ -116,8 +116,8 @@ def blind_tracking(tr: Trace, r: np.ndarray, est: np.ndarray, radius: float, aft
         k_end = min(int(np.searchsorted(tr.t, b)), len(tr.t) - 1)
         out.append({"span_s": [round(a, 2), round(b, 2)],
                     "max_range_error_m": float(np.max(np.abs(r[:, w] - radius))),
-                    "max_estimate_error_m": float(np.nanmax(est[:, m])) if m.any() else math.nan,
-                    "estimate_error_at_reacquisition_m": float(np.nanmax(est[:, k_end]))})
+                    "max_estimate_error_m": _nanmax(est[:, m]),
+                    "estimate_error_at_reacquisition_m": _nanmax(est[:, k_end])})
     return out
 
 
@@ -169,6 +169,11 @@ def _filter_of(sc: Scenario, tr: Trace) -> str:
     if tr.sigma is not None and np.any(np.nan_to_num(tr.sigma) > 0.0):
         return sc.target_filter.model if sc.target_filter.filtered else "cv"
     return "raw"
+
+
+def _nanmax(x: np.ndarray) -> float:
+    """The largest finite value; nan where there is none (no agent had an estimate: nothing to say)."""
+    return float(np.nanmax(x)) if np.any(np.isfinite(x)) else math.nan
 
 
 def _nanmean(x: np.ndarray) -> float | None:

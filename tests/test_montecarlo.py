@@ -59,7 +59,7 @@ def test_a_batch_with_the_filter_flies_like_the_agents_through_a_dual_occlusion(
 @pytest.mark.parametrize("model", ["ct", "imm"])
 def test_a_batch_with_a_turn_filter_flies_like_the_agents_through_a_turn(tmp_path: Path, model: str) -> None:
     """The turn models too, with mode-matched fusion of the shares: canopy A and the 90 deg turn at 250 s."""
-    sc = load_scenario(noise_free("s5_dual_occlusion.toml", tmp_path, 300.0)).with_filter(model)
+    sc = load_scenario(noise_free("s5_dual_occlusion.toml", tmp_path, 285.0)).with_filter(model)  # turn: 250-280 s
     assert sc.target_filter.uses_heading and len(sc.target_filter.modes) == (2 if model == "imm" else 1)
     assert_batch_equals_inprocess(sc)
 

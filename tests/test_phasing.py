@@ -73,12 +73,12 @@ def test_choose_keeps_the_papers_pattern_where_nothing_is_blocked_and_bends_wher
 
 def test_occlusion_aware_phasing_keeps_one_uav_seeing_where_the_papers_formation_goes_blind() -> None:
     """Opposite obstacles about a parked target: the paper's formation is blind together twice a revolution;
-    the bent formation almost never (measured: 38.3 s against 0.75 s in 300 s), and the batch runner flies the
+    the bent formation almost never (measured: 22.25 s against 0.75 s in 180 s), and the batch runner flies the
     same rule as the agents."""
     sc = load_scenario(OPPOSITE)
     paper, aware = sc.with_phasing("paper"), sc.with_phasing("occlusion_aware")
     sp, sa = summarize(paper, run_scenario(paper)), summarize(aware, tr := run_scenario(aware))
-    assert sp["both_occluded_s"] > 30.0 and sa["both_occluded_s"] < 2.0
+    assert sp["both_occluded_s"] > 15.0 and sa["both_occluded_s"] < 2.0
     cont = lambda s: min(u["continuity"] for u in (s["uav"].values() if isinstance(s["uav"], dict) else s["uav"]))  # noqa: E731
     assert cont(sa) > 0.99 > 0.9 > cont(sp)
     r, _ = tr.range_and_los()
@@ -103,7 +103,8 @@ def test_agents_as_processes_fly_the_phasing_as_in_process(tmp_path: Path) -> No
 
 def test_montecarlo_statistics_show_the_phasing_on_the_same_seeds(tmp_path: Path) -> None:
     """`standoff montecarlo --phasing`: same seeds, the all-occluded time per run falls where the formation
-    is what goes blind (tests/data/phasing.toml, starts jittered by 50 m and 30 deg)."""
+    is what goes blind (tests/data/phasing.toml for 300 s, starts jittered by 50 m and 30 deg; what is left
+    is the start, where both UAVs begin behind the obstacles: measured over 50 runs 32.6 -> 2.61 s)."""
     import json
     import subprocess
 
@@ -112,7 +113,7 @@ def test_montecarlo_statistics_show_the_phasing_on_the_same_seeds(tmp_path: Path
     out = {}
     for mode in ("paper", "occlusion_aware"):
         r = subprocess.run(CLI + ["montecarlo", str(OPPOSITE), "--runs", "6", "--phasing", mode, "--start-jitter", "50",
-                                  "--heading-jitter", "30", "--workers", "1", "-o", str(tmp_path / mode)],
+                                  "--heading-jitter", "30", "--duration", "300", "--workers", "1", "-o", str(tmp_path / mode)],
                            cwd=ROOT, capture_output=True, text=True, timeout=300, start_new_session=True)
         assert r.returncode == 0, r.stderr[-2000:]
         assert f"phasing {mode}" in r.stdout
