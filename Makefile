@@ -19,24 +19,11 @@ $(STAMP): requirements.lock pyproject.toml
 demo: $(STAMP)
 	$(BIN)/standoff launch configs/s3_occlusion.toml --check-sim
 
-# The CPU-bound bulk runs in the background on two workers, one test file each at a time (a file's
-# process runs share ports and fixtures), at nice 10. Beside it, at normal priority, the tests that
-# assert on wall-clock timing (real-time runs, leases, SITL): they need little CPU (~0.5 core
-# together, measured) but need it on time, which the lower priority of the bulk gives them; then the
-# fault runner's lockstep kills. The bulk's output is printed when it ends; the exit code is the
-# worst of the three.
-TESTLOG := $(VENV)/test-bulk.log
+# Two workers, one test file each at a time (a file's process runs share ports and fixtures);
+# then, alone, the few tests that assert on wall-clock timing (real-time runs, lease detection).
 test: $(STAMP)
-	@bulk=; trap 'test -n "$$bulk" && kill $$bulk 2>/dev/null' INT TERM; \
-	nice -n 10 $(BIN)/python -m pytest -q -p no:cacheprovider -n 2 --dist loadfile -m "not serial" --durations=25 \
-	  > $(TESTLOG) 2>&1 & bulk=$$!; \
-	echo "bulk of the suite running in the background (nice 10): log in $(TESTLOG)"; \
-	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "serial and not faults" --durations=10; rt=$$?; \
-	$(BIN)/python -m pytest -q -m faults --durations=3; f=$$?; \
-	wait $$bulk; b=$$?; bulk=; \
-	echo "---- bulk of the suite ----"; cat $(TESTLOG); \
-	echo "wall-clock tests: exit $$rt, fault runner: exit $$f, bulk: exit $$b"; \
-	test $$rt -eq 0 && test $$f -eq 0 && test $$b -eq 0
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "not serial" --durations=25
+	$(BIN)/python -m pytest -q -m serial --durations=10
 
 bench: $(STAMP)
 	$(BIN)/standoff bench -o docs/BENCHMARKS.md

@@ -17,8 +17,7 @@ from standoff.runner import run_scenario
 ROLES = ROOT / "tests" / "data" / "roles.toml"
 
 
-@pytest.mark.serial  # faults injected at wall-clock moments of a lockstep run
-@pytest.mark.faults  # ... and CPU-heavy: after the other wall-clock tests (Makefile)
+@pytest.mark.serial  # faults injected at wall-clock moments: run alone, after the parallel phase
 def test_agent_restart_and_world_restart_recover(tmp_path: Path) -> None:
     r = subprocess.run(CLI + ["faults", str(ROLES), "--duration", "200", "--only", "agent_restart,world_restart",
                               "--workdir", str(tmp_path), "--json", "-o", str(tmp_path / "FAULTS.md")],
