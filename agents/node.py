@@ -309,6 +309,10 @@ class AgentNode:
             self._drain(0.2)
             if self.world_restarted:
                 tick, self.world_restarted = None, False
+                # the barrier's clock starts again too: measured from the last step (before the world died,
+                # seconds ago), tick 0's first incomplete look would count as 5 s late, and the agent
+                # stepped on without a reading that was a millisecond away (fault matrix under load)
+                since = mark = time.monotonic()
             if tick is None:
                 if not self.clocks:
                     continue
@@ -335,6 +339,7 @@ class AgentNode:
                 self.peer_raw.clear()
                 self.fresh = True
                 tick = newest
+                since = time.monotonic()  # the barrier waits from here, not from our last step
             c = self.clocks.get(tick)
             if c is None and self.world_gone_at is not None and time.monotonic() - self.world_gone_at > self.world_timeout:
                 log.error("agent %d: the world has been gone for %.0f s (its final clock may have passed while we were "
