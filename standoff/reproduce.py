@@ -33,6 +33,7 @@ LAWS = ("vvf", "lvf", "paper_literal")
 
 BEYOND: tuple[tuple[str, ...], ...] = (  # (scenario, law[, target filter: labelled law+filter])
     ("s4_noisy", "vvf", "cv"), ("s5_dual_occlusion", "vvf", "cv"), ("s5_dual_occlusion", "vvf", "raw"),
+    ("s5_dual_occlusion", "vvf", "imm"),
     ("s6_three_uavs", "vvf"), ("s7_four_uavs_ring", "vvf"))
 MC_RUNS = 200  # Monte Carlo runs per law in the report
 
@@ -108,9 +109,15 @@ def beyond(w: Any, sc: dict[str, Any], S: Any, T: Any, R: float, mc: dict[str, l
     w("")
     w("On straight stretches the filter's velocity (from the track, not the sensor's noisy speed and heading) carries "
       "the orbit through the blind stretch and the UAVs stay on the circle. Under canopy C the target turns right "
-      "at 1.5 deg/s while hidden: a constant-velocity model cannot predict that, and neither can the raw state; "
-      "a coordinated-turn or IMM model is the next step there.\n")
-    f.estimates([("filter", T("s5_dual_occlusion", "vvf+cv")), ("raw", T("s5_dual_occlusion", "vvf+raw"))],
+      "at 1.5 deg/s while hidden: a constant-velocity model cannot predict that, and neither can the raw state.")
+    imm5 = S("s5_dual_occlusion", "vvf+imm")["blind_tracking"]
+    c_cv, c_imm = max(cv5, key=lambda b: b["span_s"][0]), max(imm5, key=lambda b: b["span_s"][0])
+    w(f"The IMM filter (`--filter imm`: constant-velocity and coordinated-turn modes, docs/DESIGN.md) sees the turn "
+      f"start in the 5 s before the canopy and carries it: under canopy C ({c_imm['span_s'][0]:.1f}-{c_imm['span_s'][1]:.1f} s) "
+      f"max estimate error {c_imm['max_estimate_error_m']:.1f} m and max |r - R| {c_imm['max_range_error_m']:.1f} m, "
+      f"against {c_cv['max_estimate_error_m']:.1f} m and {c_cv['max_range_error_m']:.1f} m with the constant-velocity filter.\n")
+    f.estimates([("filter", T("s5_dual_occlusion", "vvf+cv")), ("imm", T("s5_dual_occlusion", "vvf+imm")),
+                 ("raw", T("s5_dual_occlusion", "vvf+raw"))],
                 figdir / "s5_estimate_error.png", "S5: UAV 1's target estimate error; grey: no UAV sees the target")
     f.distance_errors([("raw", T("s5_dual_occlusion", "vvf+raw")), ("filter", T("s5_dual_occlusion", "vvf+cv"))], R,
                       figdir / "s5_distance_error.png", "S5: r - R through three dual occlusions", ylim=60)
