@@ -39,10 +39,7 @@ def start(z: Array, speed: Array, heading: Array, p: FilterParams) -> Track:
     x, P = initial_state(z, speed, heading, p)
     if p.dim == 5:
         x, P = lift(x, P, p)
-    M = len(p.modes)
-    lead = x.shape[:-1]
-    return Track(np.broadcast_to(stationary(p), lead + (M,)).copy(), np.repeat(x[..., None, :], M, -2),
-                 np.repeat(P[..., None, :, :], M, -3))
+    return broadcast_modes(x, P, np.broadcast_to(stationary(p), x.shape[:-1] + (len(p.modes),)).copy(), p)
 
 
 def lift(x: Array, P: Array, p: FilterParams) -> tuple[Array, Array]:
@@ -196,5 +193,4 @@ def turn_rate(x: Array) -> Array:
 
 
 __all__ = ["Track", "start", "lift", "predict", "combine", "update_position", "update_velocity", "fuse", "where",
-           "broadcast_modes",
-           "empty", "stationary", "transition", "turn_rate"]
+           "broadcast_modes", "empty", "stationary", "transition", "turn_rate"]

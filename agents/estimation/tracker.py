@@ -63,7 +63,6 @@ class FilteredTarget:
 
     def put_shared(self, ts: TargetState) -> bool:
         """Fuse a peer's share; a share without covariance is a raw measurement (a peer without a filter)."""
-        v = (ts.speed * math.cos(ts.heading), ts.speed * math.sin(ts.heading))
         mu2 = np.array(ts.modes) if ts.modes else None
         if ts.mode_states and mu2 is not None:  # an imm peer: its modes one by one
             modes = _unpack_modes(ts.mode_states, len(ts.modes))
@@ -76,6 +75,7 @@ class FilteredTarget:
             if P2 is None:
                 self.shares_rejected += 1
                 return False
+            v = (ts.speed * math.cos(ts.heading), ts.speed * math.sin(ts.heading))
             x2 = np.array([ts.x, ts.y, *v, ts.turn_rate][:P2.shape[0]])
         else:
             start = imm.start(np.array([ts.x, ts.y]), np.array(ts.speed), np.array(ts.heading), self.p)
@@ -120,16 +120,20 @@ class FilteredTarget:
                            float(math.atan2(x[3], x[2])), self.uav_id, pack_cov(P), float(imm.turn_rate(x)), modes, states)
 
 
+_N5 = 5  # a mode's state: [x, y, vx, vy, turn_rate]
+_PER_MODE = _N5 + _N5 * (_N5 + 1) // 2  # ... and its covariance's upper triangle: 20 values a mode
+
+
 def _unpack_modes(values: tuple[float, ...], M: int) -> tuple[Array, Array] | None:
     """Per-mode states (M, 5) and covariances (M, 5, 5) from a share's mode_states; None if malformed."""
-    if M < 1 or len(values) != M * 20:
+    if M < 1 or len(values) != M * _PER_MODE:
         return None
     xs, Ps = [], []
     for m in range(M):
-        chunk = values[20 * m:20 * (m + 1)]
-        P = unpack_cov(chunk[5:])
+        chunk = values[_PER_MODE * m:_PER_MODE * (m + 1)]
+        P = unpack_cov(chunk[_N5:])
         if P is None:
             return None
-        xs.append(chunk[:5])
+        xs.append(chunk[:_N5])
         Ps.append(P)
     return np.array(xs, dtype=float), np.array(Ps)

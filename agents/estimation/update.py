@@ -39,17 +39,15 @@ def share_state(x2: Array, P2: Array, mu2: Array | None, p: FilterParams) -> Tra
     0, the prior's uncertainty), a 5-state cut to 4; mode probabilities of a peer without them: the chain's."""
     M = len(p.modes)
     per_mode = mu2 is not None and x2.ndim >= 2 and x2.shape[-2] == M and P2.ndim == x2.ndim + 1
-    if not per_mode:
-        x2, P2 = x2[..., None, :], P2[..., None, :, :]
     if x2.shape[-1] < p.dim:
         x2, P2 = imm.lift(x2, P2, p)
     elif x2.shape[-1] > p.dim:
         x2, P2 = x2[..., :p.dim], P2[..., :p.dim, :p.dim]
+    lead = x2.shape[:-2] if per_mode else x2.shape[:-1]
     if mu2 is None or mu2.shape[-1] != M:
-        mu2 = np.broadcast_to(imm.stationary(p), x2.shape[:-2] + (M,))
-    if not per_mode:
-        x2, P2 = np.repeat(x2, M, -2), np.repeat(P2, M, -3)
-    return Track(np.asarray(mu2, dtype=float), x2, P2)
+        mu2 = np.broadcast_to(imm.stationary(p), lead + (M,))
+    mu2 = np.asarray(mu2, dtype=float)
+    return Track(mu2, x2, P2) if per_mode else imm.broadcast_modes(x2, P2, mu2, p)
 
 
 def fuse_share(tr: Track, t_f: Array, last_own: Array, share: Track, t2: Array, recv: Array,
