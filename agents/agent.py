@@ -73,7 +73,8 @@ class Agent:
         self.timing = StepTiming(cfg.dt)
         self.share_seq = 0
         n = len(cfg.uav_ids)
-        self.offsets = {j: (cfg.uav_id - j) * 2.0 * math.pi / n for j in self.peers}  # Delta_ij [rad]
+        self.base_offsets = {j: (cfg.uav_id - j) * 2.0 * math.pi / n for j in self.peers}  # the paper's Delta_ij [rad]
+        self.offsets = dict(self.base_offsets)  # Delta_ij as flown [rad] (the phasing bends them)
         self.bends = np.zeros(n)  # [rad] the phasing's slot bends (all 0: the paper's pattern)
         self.next_phasing = 0.0  # [s] when the phasing chooses again
         obs = np.array(cfg.obstacles, dtype=float).reshape(-1, 3)
@@ -184,41 +185,33 @@ class Agent:
 
     def _choose_phasing(self, t: float, pose: Pose, xt: float, yt: float, speed: float, heading: float) -> None:
         """Occlusion-aware phasing (agents/guidance/phasing.py) on our estimate and the phases we hear."""
-        p, ids = self.cfg.phasing, self.cfg.uav_ids
-        theta, known = np.zeros(len(ids)), np.zeros(len(ids), bool)
-        alive = set(self.decision.alive_peers(t))
-        for k, j in enumerate(ids):
-            if j == self.cfg.uav_id:
-                theta[k], known[k] = math.atan2(yt - pose.y, xt - pose.x), True
-            elif j in alive:
-                tup = self.decision.peer_tuples[j]
-                xj, yj = dead_reckon(tup.x, tup.y, tup.speed, tup.heading, t - tup.t_send)
-                theta[k], known[k] = math.atan2(yt - yj, xt - xj), True
+        ids = self.cfg.uav_ids
+        heard = self._peer_thetas(t, xt, yt)
+        heard[self.cfg.uav_id] = math.atan2(yt - pose.y, xt - pose.x)
+        theta = np.array([heard.get(j, 0.0) for j in ids])
+        known = np.array([j in heard for j in ids])
         g = self.cfg.guidance
         self.bends = phasing.choose(np.array([xt, yt]), np.array([speed * math.cos(heading), speed * math.sin(heading)]),
                                     theta, known, self.bends, g.radius, g.direction * g.v_cruise / g.radius,
-                                    self.map_centers, self.map_radii, p)
-        me = ids.index(self.cfg.uav_id)
-        n = len(ids)
-        self.offsets = {j: (self.cfg.uav_id - j) * 2.0 * math.pi / n + float(self.bends[me] - self.bends[ids.index(j)])
-                        for j in self.peers}
+                                    self.map_centers, self.map_radii, self.cfg.phasing)
+        b = dict(zip(ids, self.bends.tolist()))
+        self.offsets = {j: base + b[self.cfg.uav_id] - b[j] for j, base in self.base_offsets.items()}
 
     def peer_lost(self, j: int) -> None:
         """The transport saw peer j's process die: treat it as silent from now on."""
         self.decision.peer_lost(j)
 
-    def _peer_phase(self, t: float, xt: float, yt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Peers' LOS angles theta_j on *our* target estimate, from their last valid tuples.
-
-        Each peer's position is predicted forward by its tuple's age along its heading.
-        a_ij = 1 for every neighbour of the configured graph that is heard, 0 otherwise.
-        """
-        theta, off = [], []
+    def _peer_thetas(self, t: float, xt: float, yt: float) -> dict[int, float]:
+        """LOS angles theta_j [rad] of the peers heard, on *our* target estimate, from their last valid tuples
+        (each peer's position predicted forward by its tuple's age along its heading)."""
+        out = {}
         for j in self.decision.alive_peers(t):
-            if j not in self.neighbours:
-                continue
             tup = self.decision.peer_tuples[j]
             xj, yj = dead_reckon(tup.x, tup.y, tup.speed, tup.heading, t - tup.t_send)
-            theta.append(math.atan2(yt - yj, xt - xj))
-            off.append(self.offsets[j])
-        return np.array(theta), np.ones(len(theta)), np.array(off)
+            out[j] = math.atan2(yt - yj, xt - xj)
+        return out
+
+    def _peer_phase(self, t: float, xt: float, yt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The consensus's peers: theta_j of every neighbour of the configured graph that is heard (a_ij = 1)."""
+        heard = [(th, self.offsets[j]) for j, th in self._peer_thetas(t, xt, yt).items() if j in self.neighbours]
+        return np.array([h[0] for h in heard]), np.ones(len(heard)), np.array([h[1] for h in heard])

@@ -78,3 +78,14 @@ def segment_disc_distance(a: ArrayLike, b: ArrayLike, centers: ArrayLike) -> Arr
     t = np.where(L2 > 0, (cx * abx + cy * aby) / np.where(L2 > 0, L2, 1.0), 0.0)
     t = np.clip(t, 0.0, 1.0)
     return np.hypot(cx - t * abx, cy - t * aby)
+
+
+def discs_block(p_from: ArrayLike, p_to: ArrayLike, centers: ArrayLike, radii: ArrayLike) -> NDArray[np.bool_]:
+    """True where the segment p_from -> p_to ((..., 2) each) crosses a disc (k centres, k radii): the line-of-sight
+    rule of SPEC sect. 1, shared by the world (simworld/obstacles.py) and the agents' phasing. Touching a disc
+    tangentially does not block (the distance must be strictly less than the radius)."""
+    r = np.asarray(radii, dtype=float)
+    a = np.asarray(p_from, dtype=float)
+    if r.size == 0:
+        return np.zeros(np.broadcast_shapes(a.shape, np.shape(p_to))[:-1], dtype=bool)
+    return any_last(segment_disc_distance(a, p_to, centers) < r)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from agents.geometry import Array, any_last, segment_disc_distance
+from agents.geometry import Array, discs_block
 
 
 @dataclass(frozen=True)
@@ -28,5 +28,4 @@ def line_of_sight(p_uav: ArrayLike, p_target: ArrayLike, obstacles: tuple[Obstac
         return np.ones(p_uav.shape[:-1], dtype=bool)
     centers = np.array([o.center for o in obstacles], dtype=float)
     radii = np.array([o.radius for o in obstacles], dtype=float)
-    dist = segment_disc_distance(p_uav, p_target, centers)
-    return ~any_last(dist < radii)
+    return ~discs_block(p_uav, p_target, centers, radii)

@@ -24,7 +24,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from agents.geometry import Array, segment_disc_distance
+from agents.geometry import Array, discs_block
 
 PHASINGS = ("paper", "occlusion_aware")
 
@@ -76,13 +76,10 @@ def min_separation(slots: Array) -> Array:
 def blocked(target: Array, theta: Array, radius: float, centers: Array, radii: Array) -> Array:
     """True where a UAV on the circle of `radius` [m] about `target` (..., 2) at LOS angle theta (...)
     [rad, from the UAV to the target] has its line of sight crossed by an obstacle disc (the world's test)."""
-    if len(radii) == 0:
-        return np.zeros(np.broadcast_shapes(np.shape(theta), np.shape(target)[:-1]), dtype=bool)
     t = np.asarray(target, dtype=float)
     th = np.asarray(theta, dtype=float)
     uav = t - radius * np.stack([np.cos(th), np.sin(th)], -1)
-    t = np.broadcast_to(t, uav.shape)
-    return np.any(segment_disc_distance(uav, t, centers) < radii, axis=-1)
+    return discs_block(uav, np.broadcast_to(t, uav.shape), centers, radii)
 
 
 def formation_phase(theta: Array, known: Array, bends: Array) -> Array:
@@ -129,8 +126,5 @@ def choose(target: Array, velocity: Array, theta: Array, known: Array, current: 
     cost = all_blocked_time(target, velocity, phi, pats, radius, omega, centers, radii, p)  # (..., C + 1)
     best = np.argmin(cost[..., :-1], axis=-1)  # first minimum: the paper's pattern on a tie
     best_cost = np.take_along_axis(cost[..., :-1], best[..., None], -1)[..., 0]
-    keep = cost[..., -1] - best_cost < p.hysteresis
-    if p.hysteresis <= 0:
-        keep = np.zeros_like(keep)
-    chosen = cand[best]
-    return np.where(keep[..., None], current, chosen)
+    keep = cost[..., -1] - best_cost < p.hysteresis  # never with hysteresis 0: current is a candidate, so >= best
+    return np.where(keep[..., None], current, cand[best])
