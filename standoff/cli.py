@@ -52,10 +52,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     sc = load_scenario(args.config)
     if args.guidance:
         sc = sc.with_law(args.guidance)
-    if args.filter:
-        sc = sc.with_filter(args.filter)
-    if args.phasing:
-        sc = sc.with_phasing(args.phasing)
+    sc = sc.with_overrides(args.filter, args.phasing)
     tr = run_scenario(sc, progress=None if args.json else Progress(sc.name))
     summary = summarize(sc, tr)
     if args.json:
@@ -94,10 +91,7 @@ def scenario_for_flight(args: argparse.Namespace) -> Any:
     sc = load_scenario(args.config)
     if args.adapter or args.mavlink_command:
         sc = sc.with_adapter(args.adapter or "mavlink", args.mavlink_command)
-    if args.filter:
-        sc = sc.with_filter(args.filter)
-    if args.phasing:
-        sc = sc.with_phasing(args.phasing)
+    sc = sc.with_overrides(args.filter, args.phasing)
     return sc
 
 
@@ -136,10 +130,7 @@ def cmd_record(args: argparse.Namespace) -> int:
         args.realtime = args.realtime or meta.get("clock") == "realtime"
     else:
         sc = load_scenario(args.config)
-    if args.filter:
-        sc = sc.with_filter(args.filter)
-    if args.phasing:
-        sc = sc.with_phasing(args.phasing)
+    sc = sc.with_overrides(args.filter, args.phasing)
     return record_main(sc, Path(args.output), args)
 
 

@@ -167,6 +167,11 @@ class Scenario:
         m = replace(self.mavlink, enabled=self.mavlink.enabled or adapter == "mavlink", command=command or self.mavlink.command)
         return replace(self, mavlink=m, uavs=tuple(replace(u, adapter=adapter) for u in self.uavs))
 
+    def with_overrides(self, filter_model: str | None = None, phasing: str | None = None) -> "Scenario":
+        """The scenario with the command line's --filter / --phasing applied (None: the config's)."""
+        sc = self.with_filter(filter_model) if filter_model else self
+        return sc.with_phasing(phasing) if phasing else sc
+
     def with_phasing(self, mode: str) -> "Scenario":
         """The scenario with the formation's phasing set to `mode` ("paper" or "occlusion_aware")."""
         if mode not in PHASINGS:

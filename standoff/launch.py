@@ -308,7 +308,9 @@ def main(args: argparse.Namespace) -> int:
     expect = args.expect or ("world,agents,record" if "record" in only else "world,agents")
     common = ["--run", run, "--mode", args.mode, "--expect", expect] + secure
     rt = ["--realtime"] if args.realtime else []
-    flight = ((["--filter", args.filter] if args.filter else []) + (["--phasing", args.phasing] if args.phasing else []) + (["--adapter", args.adapter] if args.adapter else []) + (["--mavlink-command", args.mavlink_command] if args.mavlink_command else [])
+    overrides = (["--filter", args.filter] if args.filter else []) + (["--phasing", args.phasing] if args.phasing else [])
+    flight = (overrides + (["--adapter", args.adapter] if args.adapter else [])
+              + (["--mavlink-command", args.mavlink_command] if args.mavlink_command else [])
               + (["--mavlink-key", args.mavlink_key] if args.mavlink_key else []))
     if args.verbose:
         base.append("-" + "v" * args.verbose)
@@ -324,7 +326,6 @@ def main(args: argparse.Namespace) -> int:
     argv: dict[str, list[str]] = {}
     for name in only:
         if name == "record":
-            overrides = (["--filter", args.filter] if args.filter else []) + (["--phasing", args.phasing] if args.phasing else [])
             argv[name] = where(name) + base + ["record", args.config, "-o", str(out)] + overrides + common + rt + peer_net(name)
         elif name == "view":
             argv[name] = where(name) + base + ["view", args.config, "--port", str(args.foxglove)] + common + peer_net(name)

@@ -210,10 +210,7 @@ def main(args: Any) -> int:
     from standoff.tables import Progress
 
     sc = load_scenario(args.config)
-    if args.filter:
-        sc = sc.with_filter(args.filter)
-    if args.phasing:
-        sc = sc.with_phasing(args.phasing)
+    sc = sc.with_overrides(args.filter, args.phasing)
     laws = [x.strip() for x in args.guidance.split(",")] if args.guidance else [sc.uavs[0].guidance.law]
     rnd = Randomise(start_jitter=args.start_jitter, heading_jitter=math.radians(args.heading_jitter))
     if args.duration:

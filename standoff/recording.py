@@ -59,11 +59,7 @@ def scenario_of(path: str | Path) -> tuple[Scenario, dict[str, str]]:
     p = Path(path)
     meta = read_metadata(p)
     sc = parse_scenario(meta["config"], f"{p} (embedded config)")
-    if meta.get("target_filter", sc.target_filter.model) != sc.target_filter.model:  # a --filter the run flew
-        sc = sc.with_filter(meta["target_filter"])
-    if meta.get("phasing", sc.phasing.mode) != sc.phasing.mode:
-        sc = sc.with_phasing(meta["phasing"])
-    return sc, meta
+    return sc.with_overrides(meta.get("target_filter"), meta.get("phasing")), meta  # what the run flew
 
 
 def load_recording(path: str | Path) -> tuple[Scenario, Trace]:
