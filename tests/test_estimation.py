@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -259,7 +260,7 @@ def test_imm_carries_a_hidden_turn_that_cv_drives_straight_through() -> None:
         for model, errs in (("imm", imm_err), ("cv", cv_err)):
             tr = turning_track(FilteredTarget(1, FilterParams(model=model, sigma_pos=6.0)), seed, hide=(37.0, 64.0))
             errs.append(max(e for t, e in zip(tr["t"], tr["err"]) if 37.0 <= t < 65.0))
-    # measured (seeds 0-3): imm 6-12 m, cv 31-36 m
+    # measured (seeds 0-3): imm 5.8-10.1 m, cv 25.0-35.6 m
     assert max(imm_err) < 15.0 and min(cv_err) > 25.0
     assert np.mean(imm_err) < 0.4 * np.mean(cv_err)
 
@@ -297,3 +298,39 @@ def test_an_imm_share_carries_its_modes_and_a_malformed_one_is_refused() -> None
     assert not fresh.put_shared(replace(share, mode_states=tuple(worse))) and fresh.track is None
     with pytest.raises(Exception, match="out_of_range"):
         decode(encode(TargetShare(1, 450, 45.0, replace(share, modes=(1.5, -0.5))), 450))
+
+
+def test_over_noise_seeds_imm_beats_cv_under_every_s5_canopy() -> None:
+    """One filter fed S5's true target track (100-530 s) with S5's sensor noise, 6 seeds, blind under the three
+    canopies: the worst estimate error of each canopy (to 1 s after it), mean over seeds. One seed of the full
+    run can favour cv (S5's own seed at canopy A: 3.8 against 4.5 m); over seeds imm is ahead everywhere.
+    Measured (`pytest -s -k over_noise_seeds`): mean / worst, cv A 10.0 / 11.9, B 10.1 / 12.3, C 36.3 / 46.3 m;
+    imm A 8.8 / 16.9, B 6.5 / 9.9, C 8.8 / 15.3 m."""
+    from standoff.batch import target_track
+    from standoff.config import load_scenario
+
+    sc = load_scenario(Path(__file__).resolve().parents[1] / "configs" / "s5_dual_occlusion.toml")
+    T, dt = target_track(sc), sc.dt
+    spans = {"A": (164.05, 196.0), "B": (402.95, 438.95), "C": (485.95, 514.1)}  # S5's blind_tracking spans
+
+    def worst(model: str, seed: int) -> dict[str, float]:
+        rng = np.random.default_rng(seed)
+        f = FilteredTarget(1, FilterParams(model=model, sigma_pos=6.0))
+        out = dict.fromkeys(spans, 0.0)
+        for k in range(int(100 / dt), int(530 / dt), 2):  # the sensor's 10 Hz
+            t, n = k * dt, rng.standard_normal(4)
+            if not any(a <= t < b for a, b in spans.values()):
+                f.put_own(TargetState(t, T[k, 0] + 6 * n[0], T[k, 1] + 6 * n[1], max(0.0, T[k, 3] + n[2]),
+                                      T[k, 2] + 0.07 * n[3], 1))
+            for s, (a, b) in spans.items():
+                if a <= t < b + 1.0:
+                    est, _, _ = f.select(t, 0.5)
+                    assert est is not None
+                    out[s] = max(out[s], math.hypot(est.x - T[k, 0], est.y - T[k, 1]))
+        return out
+
+    runs = {m: [worst(m, seed) for seed in range(6)] for m in ("cv", "imm")}
+    mean = {m: {s: float(np.mean([r[s] for r in rs])) for s in spans} for m, rs in runs.items()}
+    print({m: {s: (round(mean[m][s], 1), round(max(r[s] for r in runs[m]), 1)) for s in spans} for m in runs})
+    assert all(mean["imm"][s] < mean["cv"][s] for s in spans)
+    assert mean["imm"]["C"] < 15.0 < 25.0 < mean["cv"]["C"]

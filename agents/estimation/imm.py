@@ -157,7 +157,7 @@ def fuse(tr: Track, other: Track) -> Track:
     """A peer's track fused into ours mode by mode (its CV into our CV, its CT into our CT) by covariance
     intersection; the mode probabilities are blended with the same (probability-weighted) CI weight.
     Mode-matched, because fusing the peer's *combined* estimate into every mode pulls the modes together
-    and the turn mode forgets its turn rate (S5 canopy C: 22.9 m against 16.1 m without any fusion)."""
+    and the turn mode forgets its turn rate (S5 canopy C while tuning: 22.9 m against 16.1 m with no fusion)."""
     mu, x, P = tr
     xf, Pf, w = covariance_intersection(x, P, other.x, other.P)
     if mu.shape[-1] == 1:
