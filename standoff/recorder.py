@@ -42,7 +42,8 @@ log = logging.getLogger("standoff.record")
 REJECTED_SCHEMA = {"type": "object", "title": "standoff.rejected", "properties": {
     "key": {"type": "string"}, "reason": {"type": "string"}, "detail": {"type": "string"}, "size": {"type": "integer"}},
     "required": ["key", "reason", "detail", "size"]}
-DRAIN_AFTER_DONE = 0.5  # [s] keep recording this long after the final clock (late statuses)
+DRAIN_AFTER_DONE = 0.5  # [s] keep recording at least this long after the final clock (late statuses) ...
+DONE_TIMEOUT = 10.0  # [s] ... and until every agent has left (its last messages are in), at most this long
 CHUNK_SIZE = 256 * 1024  # [bytes, uncompressed] a SIGKILL loses at most the chunk being filled
 MAX_LOG_NS = 2**63 - 1  # [ns] MCAP times are unsigned 64-bit; clamp rather than fail on a hostile time field
 HOLD_LIMIT = 10_000  # messages kept back while waiting for the first clock (its epoch sets log times)
@@ -211,9 +212,14 @@ def main(sc: Scenario, out: Path, args: argparse.Namespace) -> int:
             log.info("recording %s to %s", keys.all, out)
             health = HealthSampler("record") if args.realtime else None  # lockstep recordings stay reproducible
             p_health = session.declare_publisher(keys.health("record")) if health is not None else None
+            agents = roles_from("agents", sc.uav_ids)
             while not stop.is_set():
-                if done_at is not None and time.monotonic() - done_at > DRAIN_AFTER_DONE:
-                    break
+                if done_at is not None:
+                    # A fixed wait after the final clock lost an agent's last tuples on a loaded machine (its
+                    # messages can trail the world's); an agent leaves only after publishing its last tick.
+                    since = time.monotonic() - done_at
+                    if since > DONE_TIMEOUT or (since > DRAIN_AFTER_DONE and not any(roster.is_alive(a) for a in agents)):
+                        break
                 if health is not None and p_health is not None:
                     h = health.sample(time.time() - (epoch or time.time()), q.qsize() + len(sink.held))
                     if h is not None:
