@@ -19,7 +19,7 @@ ROLES = ROOT / "tests" / "data" / "roles.toml"
 
 @pytest.mark.serial  # faults injected at wall-clock moments: run alone, after the parallel phase
 def test_agent_restart_and_world_restart_recover(tmp_path: Path) -> None:
-    r = subprocess.run(CLI + ["faults", str(ROLES), "--duration", "200", "--only", "agent_restart,world_restart",
+    r = subprocess.run(CLI + ["faults", str(ROLES), "--duration", "300", "--only", "agent_restart,world_restart",
                               "--workdir", str(tmp_path), "--json", "-o", str(tmp_path / "FAULTS.md")],
                        cwd=ROOT, capture_output=True, text=True, timeout=480, start_new_session=True)
     assert r.returncode == 0, r.stderr[-3000:]
@@ -31,13 +31,27 @@ def test_agent_restart_and_world_restart_recover(tmp_path: Path) -> None:
     sc, tw = load_recording(tmp_path / "world_restart.mcap")
     ref = run_scenario(sc)
     assert tw.pos.shape == ref.pos.shape and np.max(np.abs(tw.pos - ref.pos)) <= 1e-9
-    # the restarted agent commands its UAV again and brings it back to the circle
-    _, tr = load_recording(tmp_path / "agent_restart.mcap")
-    k = len(tr.t)
-    assert np.isnan(tr.cmd_speed[1, int(0.35 * k):int(0.4 * k)]).any()  # the gap while it was dead
-    assert not np.isnan(tr.cmd_speed[1, int(0.6 * k):]).any()  # commanding again, every tick
+    # the restarted agent commands its UAV again and brings it back to the circle. In lockstep the world goes on
+    # without a dead agent, so the gap's length in sim time is the restart's wall time times the world's speed
+    # (57 s here, more on a loaded machine): measure it, and bound the return by what the airframe can fly.
+    sc2, tr = load_recording(tmp_path / "agent_restart.mcap")
+    k, dt = len(tr.t), sc2.dt
+    gap = np.flatnonzero(np.isnan(tr.cmd_speed[1]))
+    assert gap.size and abs(gap[0] - int(0.3 * k)) <= 40, gap[:3]  # uncommanded from the kill (the fault at 30 %) ...
+    assert gap[-1] - gap[0] + 1 == gap.size  # ... in one stretch ...
+    back = gap[-1] + 1
+    assert back < int(0.6 * k), f"agent 2 rejoined only at {back * dt:.1f} s"  # ... ending long before the run does
     r2 = tr.range_and_los()[0][1]
-    assert abs(r2[-1] - 200.0) < 5.0
+    err = np.abs(r2 - 200.0)  # [m]
+    u, lim = sc2.uavs[1].guidance, sc2.uavs[1].limits
+    # out at d: fly home at cruise speed against the target's, turn round once, settle
+    need = (r2[back] - 200.0) / (u.v_cruise - sc2.target.speed0) + np.pi / lim.omega_max + 30.0  # [s]
+    near = np.flatnonzero(err[back:] < 5.0)
+    assert near.size, f"never back within 5 m of R after rejoining at {back * dt:.1f} s, {r2[back]:.0f} m out"
+    t_back = near[0] * dt
+    assert t_back <= need, f"back on the circle {t_back:.1f} s after rejoining {r2[back]:.0f} m out; bound {need:.1f} s"
+    settled = back + near[0] + int(20.0 / dt)
+    assert settled < k and err[settled:].max() < 5.0  # and it stays there
     text = (tmp_path / "FAULTS.md").read_text()
     assert "| agent_restart |" in text and "| world_restart |" in text and "standoff faults" in text
 
