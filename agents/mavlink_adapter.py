@@ -33,7 +33,7 @@ from typing import Any, Callable
 from protocol.frames import GeoOrigin, heading_to_yaw, ned_to_enu, yaw_rate_enu_to_ned, yaw_to_heading
 from protocol.mavlink import AUTOPILOT_COMPONENT, VELOCITY_YAW_RATE_MASK, connect, enable_signing, mav, request_intervals
 from protocol.messages import Pose
-from standoff.config import MavlinkParams
+from configs.scenario import MavlinkParams
 
 log = logging.getLogger("standoff.mavlink.adapter")
 HEARTBEAT_PERIOD = 1.0  # [s] our own heartbeat (it also tells the vehicle where we are)

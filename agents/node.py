@@ -34,18 +34,19 @@ from typing import Any
 import zenoh
 
 from agents.agent import Agent
+from agents.config import agent_config
 from agents.inputs import InputBuffer, TickInputs
 from agents.timing import PeerClocks, SourceClock
+from configs.scenario import Scenario
 from protocol.codec import encode
 from protocol.keys import Keys
 from protocol.messages import Clock, PeerMessage, StateTuple, TargetShare
-from standoff.config import Scenario
-from standoff.health import HealthSampler
-from standoff.inbox import Inbox, Received
-from standoff.lifecycle import stop_event
-from standoff.roster import Roster, roles_from
-from standoff.runner import agent_config, link_emulators, with_link_counters
-from standoff.transport import DEFAULT_EXPECT, open_session
+from runtime.health import HealthSampler
+from runtime.inbox import Inbox, Received
+from runtime.lifecycle import stop_event
+from runtime.links import link_emulators, with_link_counters
+from runtime.roster import Roster, roles_from
+from runtime.transport import DEFAULT_EXPECT, open_session
 
 log = logging.getLogger("standoff.agent")
 BARRIER_TIMEOUT = 5.0  # [s] wall time to wait for a tick's inputs before going on without the missing ones
@@ -59,7 +60,7 @@ class AgentNode:
         self.sc, self.i, self.args = sc, uav_id, args
         self.keys = Keys(args.run or sc.name)
         self.agent = Agent(agent_config(sc, uav_id))
-        self.links = link_emulators(sc, uav_id)
+        self.links = link_emulators(sc.links, sc.uav_ids, uav_id, sc.seed)
         self.inbox = Inbox(self.keys, f"agent {uav_id}")
         spec = next(u for u in sc.uavs if u.id == uav_id)
         self.offset = spec.clock_offset
@@ -160,7 +161,7 @@ class AgentNode:
         """A new world (new epoch) started the scenario again: so does this agent, from scratch."""
         log.warning("agent %d: the world restarted (new epoch, tick %d); starting over", self.i, tick)
         self.agent = Agent(agent_config(self.sc, self.i))
-        self.links = link_emulators(self.sc, self.i)
+        self.links = link_emulators(self.sc.links, self.sc.uav_ids, self.i, self.sc.seed)
         # what already came from the new world (its poses precede its clock) stays; the old world's leftovers go
         if self.args.realtime:
             self.inputs.clear()

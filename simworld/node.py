@@ -24,13 +24,13 @@ from protocol.codec import encode
 from protocol.frames import GeoOrigin
 from protocol.keys import Keys
 from protocol.messages import Clock, Command
-from standoff.config import Scenario
-from standoff.health import HealthSampler
-from standoff.inbox import Inbox
-from standoff.lifecycle import stop_event
-from standoff.roster import Roster, roles_from
-from standoff.runner import build_world
-from standoff.transport import open_session
+from configs.scenario import Scenario
+from runtime.health import HealthSampler
+from runtime.inbox import Inbox
+from runtime.lifecycle import stop_event
+from runtime.roster import Roster, roles_from
+from simworld.build import build_world
+from runtime.transport import open_session
 from simworld.autopilot import AutopilotLink
 from simworld.fleet import AutopilotFleet
 from simworld.mavlink_vehicle import MavlinkVehicle

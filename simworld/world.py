@@ -12,7 +12,7 @@ import numpy as np
 from agents.guidance.params import Limits
 from protocol.messages import Command, Pose, SensorReading, Truth, UavTruth
 from simworld.obstacles import Obstacle, line_of_sight
-from simworld.rng import STREAM_SENSOR, STREAM_WIND, stream
+from runtime.rng import STREAM_SENSOR, STREAM_WIND, stream
 from simworld.sensor import Sensor, SensorParams
 from simworld.fleet import Fleet, SimulatedFleet
 from simworld.target import Target, TargetProfile

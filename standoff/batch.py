@@ -32,7 +32,7 @@ from simworld.obstacles import line_of_sight
 from simworld.target import Target
 from simworld.vehicle import VehicleState, step_vehicle
 from simworld.wind import Wind
-from standoff.config import Scenario
+from configs.scenario import Scenario
 from standoff.metrics import spacing_error
 
 

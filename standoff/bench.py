@@ -28,10 +28,12 @@ from agents.agent import Agent
 from agents.guidance import GuidanceInput, GuidanceParams, guidance_step
 from protocol.messages import Pose, SensorReading, TargetState
 from simworld.vehicle import VehicleState, step_vehicle
-from standoff.config import load_scenario
+from configs.scenario import load_scenario
 from standoff.formations import with_n_uavs
-from standoff.runner import agent_config, run_scenario
-from standoff.transport import free_tcp_port, zenoh_config
+from agents.config import agent_config
+from standoff.runner import run_scenario
+from runtime.session_config import zenoh_config
+from runtime.transport import free_tcp_port
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 

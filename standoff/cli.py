@@ -10,42 +10,12 @@ from typing import Any, Sequence
 from agents.estimation.cv import MODELS as FILTER_MODELS
 from agents.guidance.phasing import PHASINGS
 from agents.guidance.params import LAWS
-from standoff.config import ConfigError, load_scenario
-
-
-def metrics_table(summary: dict[str, Any]) -> str:
-    from standoff.tables import table
-
-    rows = []
-    for uid, m in summary["uav"].items():
-        man = ", ".join(f"{k}s:{v:.2f}" for k, v in m["manoeuvre_error_m"].items()) or "—"
-        rows.append([uid, m["law"], m["convergence_time_s"], m["steady_state_error_m"], m["max_error_after_convergence_m"],
-                     man, f"{100 * m['continuity']:.1f}%", m["occlusions"]])
-    out = [f"scenario {summary['scenario']}  ({summary['duration_s']:g} s, seed {summary['seed']})",
-           table(["uav", "law", "converge [s]", "steady err [m]", "max err [m]", "manoeuvre err [m]", "continuity", "occlusions"], rows)]
-    if "phase_convergence_time_s" in summary:
-        s = summary
-        out.append(table(["phase conv. [s]", "phase 0 -> end [deg]", "role changes", "tau [s]", "bound [s]", "both occluded [s]",
-                          "tuples rx/discarded", "invalid D"],
-                         [[s["phase_convergence_time_s"], f"{s['initial_phase_error_deg']:.1f} -> {s['final_phase_error_deg']:.2f}",
-                           s["role_changes"], s["tau_decision_s"], s["tau_bound_s"], s["both_occluded_s"],
-                           f"{s['tuples_received']}/{s['tuples_discarded']}", s["decisions_invalid"]]]))
-    events = summary.get("process_events") or summary.get("launch_events") or []
-    if events:
-        out.append(f"processes ({summary.get('process_deaths', 0)} deaths):\n" + "\n".join(
-            f"  {e.get('t_s', e.get('t', 0.0)):7.1f} s  {e['process']} {e['what'].replace('_', ' ')}: {e['detail']}" for e in events))
-    if summary.get("clock") == "realtime":
-        spread = lambda d: "—" if d.get("p50") is None else f"{d['p50']:.1f} / {d['p99']:.1f} / {d['max']:.1f}"  # noqa: E731
-        rows = [[uid, spread(tm["period_ms"]), spread(tm["pose_age_ms"]), spread(tm["sensor_age_ms"]), spread(tm["tuple_age_ms"]),
-                 tm["deadline_misses"], tm["clock_offset_ms"]]
-                for uid, m in summary["uav"].items() if (tm := m.get("timing"))]
-        out.append("timing health (p50 / p99 / max [ms])\n" + table(
-            ["uav", "loop period", "pose age", "sensor age", "peer tuple age", "deadline misses", "peer clock offset [ms]"], rows))
-    return "\n\n".join(out)
+from configs.scenario import ConfigError, load_scenario
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
     from standoff.metrics import summarize
+    from standoff.report import metrics_table
     from standoff.runner import run_scenario
     from standoff.tables import Progress
 
@@ -165,7 +135,7 @@ def cmd_soak(args: argparse.Namespace) -> int:
 
 
 def cmd_router(args: argparse.Namespace) -> int:
-    from standoff.secure import serve_router
+    from runtime.secure import serve_router
 
     return serve_router(args)
 
@@ -173,7 +143,7 @@ def cmd_router(args: argparse.Namespace) -> int:
 def cmd_secure(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from standoff.secure import make_secure_dir
+    from runtime.secure import make_secure_dir
 
     sc = load_scenario(args.config)
     d = make_secure_dir(Path(args.dir), args.run or sc.name, sc.uav_ids, tuple(args.host or ("localhost", "127.0.0.1")))
@@ -199,6 +169,12 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     from standoff.reproduce import main as reproduce_main
 
     return reproduce_main(args)
+
+
+def cmd_protocol_doc(args: argparse.Namespace) -> int:
+    from standoff.protocol_doc import main as doc_main
+
+    return doc_main(["-o", args.output, *(["--check"] if args.check else [])])
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -247,7 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
     mc.add_argument("-o", "--output", default="recordings/montecarlo", help="folder for montecarlo.json and histograms.png")
     mc.set_defaults(func=cmd_montecarlo)
 
-    from standoff.transport import add_transport_args
+    from runtime.transport import add_transport_args
 
     w = sub.add_parser("world", help="run the world process (target, sensors, vehicles) on Zenoh")
     w.add_argument("config")
@@ -387,6 +363,11 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("-o", "--output", default="docs/BENCHMARKS.md")
     b.add_argument("--json", action="store_true", help="print the results as one JSON object")
     b.set_defaults(func=cmd_bench)
+
+    pd = sub.add_parser("protocol-doc", help="write docs/PROTOCOL.md from the message types (--check: is it stale?)")
+    pd.add_argument("-o", "--output", default="docs/PROTOCOL.md")
+    pd.add_argument("--check", action="store_true", help="exit 1 if the file is not what the code says")
+    pd.set_defaults(func=cmd_protocol_doc)
     return p
 
 

@@ -21,7 +21,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from standoff.bound import BOUND_FILE, DEFAULT_SPEEDS
-from standoff.config import Scenario, load_scenario
+from configs.scenario import Scenario, load_scenario
 from standoff.metrics import spacing_error
 from standoff.runner import run_scenario
 

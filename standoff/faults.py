@@ -26,11 +26,11 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from standoff.config import ConfigError, Scenario, load_scenario, text_with_duration
+from configs.scenario import ConfigError, Scenario, load_scenario, text_with_duration
 from standoff.metrics import summarize
 from standoff.recording import check_file, load_recording, recover
 from standoff.tables import Progress, table
-from standoff.transport import free_tcp_port
+from runtime.transport import free_tcp_port
 
 log = logging.getLogger("standoff.faults")
 CLI = [sys.executable, "-m", "standoff.cli"]
@@ -158,7 +158,7 @@ def _wait_tick(ep: str, run: str, tick: int, timeout: float) -> bool:
     """Until the world's clock reaches `tick` (a Zenoh client session on the world's endpoint)."""
     from protocol.codec import DecodeError, decode
     from protocol.keys import Keys
-    from standoff.transport import open_session
+    from runtime.transport import open_session
 
     seen = {"tick": -1}
 

@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from standoff.config import Scenario  # noqa: E402
+from configs.scenario import Scenario  # noqa: E402
 from standoff.metrics import episodes, estimate_errors, spacing_error  # noqa: E402
 from standoff.trace import Trace  # noqa: E402
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
-from standoff.config import Scenario
+from configs.scenario import Scenario
 
 
 def with_n_uavs(sc: Scenario, n: int, spread: float = 150.0) -> Scenario:

@@ -33,12 +33,12 @@ from typing import IO, Any
 from protocol.codec import DecodeError, decode, encode
 from protocol.keys import Keys
 from protocol.messages import EVENT_DIED, EVENT_GAVE_UP, EVENT_RESPAWNED, Event
-from standoff.config import ConfigError, Scenario, load_scenario
+from configs.scenario import ConfigError, Scenario, load_scenario
 from standoff.metrics import summarize
 from standoff.netns import Hosts
 from standoff.recording import check_file, load_recording, recover
 from standoff.tables import Progress
-from standoff.transport import free_tcp_port, open_session
+from runtime.transport import free_tcp_port, open_session
 from simworld.node import STARTUP_TIMEOUT as WORLD_STARTUP_TIMEOUT
 
 log = logging.getLogger("standoff.launch")
@@ -292,7 +292,7 @@ def main(args: argparse.Namespace) -> int:
     secure_dir: Path | None = None
     secure: list[str] = []
     if args.secure:  # a router with the ACL; everyone a TLS client of it (secure.py)
-        from standoff.secure import make_secure_dir
+        from runtime.secure import make_secure_dir
 
         keep = bool(args.secure_dir)  # given: made there and kept (e.g. to audit); else a temporary one, removed after
         secure_dir = Path(args.secure_dir) if keep else Path(tempfile.mkdtemp(prefix="standoff-secure-"))
@@ -446,7 +446,7 @@ def main(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
-        from standoff.cli import metrics_table
+        from standoff.report import metrics_table
 
         print(metrics_table(summary))
         print(f"\nrecording: {out}  (logs: {logdir})")

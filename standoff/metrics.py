@@ -14,7 +14,7 @@ import numpy as np
 from agents.decision.priority import arbitrate, next_streak
 from agents.geometry import wrap
 from protocol.messages import EVENT_DIED
-from standoff.config import Scenario
+from configs.scenario import Scenario
 from standoff.trace import Trace
 
 

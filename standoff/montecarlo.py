@@ -19,7 +19,7 @@ from typing import Any, Callable
 import numpy as np
 
 from standoff.batch import BLOCK, BatchTrace, Randomise, check_batchable, run_batch, target_track
-from standoff.config import Scenario
+from configs.scenario import Scenario
 from standoff.metrics import changes_of, convergence_time, ideal_masters, phase_convergence_time, steady_state_error
 
 MAX_CHUNK_ELEMENTS = 25_000_000  # runs x UAVs x ticks of one chunk (float32 range + angle: ~0.2 GB)
@@ -206,7 +206,7 @@ def histograms(per_run_by_law: dict[str, list[dict[str, float | None]]], path: P
 
 def main(args: Any) -> int:
     """CLI entry: run every requested law on the same seeds, print the table, write JSON + PNG."""
-    from standoff.config import load_scenario
+    from configs.scenario import load_scenario
     from standoff.tables import Progress
 
     sc = load_scenario(args.config)

@@ -31,11 +31,11 @@ from mcap.writer import CompressionType, Writer
 from protocol.codec import VERSION, DecodeError, Envelope, decode, document_of, document_schema, encode
 from protocol.keys import Keys
 from standoff import __version__
-from standoff.config import Scenario
-from standoff.health import HealthSampler
-from standoff.lifecycle import stop_event
-from standoff.roster import Roster, roles_from
-from standoff.transport import DEFAULT_EXPECT, open_session
+from configs.scenario import Scenario
+from runtime.health import HealthSampler
+from runtime.lifecycle import stop_event
+from runtime.roster import Roster, roles_from
+from runtime.transport import DEFAULT_EXPECT, open_session
 from standoff.viz.derive import Derived, Deriver, schema_of
 
 log = logging.getLogger("standoff.record")

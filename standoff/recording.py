@@ -13,7 +13,7 @@ from mcap.writer import CompressionType, Writer
 
 from protocol.codec import ENVELOPE_FIELD, body_of, from_plain
 from protocol.keys import Keys
-from standoff.config import ConfigError, Scenario, parse_scenario
+from configs.scenario import ConfigError, Scenario, parse_scenario
 from standoff.trace import Trace, TraceBuilder
 
 

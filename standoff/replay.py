@@ -21,12 +21,12 @@ import zenoh
 
 from protocol.codec import payload_of
 from protocol.keys import Keys
-from standoff.config import ConfigError
-from standoff.lifecycle import stop_event
+from configs.scenario import ConfigError
+from runtime.lifecycle import stop_event
 from standoff.recording import iter_messages, scenario_of
-from standoff.roster import Roster, roles_from
+from runtime.roster import Roster, roles_from
 from standoff.tables import Progress
-from standoff.transport import open_session
+from runtime.transport import open_session
 
 log = logging.getLogger("standoff.replay")
 START_TIMEOUT = 60.0  # [s] for the expected subscribers to be ready

@@ -10,11 +10,41 @@ import json
 from pathlib import Path
 from typing import Any, Sequence
 
+from configs.scenario import Scenario
 from standoff import figures
-from standoff.config import Scenario
 from standoff.metrics import summarize
 from standoff.recording import load_recording, scenario_of
+from standoff.tables import table
 from standoff.trace import Trace
+
+
+def metrics_table(summary: dict[str, Any]) -> str:
+    rows = []
+    for uid, m in summary["uav"].items():
+        man = ", ".join(f"{k}s:{v:.2f}" for k, v in m["manoeuvre_error_m"].items()) or "—"
+        rows.append([uid, m["law"], m["convergence_time_s"], m["steady_state_error_m"], m["max_error_after_convergence_m"],
+                     man, f"{100 * m['continuity']:.1f}%", m["occlusions"]])
+    out = [f"scenario {summary['scenario']}  ({summary['duration_s']:g} s, seed {summary['seed']})",
+           table(["uav", "law", "converge [s]", "steady err [m]", "max err [m]", "manoeuvre err [m]", "continuity", "occlusions"], rows)]
+    if "phase_convergence_time_s" in summary:
+        s = summary
+        out.append(table(["phase conv. [s]", "phase 0 -> end [deg]", "role changes", "tau [s]", "bound [s]", "both occluded [s]",
+                          "tuples rx/discarded", "invalid D"],
+                         [[s["phase_convergence_time_s"], f"{s['initial_phase_error_deg']:.1f} -> {s['final_phase_error_deg']:.2f}",
+                           s["role_changes"], s["tau_decision_s"], s["tau_bound_s"], s["both_occluded_s"],
+                           f"{s['tuples_received']}/{s['tuples_discarded']}", s["decisions_invalid"]]]))
+    events = summary.get("process_events") or summary.get("launch_events") or []
+    if events:
+        out.append(f"processes ({summary.get('process_deaths', 0)} deaths):\n" + "\n".join(
+            f"  {e.get('t_s', e.get('t', 0.0)):7.1f} s  {e['process']} {e['what'].replace('_', ' ')}: {e['detail']}" for e in events))
+    if summary.get("clock") == "realtime":
+        spread = lambda d: "—" if d.get("p50") is None else f"{d['p50']:.1f} / {d['p99']:.1f} / {d['max']:.1f}"  # noqa: E731
+        rows = [[uid, spread(tm["period_ms"]), spread(tm["pose_age_ms"]), spread(tm["sensor_age_ms"]), spread(tm["tuple_age_ms"]),
+                 tm["deadline_misses"], tm["clock_offset_ms"]]
+                for uid, m in summary["uav"].items() if (tm := m.get("timing"))]
+        out.append("timing health (p50 / p99 / max [ms])\n" + table(
+            ["uav", "loop period", "pose age", "sensor age", "peer tuple age", "deadline misses", "peer clock offset [ms]"], rows))
+    return "\n\n".join(out)
 
 
 def scenario_figures(sc: Scenario, runs: Sequence[tuple[str, Trace]], figdir: Path, name: str,
@@ -40,7 +70,6 @@ def scenario_figures(sc: Scenario, runs: Sequence[tuple[str, Trace]], figdir: Pa
 
 
 def summary_markdown(summary: dict[str, Any], meta: dict[str, str], figs: dict[str, Path], outdir: Path) -> str:
-    from standoff.cli import metrics_table
 
     L = [f"# Run report: {meta.get('run', '?')} ({summary['scenario']})\n",
          f"Recording `{summary['recording']}`; clock {meta.get('clock', '?')}, seed {meta.get('seed', '?')}, "
@@ -81,7 +110,6 @@ def main(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
-        from standoff.cli import metrics_table
 
         print(metrics_table(summary))
         print(f"\nreport: {md} (figures in {md.parent / 'figures'}, metrics in {md.parent / 'metrics.json'})")

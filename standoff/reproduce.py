@@ -19,7 +19,7 @@ import numpy as np
 
 from standoff import envelope, figures
 from standoff.bound import DEFAULT_SPEEDS
-from standoff.config import load_scenario
+from configs.scenario import load_scenario
 from standoff.metrics import summarize
 from standoff.montecarlo import histograms, montecarlo, statistics, stats_table
 from standoff.report import scenario_figures

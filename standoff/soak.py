@@ -1,7 +1,7 @@
 """`standoff soak CONFIG --minutes M`: a long real-time run, and whether anything in it grows.
 
 The scenario runs in real time as separate processes (through `standoff launch`, lengthened
-to M minutes) and every process reports its health once a second (`standoff.health`). After
+to M minutes) and every process reports its health once a second (`runtime.health`). After
 a warm-up, per process: resident memory, open descriptors, queue lengths and the work time
 of one loop iteration are compared between the first and the last stretch of the run, and a
 line is fitted to memory. The bounds (BOUNDS) are what "flat" means here; the verdicts, the
@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from standoff.config import load_scenario, text_with_duration
+from configs.scenario import load_scenario, text_with_duration
 from standoff.recording import iter_messages
 
 WARMUP = 60.0  # [s] imports, first allocations, caches: not growth

@@ -8,7 +8,7 @@ from typing import Any
 import pytest
 from procs import Procs
 
-from standoff.config import Scenario, load_scenario
+from configs.scenario import Scenario, load_scenario
 from standoff.metrics import summarize
 from standoff.runner import run_scenario
 from standoff.trace import Trace

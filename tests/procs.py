@@ -133,7 +133,7 @@ def wait_for_world_tick(launch_log: Path, run: str, tick: int, timeout: float) -
 
     from protocol.codec import DecodeError, decode
     from protocol.keys import Keys
-    from standoff.transport import open_session
+    from runtime.transport import open_session
 
     deadline = time.monotonic() + timeout
     ep = None

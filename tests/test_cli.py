@@ -43,7 +43,7 @@ def test_sitl_instances_get_absolute_parameter_files_whatever_the_output_path(tm
     import os
     from pathlib import Path
 
-    from standoff.config import load_scenario
+    from configs.scenario import load_scenario
     from standoff.launch import sitl_commands
 
     root = Path(__file__).resolve().parent.parent

@@ -134,7 +134,7 @@ class Sample:
 
 
 def test_replayed_messages_are_rejected_as_stale() -> None:
-    from standoff.inbox import Inbox
+    from runtime.inbox import Inbox
 
     keys = Keys("r")
     inbox = Inbox(keys, "test")

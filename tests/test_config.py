@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from standoff.config import ConfigError, load_scenario, parse_scenario
+from configs.scenario import ConfigError, load_scenario, parse_scenario
 
 GOOD = (Path(__file__).resolve().parent.parent / "configs" / "s3_occlusion.toml").read_text()
 

@@ -13,7 +13,7 @@ import pytest
 
 from fuzzing import CATEGORIES, mutant
 from procs import ROOT, Procs, launch, start_run, wait_started, with_text
-from standoff.config import load_scenario
+from configs.scenario import load_scenario
 from standoff.metrics import summarize
 from standoff.recording import iter_messages, load_recording
 from standoff.runner import run_scenario
@@ -117,7 +117,7 @@ def test_malformed_payloads_on_every_key_change_nothing_but_the_counters(tmp_pat
     import zenoh
 
     from protocol.keys import UAV_KINDS, Keys
-    from standoff.transport import zenoh_config
+    from runtime.session_config import zenoh_config
 
     ep, p = start_run(procs, ROLES, "fuzz", tmp_path / "f.mcap", 7)
     rec, a1, a2, world = p["rec"], p["a1"], p["a2"], p["world"]

@@ -307,7 +307,7 @@ def test_over_noise_seeds_imm_beats_cv_under_every_s5_canopy() -> None:
     Measured (`pytest -s -k over_noise_seeds`): mean / worst, cv A 10.0 / 11.9, B 10.1 / 12.3, C 36.3 / 46.3 m;
     imm A 8.8 / 16.9, B 6.5 / 9.9, C 8.8 / 15.3 m."""
     from standoff.batch import target_track
-    from standoff.config import load_scenario
+    from configs.scenario import load_scenario
 
     sc = load_scenario(Path(__file__).resolve().parents[1] / "configs" / "s5_dual_occlusion.toml")
     T, dt = target_track(sc), sc.dt

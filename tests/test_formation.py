@@ -13,10 +13,11 @@ from agents.agent import Agent
 from conftest import CONFIGS
 from procs import launch
 from protocol.messages import Pose, SensorReading, StateTuple, TargetState
-from standoff.config import ConfigError, load_scenario, parse_scenario
+from configs.scenario import ConfigError, load_scenario, parse_scenario
 from standoff.metrics import summarize
 from standoff.recording import load_recording
-from standoff.runner import agent_config, run_scenario
+from agents.config import agent_config
+from standoff.runner import run_scenario
 
 
 def test_ring_and_complete_graphs_and_strong_connectivity() -> None:

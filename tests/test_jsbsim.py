@@ -12,7 +12,7 @@ from agents.guidance.params import Limits
 from procs import ROOT, launch, with_text
 from protocol.frames import GeoOrigin
 from simworld.fleet import G
-from standoff.config import ConfigError, load_scenario
+from configs.scenario import ConfigError, load_scenario
 from standoff.metrics import summarize
 from standoff.runner import run_scenario
 

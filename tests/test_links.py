@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from simworld.links import LinkEmulator, LinkParams
+from runtime.links import LinkEmulator, LinkParams
 
 
 def losses(params: LinkParams, n: int = 20000, seed: int = 1) -> np.ndarray:

@@ -21,7 +21,7 @@ from protocol.frames import GeoOrigin, enu_to_ned, heading_to_yaw, ned_to_enu, y
 from protocol.mavlink import KEY_ENV, SigningKeyError, enable_signing, load_key, mav
 from protocol.messages import Pose
 from simworld.mavlink_vehicle import MavlinkVehicle
-from standoff.config import ConfigError, MavlinkParams, parse_scenario
+from configs.scenario import ConfigError, MavlinkParams, parse_scenario
 from standoff.recording import load_recording
 
 S3 = ROOT / "configs" / "s3_occlusion.toml"

@@ -13,7 +13,7 @@ import pytest
 from conftest import run
 from procs import CLI, ROOT
 from standoff.batch import Randomise, run_batch
-from standoff.config import load_scenario
+from configs.scenario import load_scenario
 from standoff.metrics import summarize
 from standoff.montecarlo import montecarlo, statistics
 from standoff.runner import run_scenario

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from agents.guidance.phasing import PhasingParams, blocked, candidates, choose, min_separation
 from simworld.obstacles import Obstacle, line_of_sight
 from standoff.batch import Randomise, run_batch
-from standoff.config import load_scenario
+from configs.scenario import load_scenario
 from standoff.metrics import summarize
 from standoff.runner import run_scenario
 

@@ -20,7 +20,7 @@ from protocol.codec import Envelope, decode
 from protocol.messages import Clock, Pose, SensorReading, StateTuple, TargetShare, TargetState
 from agents.inputs import InputBuffer
 from agents.timing import PeerClocks, SourceClock, StepTiming
-from standoff.inbox import Received
+from runtime.inbox import Received
 
 
 class Capture:

@@ -123,7 +123,7 @@ def test_a_status_ahead_of_its_truth_waits_for_it() -> None:
     """Truth (from the world) and status (from an agent) of one tick can reach the recorder in either
     order; the plot document pairs the status with the truth of *its* tick, not the newest one."""
     from protocol.messages import Status, Truth, UavTruth
-    from standoff.config import load_scenario
+    from configs.scenario import load_scenario
     from standoff.viz.derive import Deriver
 
     d = Deriver(load_scenario(S3))

@@ -16,8 +16,9 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from standoff.secure import acl_for, make_secure_dir
-from standoff.transport import free_tcp_port, secure_client_config, secure_router_config
+from runtime.secure import acl_for, make_secure_dir
+from runtime.secure import secure_client_config, secure_router_config
+from runtime.transport import free_tcp_port
 
 RUN = "sec"
 P = f"standoff/{RUN}"

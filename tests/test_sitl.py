@@ -19,7 +19,7 @@ import pytest
 from procs import ROOT, launch, with_text
 from protocol.frames import GeoOrigin
 from protocol.mavlink import mav
-from standoff.config import load_scenario
+from configs.scenario import load_scenario
 from standoff.recording import iter_messages, load_recording
 
 S3_SITL = ROOT / "configs" / "s3_sitl.toml"

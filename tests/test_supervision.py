@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from procs import CLI, ROOT, stop_launcher, wait_for_world_tick, with_text
-from standoff.config import load_scenario
+from configs.scenario import load_scenario
 from standoff.recording import iter_messages, load_recording
 
 ROLES = ROOT / "tests" / "data" / "roles.toml"
@@ -111,8 +111,8 @@ def test_ready_means_ready_and_alive_whatever_order_the_tokens_arrive_in() -> No
     import zenoh
 
     from protocol.keys import Keys
-    from standoff.roster import Roster
-    from standoff.transport import zenoh_config
+    from runtime.roster import Roster
+    from runtime.session_config import zenoh_config
 
     keys = Keys("roster_order")
     with zenoh.open(zenoh_config("peer", ["tcp/127.0.0.1:0"], [])) as s:

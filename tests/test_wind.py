@@ -170,7 +170,7 @@ def test_a_batch_of_one_run_in_steady_wind_flies_like_the_inprocess_runner() -> 
 
 
 def test_the_world_in_wind_gives_gps_pitot_and_compass_poses_and_the_true_wind() -> None:
-    from standoff.runner import build_world
+    from simworld.build import build_world
 
     sc = scenario("s8_wind", "vvf")
     sc = replace(sc, wind=replace(sc.wind, turbulence="none"))

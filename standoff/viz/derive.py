@@ -28,7 +28,7 @@ import numpy as np
 
 from agents.geometry import range_and_los
 from protocol.messages import EVENT_DIED, EVENT_GAVE_UP, Clock, Command, Event, Status, Truth, VehicleReport
-from standoff.config import Scenario
+from configs.scenario import Scenario
 from standoff.metrics import phase_error
 from standoff.trace import MODE_CODES, ROLE_CODES
 from standoff.viz import foxglove as fx

@@ -19,10 +19,10 @@ import foxglove
 
 from protocol.codec import DecodeError, decode, document_of, document_schema
 from protocol.keys import Keys
-from standoff.config import Scenario, load_scenario
-from standoff.lifecycle import stop_event
-from standoff.roster import Roster, roles_from
-from standoff.transport import DEFAULT_EXPECT, open_session
+from configs.scenario import Scenario, load_scenario
+from runtime.lifecycle import stop_event
+from runtime.roster import Roster, roles_from
+from runtime.transport import DEFAULT_EXPECT, open_session
 from standoff.viz.derive import Derived, Deriver, schema_of
 
 log = logging.getLogger("standoff.view")

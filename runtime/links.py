@@ -8,9 +8,12 @@ run and the in-process runner make identical decisions for identical traffic.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from typing import Any, Mapping, Sequence
 
-from simworld.rng import STREAM_LINK, stream
+from protocol.messages import Status
+
+from runtime.rng import STREAM_LINK, stream
 
 
 @dataclass(frozen=True)
@@ -69,3 +72,17 @@ class LinkEmulator:
         """Real time: the local time [s] the message is handed to the agent, or None if lost."""
         extra = self._draw(t_arrival)
         return None if extra is None else t_arrival + extra
+
+
+def link_emulators(links: Mapping[tuple[int, int], LinkParams], ids: Sequence[int], dst: int, seed: int) -> dict[int, LinkEmulator]:
+    """The emulators of every link into `dst`, keyed by sender (the receiver applies them); `links`: the
+    scenario's (src, dst) -> LinkParams, ideal where absent."""
+    return {src: LinkEmulator(src, dst, links.get((src, dst), LinkParams()), seed) for src in ids if src != dst}
+
+
+def with_link_counters(status: Status, links_in: dict[int, LinkEmulator], **more: Any) -> Status:
+    """The status with the counters of the links into that UAV (the transport, not the agent, knows them), and
+    any `more` fields the process knows, in one copy (a Status has ~40 fields: ~24 us a copy, under cProfile)."""
+    return replace(status, link_offered=sum(e.counters.sent for e in links_in.values()),
+                   link_dropped=sum(e.counters.dropped for e in links_in.values()),
+                   link_delayed=sum(e.counters.delayed for e in links_in.values()), **more)

@@ -18,7 +18,7 @@ from agents.estimation.cv import MODELS as FILTER_MODELS
 from agents.estimation.cv import FilterParams
 from agents.guidance.params import LAWS, GuidanceParams, Limits
 from agents.guidance.phasing import PHASINGS, PhasingParams
-from simworld.links import LinkParams
+from runtime.links import LinkParams
 from simworld.obstacles import Obstacle
 from simworld.sensor import SensorParams
 from simworld.target import Manoeuvre, TargetProfile

@@ -7,20 +7,20 @@ the world, and gossip introduces the peers to each other (agents talk directly).
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import socket
 import sys
 from pathlib import Path
-from typing import Sequence
 
 import zenoh
+
+from runtime.secure import secure_client_config
+from runtime.session_config import zenoh_config
 
 log = logging.getLogger(__name__)
 
 DEFAULT_WORLD_ENDPOINT = "tcp/127.0.0.1:7447"
 DEFAULT_EXPECT = "world,agents"
-LEASE_MS = 1000  # a hung peer is declared dead within about a second
 
 
 def add_transport_args(p: argparse.ArgumentParser) -> None:
@@ -37,19 +37,6 @@ def add_transport_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--expect", default=None,
                    help="processes to see before declaring ready: world, agents, agent:<i>, record "
                         "(comma list; default world,agents)")
-
-
-def zenoh_config(mode: str, listen: Sequence[str], connect: Sequence[str]) -> zenoh.Config:
-    c = zenoh.Config()
-    c.insert_json5("mode", json.dumps(mode))
-    if listen:
-        c.insert_json5("listen/endpoints", json.dumps(list(listen)))
-    if connect:
-        c.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    c.insert_json5("scouting/multicast/enabled", "false")
-    c.insert_json5("scouting/gossip/enabled", "true")
-    c.insert_json5("transport/link/tx/lease", str(LEASE_MS))
-    return c
 
 
 def open_session(args: argparse.Namespace, *, is_world: bool = False, user: str = "launch") -> zenoh.Session:
@@ -69,29 +56,6 @@ def open_session(args: argparse.Namespace, *, is_world: bool = False, user: str 
     connect = args.connect or ([] if is_world else [DEFAULT_WORLD_ENDPOINT])
     log.info("zenoh %s session: listen %s, connect %s", args.mode, listen, connect)
     return zenoh.open(zenoh_config(args.mode, listen, connect))
-
-
-def secure_client_config(folder: Path, user: str, connect: Sequence[str]) -> zenoh.Config:
-    from standoff.secure import CA, read_credentials
-
-    name, pw = read_credentials(folder, user)
-    c = zenoh_config("client", [], connect)
-    c.insert_json5("transport/auth/usrpwd", json.dumps({"user": name, "password": pw}))
-    c.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(str(folder / CA)))
-    c.insert_json5("connect/timeout_ms", "5000")  # a refused login fails the process instead of retrying for ever
-    c.insert_json5("connect/exit_on_failure", "true")
-    return c
-
-
-def secure_router_config(folder: Path, listen: Sequence[str]) -> zenoh.Config:
-    from standoff.secure import ACL, CERT, KEY, USERS
-
-    c = zenoh_config("router", listen, [])
-    c.insert_json5("transport/auth/usrpwd", json.dumps({"dictionary_file": str(folder / USERS)}))
-    c.insert_json5("transport/link/tls/listen_private_key", json.dumps(str(folder / KEY)))
-    c.insert_json5("transport/link/tls/listen_certificate", json.dumps(str(folder / CERT)))
-    c.insert_json5("access_control", (folder / ACL).read_text())
-    return c
 
 
 def free_tcp_port(host: str = "127.0.0.1") -> int:

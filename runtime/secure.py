@@ -18,13 +18,18 @@ copied to other machines (`standoff secure CONFIG DIR`) for a multi-host run.
 from __future__ import annotations
 
 import json
+import logging
 import os
 import secrets
 import subprocess
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
+
+import zenoh
 
 from protocol.keys import Keys
+from runtime.lifecycle import stop_event
+from runtime.session_config import zenoh_config
 
 CA, CERT, KEY = "ca.pem", "router.pem", "router.key"
 USERS, ACL = "users.txt", "acl.json"
@@ -133,13 +138,6 @@ def read_credentials(folder: Path, user: str) -> tuple[str, str]:
 
 def serve_router(args: Any) -> int:
     """`standoff router`: hold a router session open until SIGINT/SIGTERM."""
-    import logging
-
-    import zenoh
-
-    from standoff.lifecycle import stop_event
-    from standoff.transport import secure_router_config
-
     log = logging.getLogger("standoff.router")
     if not args.listen:
         raise ValueError("router: give --listen tls/<host>:<port>")
@@ -149,3 +147,22 @@ def serve_router(args: Any) -> int:
         while not stop.wait(0.5):
             pass
     return 0
+
+
+def secure_client_config(folder: Path, user: str, connect: Sequence[str]) -> zenoh.Config:
+    name, pw = read_credentials(folder, user)
+    c = zenoh_config("client", [], connect)
+    c.insert_json5("transport/auth/usrpwd", json.dumps({"user": name, "password": pw}))
+    c.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(str(folder / CA)))
+    c.insert_json5("connect/timeout_ms", "5000")  # a refused login fails the process instead of retrying for ever
+    c.insert_json5("connect/exit_on_failure", "true")
+    return c
+
+
+def secure_router_config(folder: Path, listen: Sequence[str]) -> zenoh.Config:
+    c = zenoh_config("router", listen, [])
+    c.insert_json5("transport/auth/usrpwd", json.dumps({"dictionary_file": str(folder / USERS)}))
+    c.insert_json5("transport/link/tls/listen_private_key", json.dumps(str(folder / KEY)))
+    c.insert_json5("transport/link/tls/listen_certificate", json.dumps(str(folder / CERT)))
+    c.insert_json5("access_control", (folder / ACL).read_text())
+    return c

@@ -1,0 +1,22 @@
+"""The Zenoh configuration every session starts from: mode, endpoints, scouting and the lease."""
+from __future__ import annotations
+
+import json
+from typing import Sequence
+
+import zenoh
+
+LEASE_MS = 1000  # a hung peer is declared dead within about a second
+
+
+def zenoh_config(mode: str, listen: Sequence[str], connect: Sequence[str]) -> zenoh.Config:
+    c = zenoh.Config()
+    c.insert_json5("mode", json.dumps(mode))
+    if listen:
+        c.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if connect:
+        c.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    c.insert_json5("scouting/multicast/enabled", "false")
+    c.insert_json5("scouting/gossip/enabled", "true")
+    c.insert_json5("transport/link/tx/lease", str(LEASE_MS))
+    return c
