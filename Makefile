@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed-stamp
 MPLBACKEND ?= Agg
 export MPLBACKEND
 
-.PHONY: install demo test bench reproduce faults faults-realtime soak bound clean
+.PHONY: install demo test bench reproduce faults faults-realtime soak bound protocol-doc clean
 
 install: $(STAMP)
 
@@ -24,6 +24,9 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "not serial" --durations=25
 	$(BIN)/python -m pytest -q -m serial --durations=10
+
+protocol-doc: $(STAMP)
+	$(BIN)/standoff protocol-doc -o docs/PROTOCOL.md
 
 bench: $(STAMP)
 	$(BIN)/standoff bench -o docs/BENCHMARKS.md

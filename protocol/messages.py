@@ -18,11 +18,11 @@ SOURCE_NONE, SOURCE_OWN, SOURCE_SHARED, SOURCE_PREDICTED = "none", "own", "share
 class Pose:
     """uav/<i>/pose: the UAV's own localisation output."""
 
-    uav: int
-    tick: int
+    uav: int  # [-] UAV id (1..64): the sender for its own keys
+    tick: int  # [-] the world's tick the message belongs to
     t: float  # [s] time of the pose
-    x: float  # [m]
-    y: float  # [m]
+    x: float  # [m, world frame: east]
+    y: float  # [m, world frame: north]
     heading: float  # [rad] CCW from +x: the course over the ground
     speed: float  # [m/s] ground speed
     airspeed: float = 0.0  # [m/s] from the pitot; 0: not measured (still air is assumed)
@@ -34,10 +34,10 @@ class TargetState:
     """A target state: a measurement or an estimate, with the time it is valid at."""
 
     t: float  # [s] time the state refers to
-    x: float  # [m]
-    y: float  # [m]
-    speed: float  # [m/s]
-    heading: float  # [rad]
+    x: float  # [m, world frame: east]
+    y: float  # [m, world frame: north]
+    speed: float  # [m/s] ground speed
+    heading: float  # [rad, world frame] CCW from east: the course over the ground
     source: int  # id of the UAV whose sensor produced it (a filter's estimate: the UAV whose filter)
     cov: tuple[float, ...] = ()  # covariance of [x, y, vx, vy] (10 values) or [x, y, vx, vy, turn_rate] (15), upper
     # triangle by rows; () for a raw measurement
@@ -51,50 +51,50 @@ class TargetState:
 class SensorReading:
     """uav/<i>/sensor: the image sensor + VIO output; only published while the LOS is clear."""
 
-    uav: int
-    tick: int
-    target: TargetState
+    uav: int  # [-] UAV id (1..64): the sender for its own keys
+    tick: int  # [-] the world's tick the message belongs to
+    target: TargetState  # the target state
 
 
 @dataclass(frozen=True)
 class StateTuple:
     """uav/<i>/tuple: (s(i,t), s(i,t-1)) every T_pub, plus the sender's pose for phase keeping."""
 
-    uav: int
-    seq: int
+    uav: int  # [-] UAV id (1..64): the sender for its own keys
+    seq: int  # [-] the sender's counter for this key, from 0
     t_send: float  # [s] sender clock
     s_now: int  # s(i,t) in {0, 1}
     s_prev: int  # s(i,t-1) in {0, 1}
-    x: float  # [m] sender position at t_send
-    y: float  # [m]
-    heading: float  # [rad]
-    speed: float  # [m/s]
+    x: float  # [m, world frame: east] sender position at t_send
+    y: float  # [m, world frame: north]
+    heading: float  # [rad, world frame] CCW from east: the course over the ground
+    speed: float  # [m/s] ground speed
     streak: int = 0  # consecutive decision ticks with s = 1 up to t_send (priority arbitration, n > 2)
     # Clock offsets (real time): for each peer heard, the send time of its newest tuple [s, its clock] and when
     # that tuple reached us [s, our clock]; the peer adds its own receipt time to estimate the offset NTP style.
-    echo_uav: tuple[int, ...] = ()
-    echo_t_send: tuple[float, ...] = ()
-    echo_t_rx: tuple[float, ...] = ()
+    echo_uav: tuple[int, ...] = ()  # [-] the peers heard
+    echo_t_send: tuple[float, ...] = ()  # [s, peer clock] send time of the newest tuple of each
+    echo_t_rx: tuple[float, ...] = ()  # [s, our clock] when it reached us
 
 
 @dataclass(frozen=True)
 class TargetShare:
     """uav/<i>/target: a target state shared with the peers."""
 
-    uav: int
-    seq: int
+    uav: int  # [-] UAV id (1..64): the sender for its own keys
+    seq: int  # [-] the sender's counter for this key, from 0
     t_send: float  # [s] sender clock
-    target: TargetState
+    target: TargetState  # the target state
 
 
 @dataclass(frozen=True)
 class Command:
     """uav/<i>/cmd: speed and yaw-rate command for one tick."""
 
-    uav: int
-    tick: int
+    uav: int  # [-] UAV id (1..64): the sender for its own keys
+    tick: int  # [-] the world's tick the message belongs to
     t: float  # [s]
-    speed: float  # [m/s]
+    speed: float  # [m/s] ground speed
     yaw_rate: float  # [rad/s]
     peer_sent: int = 0  # peer messages (tuples + shares) the agent published on this tick (lockstep barrier)
 
@@ -103,39 +103,39 @@ class Command:
 class Clock:
     """world/clock: tick k is open (lockstep barrier), or the run is over (done)."""
 
-    tick: int
+    tick: int  # [-] the world's tick the message belongs to
     t: float  # [s] simulated time of the tick
     epoch: float  # [s] wall time (time.time()) of tick 0, for real-time clocks
     sensors: tuple[int, ...]  # UAVs that get a sensor reading on this tick
     peer_sent: tuple[int, ...]  # per UAV (uav_ids order): peer messages sent on the previous tick
     live: tuple[int, ...]  # agents the world still waits for
-    done: bool = False
+    done: bool = False  # true on the last clock of the run: every process leaves
 
 
 @dataclass(frozen=True)
 class Status:
     """uav/<i>/status: what a person watches (role, mode, D, counters) for one tick."""
 
-    uav: int
-    tick: int
+    uav: int  # [-] UAV id (1..64): the sender for its own keys
+    tick: int  # [-] the world's tick the message belongs to
     t: float  # [s]
-    role: str
+    role: str  # this UAV's role
     master: int  # current Master id, 0 if none decided yet
-    mode: str
+    mode: str  # tracking mode: single (one Master) or dual (both see the target)
     decision: int  # last decision: the Master id it named, 0 keep, -1 undecidable (n = 2: D(Phi) itself)
-    s_now: int
-    s_prev: int
-    target_source: str
+    s_now: int  # s(i,t) in {0, 1}: own target observable now
+    s_prev: int  # s(i,t-1) in {0, 1}
+    target_source: str  # where the target state guidance steers on came from
     target_age: float  # [s] age of the target state guidance steers on (1e9 if none yet)
     range_error: float  # [m] r - R on the estimate (0 if none yet)
     theta: float  # [rad] own LOS angle on the estimate (0 if none yet)
-    tuples_received: int
+    tuples_received: int  # [count] peer tuples received so far
     tuples_discarded: int  # failed the dt_sync check
     decisions_invalid: int  # D = -1 (or undecidable: peer silent)
-    role_changes: int
-    peer_alive: bool
-    target_x: float = 0.0  # [m] the target estimate guidance steers on (0 if none yet)
-    target_y: float = 0.0  # [m]
+    role_changes: int  # [count] role changes so far
+    peer_alive: bool  # the peer's liveliness token is present
+    target_x: float = 0.0  # [m, world frame: east] the target estimate guidance steers on (0 if none yet)
+    target_y: float = 0.0  # [m, world frame: north]
     target_sigma: float = 0.0  # [m] its 1-sigma position uncertainty (0: raw measurements, no covariance)
     link_offered: int = 0  # peer messages offered to the emulated links into this UAV
     link_dropped: int = 0  # peer messages lost by the emulated links into this UAV
@@ -162,11 +162,13 @@ PeerMessage = StateTuple | TargetShare
 
 @dataclass(frozen=True)
 class UavTruth:
-    uav: int
-    x: float  # [m]
-    y: float  # [m]
-    heading: float  # [rad]
-    speed: float  # [m/s]
+    """One UAV's true state in a world/truth message."""
+
+    uav: int  # [-] UAV id (1..64): the sender for its own keys
+    x: float  # [m, world frame: east]
+    y: float  # [m, world frame: north]
+    heading: float  # [rad, world frame] CCW from east: the course over the ground
+    speed: float  # [m/s] ground speed
     yaw_rate: float  # [rad/s] applied over the last tick
     visible: bool  # LOS to the target is clear
     wind_x: float = 0.0  # [m/s, world frame] the true wind at the UAV over the last tick
@@ -177,28 +179,28 @@ class UavTruth:
 class Truth:
     """world/truth: ground truth for the recorder and the metrics (agents must not read it)."""
 
-    tick: int
+    tick: int  # [-] the world's tick the message belongs to
     t: float  # [s]
-    target_x: float  # [m]
-    target_y: float  # [m]
-    target_heading: float  # [rad]
-    target_speed: float  # [m/s]
-    uavs: tuple[UavTruth, ...]
+    target_x: float  # [m, world frame: east]
+    target_y: float  # [m, world frame: north]
+    target_heading: float  # [rad, world frame] CCW from east: the course over the ground
+    target_speed: float  # [m/s] ground speed
+    uavs: tuple[UavTruth, ...]  # one per UAV, in uav_ids order
 
 
 @dataclass(frozen=True)
 class VehicleReport:
     """uav/<i>/vehicle: what the UAV's flight controller reports (an autopilot's telemetry, or the simulated one's)."""
 
-    uav: int
-    tick: int
+    uav: int  # [-] UAV id (1..64): the sender for its own keys
+    tick: int  # [-] the world's tick the message belongs to
     t: float  # [s] world time of the report
     airspeed: float  # [m/s] (the simulated vehicle in still air: its ground speed)
-    groundspeed: float  # [m/s]
+    groundspeed: float  # [m/s] over the ground
     roll: float  # [rad] bank, right wing down positive
     altitude: float  # [m] above the scenario's origin
     flight_mode: str  # the autopilot's flight mode ("GUIDED", "TAKEOFF", ...; "SIM" for the world's own vehicle)
-    armed: bool
+    armed: bool  # the autopilot is armed
     wind_x: float = 0.0  # [m/s, world frame] the wind as the vehicle estimates it (ArduPilot's WIND): where the air goes
     wind_y: float = 0.0  # [m/s]
 
