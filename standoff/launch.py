@@ -332,7 +332,11 @@ def main(args: argparse.Namespace) -> int:
         elif name.startswith("agent:"):
             argv[name] = where(name) + base + ["agent", args.config, "--id", name[6:]] + common + rt + flight + peer_net(name)
         else:
-            waits = ",".join(["agents", *(["record"] if "record" in expect.split(",") else []), *(["view"] if "view" in only else [])])
+            # the world waits for the recorder and a viewer too when they are expected (here or, e.g. an outside client
+            # of the protocol, elsewhere): tick 0 is then the first thing they see
+            expected = expect.split(",")
+            waits = ",".join(["agents", *(["record"] if "record" in expected else []),
+                              *(["view"] if "view" in only or "view" in expected else [])])
             argv[name] = (where(name) + base + ["world", args.config, "--listen", world_ep, "--wait-for", waits] + common + rt
                           + flight + (["--connect", world_ep] if secure else []))
     children: list[Child] = []
