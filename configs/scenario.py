@@ -6,9 +6,11 @@ Vehicle-type defaults live in [airframe], [guidance], [decision] and [sensor]; e
 """
 from __future__ import annotations
 
+import json
 import math
+import re
 import tomllib
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +35,114 @@ class ConfigError(ValueError):
     def __init__(self, source: str, key: str, problem: str) -> None:
         super().__init__(f"{source}: {key}: {problem}")
         self.source, self.key, self.problem = source, key, problem
+
+
+@dataclass(frozen=True)
+class Overrides:
+    """What a command line changes in a scenario file: `--set KEY=VALUE`, `--duration`, `--guidance`, `--filter`,
+    `--phasing`, `--adapter`, `--mavlink-command`. The assignments are made in the file's tables before it is
+    validated, so a bad key or value gets the error the file would; a recording keeps them in its metadata and
+    `standoff.recording.scenario_of` applies them again, so the file says how its run was made."""
+
+    sets: tuple[str, ...] = ()  # "table.key=value" in order; arrays of tables by index: "uav[1].speed=14"
+    duration: float | None = None  # [s] [run] duration
+    law: str | None = None  # every UAV's guidance law
+    target_filter: str | None = None  # every agent's target filter
+    phasing: str | None = None  # the formation's phasing
+    adapter: str | None = None  # every agent's vehicle adapter
+    mavlink_command: str | None = None  # the MAVLink command form
+
+    def assignments(self) -> tuple[str, ...]:
+        return self.sets + ((f"run.duration={float(self.duration)!r}",) if self.duration is not None else ())
+
+    def apply(self, text: str, source: str) -> "Scenario":
+        """The scenario of a file's `text` with these changes."""
+        try:
+            sc = parse_scenario(text, source, self.assignments())
+        except ConfigError as exc:  # say which assignment, when one made the bad value
+            made = [a for a in self.assignments() if _canonical(a.partition("=")[0]) == exc.key]
+            if made and "--set" not in exc.problem:
+                raise ConfigError(exc.source, exc.key, f"{exc.problem} (from --set {made[0]})") from None
+            raise
+        if self.law:
+            sc = sc.with_law(self.law)
+        if self.adapter or self.mavlink_command:
+            sc = sc.with_adapter(self.adapter or "mavlink", self.mavlink_command)
+        return replace(sc.with_overrides(self.target_filter, self.phasing), overrides=self)
+
+    def args(self) -> list[str]:
+        """The same changes as command-line arguments (the launcher gives them to every process it starts)."""
+        out = [a for s in self.sets for a in ("--set", s)]
+        out += ["--duration", repr(float(self.duration))] if self.duration is not None else []
+        for flag, v in (("--guidance", self.law), ("--filter", self.target_filter), ("--phasing", self.phasing),
+                        ("--adapter", self.adapter), ("--mavlink-command", self.mavlink_command)):
+            out += [flag, v] if v else []
+        return out
+
+    def to_json(self) -> str:
+        return json.dumps({k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items() if v not in (None, ())})
+
+    @staticmethod
+    def from_json(text: str, source: str) -> "Overrides":
+        try:
+            d = json.loads(text or "{}")
+            return Overrides(**{**d, "sets": tuple(str(x) for x in d.get("sets", ()))})
+        except (ValueError, TypeError) as exc:
+            raise ConfigError(source, "(overrides)", f"not a valid record of command-line overrides: {exc}") from None
+
+
+def _canonical(key: str) -> str:
+    """A --set key as the validator names it: `uav.0.x` and `uav[0].x` both as uav[0].x."""
+    return re.sub(r"\.(\d+)(?=\.|$)", r"[\1]", key.strip())
+
+
+_INDEX = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)\[(\d+)\]$")
+
+
+def _apply_sets(data: dict[str, Any], sets: tuple[str, ...], source: str) -> None:
+    """Make each `KEY=VALUE` assignment in the parsed file. VALUE is read as TOML (250, 2.5, true, [1, 2], "x");
+    a bare word that is not TOML is a string (`guidance.law=lvf`)."""
+    for s in sets:
+        key, eq, text = s.partition("=")
+        if not eq or not key.strip():
+            raise ConfigError(source, "(--set)", f"{s!r}: expected KEY=VALUE, e.g. guidance.radius=250")
+        try:
+            value: Any = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text.strip()
+        steps: list[str | int] = []
+        for part in key.strip().split("."):
+            m = _INDEX.match(part)
+            if m:
+                steps += [m.group(1), int(m.group(2))]
+            elif part.isdigit():  # uav.0.speed, as uav[0].speed
+                steps.append(int(part))
+            elif re.match(r"^[A-Za-z_][A-Za-z0-9_]*$", part):
+                steps.append(part)
+            else:
+                raise ConfigError(source, key.strip(), f"--set {s!r}: {part!r} is not a key (letters, digits, _; "
+                                                       "an array of tables by index, e.g. uav[0])")
+        node: Any = data
+        for n, step in enumerate(steps):
+            last = n == len(steps) - 1
+            if isinstance(step, int):
+                if not isinstance(node, list) or not 0 <= step < len(node):
+                    size = len(node) if isinstance(node, list) else 0
+                    raise ConfigError(source, key.strip(), f"--set {s!r}: no entry {step} (the file has {size})")
+                if last:
+                    raise ConfigError(source, key.strip(), f"--set {s!r}: give a key inside the entry, e.g. {key.strip()}.x")
+                node = node[step]
+                continue
+            if not isinstance(node, dict):
+                parent = ".".join(str(x) for x in steps[:n])
+                raise ConfigError(source, key.strip(), f"--set {s!r}: {parent} is a value, not a table")
+            if last:
+                node[step] = value
+            else:
+                node = node.setdefault(step, {})
+                if isinstance(node, list) and not isinstance(steps[n + 1], int):
+                    raise ConfigError(source, key.strip(), f"--set {s!r}: {step} is an array of tables; "
+                                                           f"give the entry's index, e.g. {step}[0].{steps[n + 1]}")
 
 
 @dataclass(frozen=True)
@@ -129,6 +239,7 @@ class Scenario:
     wind: WindParams = WindParams()  # [wind]: the air the world's own vehicles fly in
     vehicle_model: str = "unicycle"  # [vehicle] model: the world's airframe, "unicycle" or "jsbsim" (6-DOF)
     fdm_rate: float = 120.0  # [Hz] [vehicle] rate_hz: JSBSim's step rate (a whole multiple of the tick rate)
+    overrides: Overrides = Overrides()  # what the command line changed from the file (recorded with the run)
 
     @property
     def autopilots(self) -> bool:
@@ -351,11 +462,13 @@ def _manoeuvre(t: _Table) -> Manoeuvre:
     return m
 
 
-def parse_scenario(text: str, source: str = "<string>") -> Scenario:
+def parse_scenario(text: str, source: str = "<string>", sets: tuple[str, ...] = ()) -> Scenario:
+    """Read and validate a scenario file's text, after the `KEY=VALUE` assignments `sets` (Overrides.sets)."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(source, "(syntax)", str(exc)) from None
+    _apply_sets(data, sets, source)
     top = _Table(source, "", data)
     version = top.int_("version")
     if version != CONFIG_VERSION:
@@ -653,8 +766,9 @@ def text_with_duration(text: str, duration: float) -> str:
     return "\n".join(lines).replace("[run]", f"[run]\nduration = {float(duration)!r}", 1) + "\n"
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file; a missing or unreadable file is a ConfigError too."""
+def load_scenario(path: str | Path, overrides: Overrides | None = None) -> Scenario:
+    """Read and validate a scenario file, with the command line's `overrides`; a missing or unreadable file is a
+    ConfigError too."""
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
@@ -662,5 +776,5 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ConfigError(str(p), "(file)", "no such file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(str(p), "(file)", f"cannot read: {exc}") from None
-    return parse_scenario(text, str(p))
+    return (overrides or Overrides()).apply(text, str(p))
 

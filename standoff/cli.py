@@ -7,10 +7,9 @@ import logging
 import sys
 from typing import Any, Sequence
 
-from agents.estimation.cv import MODELS as FILTER_MODELS
-from agents.guidance.phasing import PHASINGS
 from agents.guidance.params import LAWS
 from configs.scenario import ConfigError, load_scenario
+from standoff.scenario_args import add_scenario_args, overrides_of, positive_float as _positive_float
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
@@ -19,10 +18,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     from standoff.runner import run_scenario
     from standoff.tables import Progress
 
-    sc = load_scenario(args.config)
-    if args.guidance:
-        sc = sc.with_law(args.guidance)
-    sc = sc.with_overrides(args.filter, args.phasing)
+    sc = load_scenario(args.config, overrides_of(args))
     tr = run_scenario(sc, progress=None if args.json else Progress(sc.name))
     summary = summarize(sc, tr)
     if args.json:
@@ -49,20 +45,9 @@ def _positive_int(v: str) -> int:
     return n
 
 
-def _positive_float(v: str) -> float:
-    x = float(v)
-    if not x > 0:  # (also refuses nan)
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {v}")
-    return x
-
-
 def scenario_for_flight(args: argparse.Namespace) -> Any:
-    """The config, with --adapter / --mavlink-command applied (world and agents must agree: launch passes both)."""
-    sc = load_scenario(args.config)
-    if args.adapter or args.mavlink_command:
-        sc = sc.with_adapter(args.adapter or "mavlink", args.mavlink_command)
-    sc = sc.with_overrides(args.filter, args.phasing)
-    return sc
+    """The config with the command line's overrides (world, agents and recorder must agree: launch passes them all)."""
+    return load_scenario(args.config, overrides_of(args))
 
 
 def cmd_world(args: argparse.Namespace) -> int:
@@ -99,8 +84,7 @@ def cmd_record(args: argparse.Namespace) -> int:
         args.run = args.run or meta["run"]
         args.realtime = args.realtime or meta.get("clock") == "realtime"
     else:
-        sc = load_scenario(args.config)
-    sc = sc.with_overrides(args.filter, args.phasing)
+        sc = scenario_for_flight(args)
     return record_main(sc, Path(args.output), args)
 
 
@@ -184,12 +168,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def add_flight_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--adapter", choices=("zenoh", "mavlink"),
-                   help="fly every UAV through this adapter, overriding the config ('mavlink' enables the world's vehicles)")
-    p.add_argument("--mavlink-command", choices=("guided", "setpoint"),
-                   help="MAVLink command form: ArduPlane GUIDED_CHANGE_SPEED/HEADING or SET_POSITION_TARGET_LOCAL_NED")
-    p.add_argument("--filter", choices=FILTER_MODELS, help="every agent's target filter, overriding [target_filter] model")
-    p.add_argument("--phasing", choices=PHASINGS, help="the formation's phasing, overriding [formation] phasing")
+    add_scenario_args(p, flight=True)
     p.add_argument("--mavlink-key", metavar="FILE",
                    help="MAVLink 2 signing key file (64 hex digits); default $STANDOFF_MAVLINK_KEY")
 
@@ -202,9 +181,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("sim", help="run a scenario in-process and print its metrics")
     s.add_argument("config", help="scenario TOML file (configs/*.toml)")
     s.add_argument("--guidance", choices=LAWS, help="fly every UAV with this law instead of the configured one")
-    s.add_argument("--filter", choices=FILTER_MODELS, help="target filter of every agent: raw (the paper), cv, ct (coordinated turn) or imm (both)")
-    s.add_argument("--phasing", choices=PHASINGS,
-                   help="formation phasing: paper (2 pi / n always) or occlusion_aware (bent to keep a line of sight)")
+    add_scenario_args(s)
     s.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     s.set_defaults(func=cmd_sim)
 
@@ -212,12 +189,11 @@ def build_parser() -> argparse.ArgumentParser:
     mc.add_argument("config", help="scenario TOML file")
     mc.add_argument("--runs", type=_positive_int, default=100, help="runs per guidance law (default 100)")
     mc.add_argument("--guidance", help="law, or laws to compare on identical seeds, comma-separated (e.g. vvf,lvf)")
-    mc.add_argument("--filter", choices=FILTER_MODELS, help="target filter of every agent (default: the config's)")
-    mc.add_argument("--phasing", choices=PHASINGS, help="formation phasing of every run (default: the config's)")
+    add_scenario_args(mc, duration=False)
     mc.add_argument("--seed", type=int, default=0, help="base seed of the start states and sensor noise")
     mc.add_argument("--start-jitter", type=float, default=100.0, metavar="M", help="UAV starts drawn in a disc of this radius [m]")
     mc.add_argument("--heading-jitter", type=float, default=180.0, metavar="DEG", help="start headings within +- this [deg]")
-    mc.add_argument("--duration", type=float, help="simulated seconds per run (default: the config's)")
+    mc.add_argument("--duration", type=_positive_float, metavar="S", help="[s] simulated seconds per run (default: the config's)")
     mc.add_argument("--workers", type=int, default=0, help="local processes (default: one per core; 1: none)")
     mc.add_argument("--chunk", type=int, default=0, help="runs per vectorised batch (default: an even share per worker)")
     mc.add_argument("-o", "--output", default="recordings/montecarlo", help="folder for montecarlo.json and histograms.png")
@@ -251,8 +227,7 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("-o", "--output", required=True, help="MCAP file to write")
     rec.add_argument("--realtime", action="store_true", help="the run is in real time (log times = receipt times)")
     rec.add_argument("--recover", metavar="FILE", help="rewrite a recording whose recorder was killed into a complete file")
-    rec.add_argument("--filter", choices=FILTER_MODELS, help="the run's target filter override (recorded, so the file says what flew)")
-    rec.add_argument("--phasing", choices=PHASINGS, help="the run's phasing override (recorded)")
+    add_scenario_args(rec, flight=True)  # the run's overrides: recorded, so the file says how it was made
     add_transport_args(rec)
     rec.set_defaults(func=cmd_record)
 
@@ -329,7 +304,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     fa = sub.add_parser("faults", help="run a scenario over a matrix of link and process faults; table to a file")
     fa.add_argument("config")
-    fa.add_argument("--duration", type=float, help="[s] shorten every cell to this (default: the scenario's; --realtime: 120)")
+    fa.add_argument("--duration", type=_positive_float, metavar="S",
+                    help="[s] every cell's length (default: the scenario's; --realtime: 120)")
+    fa.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                    help="change one value of the file for every cell, validated like the file (repeatable; recorded)")
     fa.add_argument("--realtime", action="store_true",
                     help="the link cells (and the clock-offset cells) in real time; their own section of the output file")
     fa.add_argument("--only", help="cells to run (comma list; default all)")

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from configs.scenario import ConfigError, Scenario, load_scenario, text_with_duration
+from configs.scenario import ConfigError, Overrides, Scenario, load_scenario, text_with_duration
 from standoff.metrics import summarize
 from standoff.recording import check_file, load_recording, recover
 from standoff.tables import Progress, table
@@ -112,7 +112,7 @@ def cell_config(sc: Scenario, cell: Cell, duration: float, folder: Path) -> Path
                     text += f"\n[[link]]\nfrom = {a}\nto = {b}\n" + "".join(f"{k} = {_toml(v)}\n" for k, v in cell.links.items())
     path = folder / f"{cell.name}.toml"
     path.write_text(text)
-    load_scenario(path)  # a cell's config must be valid before anything starts
+    load_scenario(path, sc.overrides)  # a cell's config must be valid, with the --set changes, before anything starts
     return path
 
 
@@ -179,12 +179,13 @@ def _wait_tick(ep: str, run: str, tick: int, timeout: float) -> bool:
 
 
 def run_cell(sc: Scenario, cell: Cell, cfg: Path, folder: Path) -> dict[str, Any]:
-    csc = load_scenario(cfg)
+    csc = load_scenario(cfg, sc.overrides)
+    sets = sc.overrides.args()  # --set changes, given to every process of the cell (and so recorded)
     run = f"faults_{cell.name}".replace(".", "_")
     out = folder / f"{cell.name}.mcap"
     port = free_tcp_port()
     ep = f"tcp/127.0.0.1:{port}"
-    net = ["--run", run, "--expect", "world,agents,record"]
+    net = ["--run", run, "--expect", "world,agents,record", *sets]
     realtime = ["--realtime"] if cell.clock_offset or cell.realtime else []
     r = Run(folder, cell.name)
     fault_tick = int(FAULT_AT * csc.ticks)
@@ -218,7 +219,7 @@ def run_cell(sc: Scenario, cell: Cell, cfg: Path, folder: Path) -> dict[str, Any
             r.rcs["record (killed)"] = -9
         elif cell.process == "world_restart":
             r.start("launch", launch + ["--only", "record,agent:1,agent:2"])
-            world = ["world", str(cfg), "--listen", ep, "--wait-for", "agents,record", "--run", run, "--expect", net[3]]
+            world = ["world", str(cfg), "--listen", ep, "--wait-for", "agents,record", "--run", run, "--expect", net[3], *sets]
             r.start("world", world)
             _wait_tick(ep, run, fault_tick, 300)
             r.signal("world", signal.SIGKILL)
@@ -319,7 +320,7 @@ def _section(text: str, heading: str) -> str:
 
 
 def main(args: argparse.Namespace) -> int:
-    sc = load_scenario(args.config)
+    sc = load_scenario(args.config, Overrides(sets=tuple(args.sets or ())))  # the cells set their own duration
     rt = bool(getattr(args, "realtime", False))
     duration = args.duration or (min(sc.duration, REALTIME_DURATION) if rt else sc.duration)
     all_cells = cells(sc, duration, realtime=rt)

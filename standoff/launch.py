@@ -37,6 +37,7 @@ from configs.scenario import ConfigError, Scenario, load_scenario
 from standoff.metrics import summarize
 from standoff.netns import Hosts
 from standoff.recording import check_file, load_recording, recover
+from standoff.scenario_args import overrides_of
 from standoff.tables import Progress
 from runtime.transport import free_tcp_port, open_session
 from simworld.node import STARTUP_TIMEOUT as WORLD_STARTUP_TIMEOUT
@@ -274,7 +275,8 @@ def wait_listening(endpoint: str, timeout: float) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    sc = load_scenario(args.config)
+    ov = overrides_of(args)
+    sc = load_scenario(args.config, ov)
     only = parse_only(args.only, sc, view=args.foxglove is not None)
     run = args.run or sc.name
     out = Path(args.output or f"recordings/{run}.mcap")
@@ -308,10 +310,8 @@ def main(args: argparse.Namespace) -> int:
     expect = args.expect or ("world,agents,record" if "record" in only else "world,agents")
     common = ["--run", run, "--mode", args.mode, "--expect", expect] + secure
     rt = ["--realtime"] if args.realtime else []
-    overrides = (["--filter", args.filter] if args.filter else []) + (["--phasing", args.phasing] if args.phasing else [])
-    flight = (overrides + (["--adapter", args.adapter] if args.adapter else [])
-              + (["--mavlink-command", args.mavlink_command] if args.mavlink_command else [])
-              + (["--mavlink-key", args.mavlink_key] if args.mavlink_key else []))
+    overrides = ov.args()  # every process reads the file with the same changes (and the recorder records them)
+    flight = overrides + (["--mavlink-key", args.mavlink_key] if args.mavlink_key else [])
     if args.verbose:
         base.append("-" + "v" * args.verbose)
     def peer_net(name: str) -> list[str]:

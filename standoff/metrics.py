@@ -294,7 +294,9 @@ def summarize(sc: Scenario, tr: Trace) -> dict[str, Any]:
         if tr.uav_wind is not None and np.any(tr.uav_wind[i]):
             per_uav[str(u)]["wind"] = wind_figures(tr, i)
     out: dict[str, Any] = {"scenario": sc.name, "duration_s": sc.duration, "seed": sc.seed, "clock": tr.clock,
-                           "target_filter": _filter_of(sc, tr), "phasing": sc.phasing.mode, "uav": per_uav,
+                           "target_filter": _filter_of(sc, tr), "phasing": sc.phasing.mode,
+                           **({"overrides": sc.overrides.args()} if sc.overrides.args() else {}),  # the command line's changes
+                           "uav": per_uav,
                            "blind_tracking": blind_tracking(tr, ranges, est_err, R, mp.reacquire_after),
                            "process_deaths": sum(1 for e in tr.events if e.what == EVENT_DIED),
                            "process_events": [{"t_s": round(e.t, 2), "process": e.process, "what": e.what, "detail": e.detail}

@@ -207,14 +207,12 @@ def histograms(per_run_by_law: dict[str, list[dict[str, float | None]]], path: P
 def main(args: Any) -> int:
     """CLI entry: run every requested law on the same seeds, print the table, write JSON + PNG."""
     from configs.scenario import load_scenario
+    from standoff.scenario_args import overrides_of
     from standoff.tables import Progress
 
-    sc = load_scenario(args.config)
-    sc = sc.with_overrides(args.filter, args.phasing)
+    sc = load_scenario(args.config, overrides_of(args))  # --duration, --set, --filter, --phasing
     laws = [x.strip() for x in args.guidance.split(",")] if args.guidance else [sc.uavs[0].guidance.law]
     rnd = Randomise(start_jitter=args.start_jitter, heading_jitter=math.radians(args.heading_jitter))
-    if args.duration:
-        sc = replace(sc, duration=args.duration)
     per_run: dict[str, list[dict[str, float | None]]] = {}
     for law in laws:
         per_run[law] = montecarlo(sc, args.runs, args.seed, law, args.filter, rnd,
@@ -228,7 +226,8 @@ def main(args: Any) -> int:
     out.mkdir(parents=True, exist_ok=True)
     (out / "montecarlo.json").write_text(json.dumps(
         {"scenario": sc.name, "runs": args.runs, "seed": args.seed, "randomise": asdict(rnd),
-         "target_filter": sc.target_filter.model, "phasing": sc.phasing.mode, "statistics": stats, "per_run": per_run}, indent=1))
+         "target_filter": sc.target_filter.model, "phasing": sc.phasing.mode, "overrides": sc.overrides.args(),
+         "statistics": stats, "per_run": per_run}, indent=1))
     png = histograms(per_run, out / "histograms.png", f"{sc.name}: {args.runs} runs per law")
     print(f"\nwrote {out / 'montecarlo.json'} and {png}")
     return 0

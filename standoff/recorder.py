@@ -96,8 +96,10 @@ class McapSink:
         self.w.add_metadata("standoff", {
             "run": keys.run, "scenario": sc.name, "seed": str(sc.seed), "clock": clock_mode,
             "protocol_version": str(VERSION), "software_version": __version__, "config": sc.text,
-            # what the command line changed from the config (standoff.recording.scenario_of applies it again)
-            "target_filter": sc.target_filter.model, "phasing": sc.phasing.mode,
+            # what the command line changed from the config (--set, --duration, --filter, --adapter, ...), as
+            # configs.scenario.Overrides: standoff.recording.scenario_of applies it again; the command line to make it
+            "overrides": sc.overrides.to_json(), "command_line": " ".join(["standoff launch", Path(sc.source).name, *sc.overrides.args()]),
+            "target_filter": sc.target_filter.model, "phasing": sc.phasing.mode,  # what flew (and older readers)
         })
         now = time.time_ns()
         self.w.add_attachment(now, now, Path(sc.source).name if sc.source else f"{sc.name}.toml", "application/toml",

@@ -13,7 +13,7 @@ from mcap.writer import CompressionType, Writer
 
 from protocol.codec import ENVELOPE_FIELD, body_of, from_plain
 from protocol.keys import Keys
-from configs.scenario import ConfigError, Scenario, parse_scenario
+from configs.scenario import Overrides, ConfigError, Scenario, parse_scenario
 from standoff.trace import Trace, TraceBuilder
 
 
@@ -58,8 +58,11 @@ def scenario_of(path: str | Path) -> tuple[Scenario, dict[str, str]]:
     """The scenario a recording ran (its embedded config) and its metadata (run, clock, seed, versions)."""
     p = Path(path)
     meta = read_metadata(p)
-    sc = parse_scenario(meta["config"], f"{p} (embedded config)")
-    return sc.with_overrides(meta.get("target_filter"), meta.get("phasing")), meta  # what the run flew
+    source = f"{p} (embedded config)"
+    if "overrides" in meta:  # the command line's changes, made again (configs.scenario.Overrides)
+        return Overrides.from_json(meta["overrides"], source).apply(meta["config"], source), meta
+    sc = parse_scenario(meta["config"], source)  # an older recording: only --filter / --phasing were recorded
+    return sc.with_overrides(meta.get("target_filter"), meta.get("phasing")), meta
 
 
 def load_recording(path: str | Path) -> tuple[Scenario, Trace]:
