@@ -1,8 +1,12 @@
-"""Plain-text tables and progress for people at a terminal (CLI output only)."""
+"""Tables and progress bars for people at a terminal (CLI output only): tabulate and tqdm, with the project's
+number formatting."""
 from __future__ import annotations
 
 import sys
 from typing import Any, Sequence
+
+from tabulate import tabulate
+from tqdm import tqdm
 
 
 def fmt(v: Any, digits: int = 3) -> str:
@@ -18,30 +22,26 @@ def fmt(v: Any, digits: int = 3) -> str:
 
 
 def table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
-    cells = [[fmt(c) for c in row] for row in rows]
-    widths = [max(len(h), *(len(r[i]) for r in cells)) if cells else len(h) for i, h in enumerate(headers)]
-    line = "  ".join(h.ljust(w) for h, w in zip(headers, widths))
-    sep = "  ".join("-" * w for w in widths)
-    body = ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in cells]
-    return "\n".join([line, sep, *body])
+    """Rows of values (formatted by `fmt`) under their headers, in columns."""
+    return tabulate([[fmt(c) for c in row] for row in rows], headers=list(headers), tablefmt="simple",
+                    disable_numparse=True)
 
 
 class Progress:
-    """A one-line progress bar on stderr, only when stderr is a terminal."""
+    """A progress bar on stderr (tqdm: rate and time left), only when stderr is a terminal; called as
+    `progress(done, total)` by the runners."""
 
     def __init__(self, label: str, stream: Any = sys.stderr) -> None:
         self.label, self.stream = label, stream
         self.enabled = hasattr(stream, "isatty") and stream.isatty()
-        self.last = -1
+        self.bar: Any = None
 
     def __call__(self, done: int, total: int) -> None:
         if not self.enabled:
             return
-        pct = int(100 * done / max(total, 1))
-        if pct != self.last:
-            self.last = pct
-            bar = "#" * (pct // 4)
-            self.stream.write(f"\r{self.label} [{bar:<25}] {pct:3d}%")
-            if done >= total:
-                self.stream.write("\n")
-            self.stream.flush()
+        if self.bar is None:
+            self.bar = tqdm(total=total, desc=self.label, file=self.stream, leave=True, dynamic_ncols=True)
+        self.bar.update(done - self.bar.n)
+        if done >= total:
+            self.bar.close()
+            self.bar = None
