@@ -21,17 +21,10 @@ from typing import Any
 import msgpack
 
 from protocol.messages import (
-    MODE_DUAL,
-    MODE_NONE,
-    MODE_SINGLE,
-    ROLE_MASTER,
-    ROLE_NONE,
-    ROLE_SLAVE,
-    SOURCE_NONE,
-    SOURCE_OWN,
-    SOURCE_PREDICTED,
-    SOURCE_SHARED,
     EVENTS,
+    MODES,
+    ROLES,
+    SOURCES,
     Clock,
     Command,
     Event,
@@ -137,8 +130,7 @@ MAX_ABS_OTHER = 1e12  # any number without a range of its own (counters, ...): a
 
 
 _ENUMS: dict[str, tuple[str, ...]] = {
-    "role": (ROLE_NONE, ROLE_MASTER, ROLE_SLAVE), "mode": (MODE_NONE, MODE_SINGLE, MODE_DUAL),
-    "target_source": (SOURCE_NONE, SOURCE_OWN, SOURCE_SHARED, SOURCE_PREDICTED),
+    "role": ROLES, "mode": MODES, "target_source": SOURCES,
     "what": EVENTS,
 }
 

@@ -12,6 +12,9 @@ from dataclasses import dataclass
 ROLE_NONE, ROLE_MASTER, ROLE_SLAVE = "none", "master", "slave"
 MODE_NONE, MODE_SINGLE, MODE_DUAL = "none", "single", "dual"
 SOURCE_NONE, SOURCE_OWN, SOURCE_SHARED, SOURCE_PREDICTED = "none", "own", "shared", "predicted"
+ROLES = (ROLE_NONE, ROLE_MASTER, ROLE_SLAVE)  # in this order, the recordings' role codes 0, 1, 2
+MODES = (MODE_NONE, MODE_SINGLE, MODE_DUAL)
+SOURCES = (SOURCE_NONE, SOURCE_OWN, SOURCE_SHARED, SOURCE_PREDICTED)
 
 
 @dataclass(frozen=True)

@@ -2,14 +2,24 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import logging
 import sys
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 from agents.guidance.params import LAWS
 from configs.scenario import ConfigError, load_scenario
 from standoff.scenario_args import add_scenario_args, overrides_of, positive_float as _positive_float
+
+
+def lazy(module: str, function: str = "main") -> Callable[[argparse.Namespace], int]:
+    """A command that imports its module only when it runs (`standoff --help` and each process start stay quick)."""
+
+    def run(args: argparse.Namespace) -> int:
+        return int(getattr(importlib.import_module(module), function)(args) or 0)
+
+    return run
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
@@ -88,42 +98,6 @@ def cmd_record(args: argparse.Namespace) -> int:
     return record_main(sc, Path(args.output), args)
 
 
-def cmd_report(args: argparse.Namespace) -> int:
-    from standoff.report import main as report_main
-
-    return report_main(args)
-
-
-def cmd_view(args: argparse.Namespace) -> int:
-    from standoff.viz.live import main as view_main
-
-    return view_main(args)
-
-
-def cmd_faults(args: argparse.Namespace) -> int:
-    from standoff.faults import main as faults_main
-
-    return faults_main(args)
-
-
-def cmd_envelope(args: argparse.Namespace) -> int:
-    from standoff.envelope import main as envelope_main
-
-    return envelope_main(args)
-
-
-def cmd_soak(args: argparse.Namespace) -> int:
-    from standoff.soak import main as soak_main
-
-    return soak_main(args)
-
-
-def cmd_router(args: argparse.Namespace) -> int:
-    from runtime.secure import serve_router
-
-    return serve_router(args)
-
-
 def cmd_secure(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -137,34 +111,10 @@ def cmd_secure(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_replay(args: argparse.Namespace) -> int:
-    from standoff.replay import main as replay_main
-
-    return replay_main(args)
-
-
-def cmd_launch(args: argparse.Namespace) -> int:
-    from standoff.launch import main as launch_main
-
-    return launch_main(args)
-
-
-def cmd_reproduce(args: argparse.Namespace) -> int:
-    from standoff.reproduce import main as reproduce_main
-
-    return reproduce_main(args)
-
-
 def cmd_protocol_doc(args: argparse.Namespace) -> int:
     from standoff.protocol_doc import main as doc_main
 
     return doc_main(["-o", args.output, *(["--check"] if args.check else [])])
-
-
-def cmd_bench(args: argparse.Namespace) -> int:
-    from standoff.bench import main as bench_main
-
-    return bench_main(args)
 
 
 def add_flight_args(p: argparse.ArgumentParser) -> None:
@@ -236,13 +186,13 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--speed", type=float, default=1.0, help="pace relative to the recording (default 1; 0: as fast as possible)")
     rp.add_argument("--loop", action="store_true", help="start again at the end, until Ctrl-C")
     add_transport_args(rp)
-    rp.set_defaults(func=cmd_replay)
+    rp.set_defaults(func=lazy("standoff.replay"))
 
     rpt = sub.add_parser("report", help="metrics, paper-style figures and a Markdown summary from a recording")
     rpt.add_argument("file", help="recording (.mcap)")
     rpt.add_argument("-o", "--output", help="folder to write (default <file>.report/)")
     rpt.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
-    rpt.set_defaults(func=cmd_report)
+    rpt.set_defaults(func=lazy("standoff.report"))
 
     vw = sub.add_parser("view", help="serve a run (live or replayed) to the Foxglove app over its WebSocket protocol")
     vw.add_argument("config", help="scenario TOML file, or a recording (.mcap) being replayed")
@@ -251,7 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
     vw.add_argument("--raw", action="store_true", help="also serve the raw bus channels (JSON), not only /viz/*")
     vw.add_argument("--stay", action="store_true", help="keep serving after the run's final clock (e.g. for replay --loop)")
     add_transport_args(vw)
-    vw.set_defaults(func=cmd_view)
+    vw.set_defaults(func=lazy("standoff.viz.live"))
 
     la = sub.add_parser("launch", help="start world, agents and recorder as processes; print metrics from the recording")
     la.add_argument("config")
@@ -283,17 +233,17 @@ def build_parser() -> argparse.ArgumentParser:
                     help="stop the run, with every process's last log lines, when no new tick comes for S s of wall time "
                          "after the start (default 90)")
     add_transport_args(la)
-    la.set_defaults(func=cmd_launch)
+    la.set_defaults(func=lazy("standoff.launch"))
 
     r = sub.add_parser("reproduce", help="run S1-S4 with every law; write docs/REPRODUCTION.md and docs/figures/")
     r.add_argument("--configs", default="configs", help="folder with the scenario files")
     r.add_argument("--docs", default="docs", help="output folder")
-    r.set_defaults(func=cmd_reproduce)
+    r.set_defaults(func=lazy("standoff.reproduce"))
 
     ro = sub.add_parser("router", help="the secure Zenoh router: TLS, password authentication, the run's ACL")
     ro.add_argument("--secure-dir", required=True, metavar="DIR", help="folder made by `standoff secure` or `launch --secure`")
     ro.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", help="e.g. tls/localhost:7448 (repeatable)")
-    ro.set_defaults(func=cmd_router)
+    ro.set_defaults(func=lazy("runtime.secure", "serve_router"))
 
     se = sub.add_parser("secure", help="make certificates, passwords and the ACL of a run for a secure multi-host set-up")
     se.add_argument("config")
@@ -314,7 +264,7 @@ def build_parser() -> argparse.ArgumentParser:
     fa.add_argument("-o", "--output", help="Markdown file for the table (e.g. docs/FAULTS.md)")
     fa.add_argument("--workdir", help="folder for the cells' configs, recordings and logs (default a new temporary one)")
     fa.add_argument("--json", action="store_true", help="print every cell's results as JSON")
-    fa.set_defaults(func=cmd_faults)
+    fa.set_defaults(func=lazy("standoff.faults"))
 
     en = sub.add_parser("envelope", help="each law's steady error around a straight target, per speed, beside the bound")
     en.add_argument("config", nargs="?", help="scenario whose limits, gains and starts to use (default configs/s2_manoeuvring.toml)")
@@ -326,7 +276,7 @@ def build_parser() -> argparse.ArgumentParser:
     en.add_argument("--workers", type=_positive_int, help="worker processes (default: one per core)")
     en.add_argument("--figure", help="write the envelope figure here (PNG)")
     en.add_argument("--json", action="store_true", help="one JSON record per target speed")
-    en.set_defaults(func=cmd_envelope)
+    en.set_defaults(func=lazy("standoff.envelope"))
 
     so = sub.add_parser("soak", help="a long real-time run; memory, descriptors, queues and loop time must stay flat")
     so.add_argument("config")
@@ -335,12 +285,12 @@ def build_parser() -> argparse.ArgumentParser:
     so.add_argument("-o", "--output", help="Markdown file for the figures (e.g. docs/SOAK.md; the plot goes beside it)")
     so.add_argument("--workdir", help="folder for the config, recording and logs (default a new temporary one)")
     so.add_argument("--json", action="store_true", help="print the figures as JSON")
-    so.set_defaults(func=cmd_soak)
+    so.set_defaults(func=lazy("standoff.soak"))
 
     b = sub.add_parser("bench", help="measure runner speed; write a results file")
     b.add_argument("-o", "--output", default="docs/BENCHMARKS.md")
     b.add_argument("--json", action="store_true", help="print the results as one JSON object")
-    b.set_defaults(func=cmd_bench)
+    b.set_defaults(func=lazy("standoff.bench"))
 
     pd = sub.add_parser("protocol-doc", help="write docs/PROTOCOL.md from the message types (--check: is it stale?)")
     pd.add_argument("-o", "--output", default="docs/PROTOCOL.md")

@@ -10,26 +10,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agents.geometry import range_and_los
-from protocol.messages import (
-    MODE_DUAL,
-    MODE_NONE,
-    MODE_SINGLE,
-    ROLE_MASTER,
-    ROLE_NONE,
-    ROLE_SLAVE,
-    SOURCE_NONE,
-    SOURCE_OWN,
-    SOURCE_PREDICTED,
-    SOURCE_SHARED,
-    Command,
-    Event,
-    Status,
-    Truth,
-)
+from protocol.messages import MODES, ROLES, SOURCE_NONE, SOURCES, Command, Event, Status, Truth
 
-ROLE_CODES = {ROLE_NONE: 0, ROLE_MASTER: 1, ROLE_SLAVE: 2}
-MODE_CODES = {MODE_NONE: 0, MODE_SINGLE: 1, MODE_DUAL: 2}
-SOURCE_CODES = {SOURCE_NONE: 0, SOURCE_OWN: 1, SOURCE_SHARED: 2, SOURCE_PREDICTED: 3}
+ROLE_CODES = {r: i for i, r in enumerate(ROLES)}  # none 0, master 1, slave 2
+MODE_CODES = {m: i for i, m in enumerate(MODES)}  # none 0, single 1, dual 2
+SOURCE_CODES = {s: i for i, s in enumerate(SOURCES)}  # none 0, own 1, shared 2, predicted 3
 
 
 @dataclass
