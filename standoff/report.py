@@ -24,7 +24,8 @@ def metrics_table(summary: dict[str, Any]) -> str:
         man = ", ".join(f"{k}s:{v:.2f}" for k, v in m["manoeuvre_error_m"].items()) or "—"
         rows.append([uid, m["law"], m["convergence_time_s"], m["steady_state_error_m"], m["max_error_after_convergence_m"],
                      man, f"{100 * m['continuity']:.1f}%", m["occlusions"]])
-    out = [f"scenario {summary['scenario']}  ({summary['duration_s']:g} s, seed {summary['seed']})",
+    changed = f"  [{' '.join(summary['overrides'])}]" if summary.get("overrides") else ""  # the command line's changes
+    out = [f"scenario {summary['scenario']}  ({summary['duration_s']:g} s, seed {summary['seed']}){changed}",
            table(["uav", "law", "converge [s]", "steady err [m]", "max err [m]", "manoeuvre err [m]", "continuity", "occlusions"], rows)]
     if "phase_convergence_time_s" in summary:
         s = summary
