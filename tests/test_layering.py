@@ -37,6 +37,10 @@ def import_graph(root: Path = ROOT) -> dict[str, set[str]]:
                 names = [a.name for a in node.names]
             elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
                 names = [f"{node.module}.{a.name}" if f"{node.module}.{a.name}" in files else node.module for a in node.names]
+            elif (isinstance(node, ast.Call) and node.args and isinstance(node.args[0], ast.Constant)
+                  and isinstance(node.args[0].value, str)
+                  and (getattr(node.func, "id", None) == "lazy" or getattr(node.func, "attr", None) == "import_module")):
+                names = [node.args[0].value]  # a module imported by name when a command runs (cli.lazy)
             deps |= {n for n in names if n.split(".")[0] in PACKAGES and n in files and n != mod}
         graph[mod] = deps
     return graph
@@ -100,7 +104,8 @@ def test_the_checks_can_fail(tmp_path: Path) -> None:
         (tmp_path / pkg / "__init__.py").write_text("")
     (tmp_path / "runtime" / "a.py").write_text("from runtime import b\nimport standoff.cli\n")
     (tmp_path / "runtime" / "b.py").write_text("def f():\n    from runtime.a import x\n")
-    (tmp_path / "standoff" / "cli.py").write_text("")
+    (tmp_path / "standoff" / "cli.py").write_text("run = lazy('standoff.launch')\n")
+    (tmp_path / "standoff" / "launch.py").write_text("import importlib\nm = importlib.import_module('standoff.cli')\n")
     g = import_graph(tmp_path)
-    assert cycles(g) == [["runtime.a", "runtime.b"]]
+    assert sorted(cycles(g)) == [["runtime.a", "runtime.b"], ["standoff.cli", "standoff.launch"]]
     assert "standoff.cli" in g["runtime.a"]
