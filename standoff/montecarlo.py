@@ -79,17 +79,15 @@ def run_metrics(sc: Scenario, b: BatchTrace) -> list[dict[str, float | None]]:
     return out
 
 
-def _chunk(sc: Scenario, law: str | None, model: str | None, first: int, runs: int, seed: int,
+def _chunk(sc: Scenario, law: str | None, first: int, runs: int, seed: int,
            rnd: dict[str, float]) -> list[dict[str, float | None]]:
-    """One chunk, in a worker process or in this one."""
+    """One chunk, in a worker process or in this one (the scenario carries its filter and phasing)."""
     if law:
         sc = sc.with_law(law)
-    if model:
-        sc = sc.with_filter(model)
     return run_metrics(sc, run_batch(sc, runs, seed, Randomise(**rnd), track=target_track(sc), first_run=first))
 
 
-def montecarlo(sc: Scenario, runs: int, seed: int = 0, law: str | None = None, model: str | None = None,
+def montecarlo(sc: Scenario, runs: int, seed: int = 0, law: str | None = None,
                rnd: Randomise = Randomise(), workers: int = 0, chunk: int = 0,
                progress: Callable[[int, int], None] | None = None) -> list[dict[str, float | None]]:
     """Per-run metrics of `runs` runs (in run order); workers 0: one per core, 1: in this process.
@@ -106,8 +104,7 @@ def montecarlo(sc: Scenario, runs: int, seed: int = 0, law: str | None = None, m
     chunk = BLOCK * max(1, math.ceil(chunk / BLOCK))
     starts = list(range(0, runs, chunk))
     sizes = [min(chunk, runs - a) for a in starts]
-    model = model or sc.target_filter.model
-    jobs = [(sc, law, model, a, m, seed, asdict(rnd)) for a, m in zip(starts, sizes)]
+    jobs = [(sc, law, a, m, seed, asdict(rnd)) for a, m in zip(starts, sizes)]
     workers = workers or min(os.cpu_count() or 1, len(jobs))
     results: list[list[dict[str, float | None]]] = [[] for _ in jobs]
     done = 0
@@ -215,7 +212,7 @@ def main(args: Any) -> int:
     rnd = Randomise(start_jitter=args.start_jitter, heading_jitter=math.radians(args.heading_jitter))
     per_run: dict[str, list[dict[str, float | None]]] = {}
     for law in laws:
-        per_run[law] = montecarlo(sc, args.runs, args.seed, law, args.filter, rnd,
+        per_run[law] = montecarlo(sc, args.runs, args.seed, law, rnd,
                                   args.workers, args.chunk, Progress(f"{sc.name} {law} x{args.runs}"))
     stats = {law: statistics(pr) for law, pr in per_run.items()}
     print(f"{sc.name}: {args.runs} runs per law, seed {args.seed}, start jitter {rnd.start_jitter:g} m, "
