@@ -11,7 +11,7 @@ from typing import Any, Callable, Sequence
 
 from agents.guidance.params import LAWS
 from configs.scenario import ConfigError, load_scenario
-from standoff.scenario_args import add_scenario_args, overrides_of, positive_float as _positive_float
+from standoff.scenario_args import add_scenario_args, overrides_of, positive_float
 
 
 def lazy(module: str, function: str = "main") -> Callable[[argparse.Namespace], int]:
@@ -112,12 +112,6 @@ def cmd_secure(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_protocol_doc(args: argparse.Namespace) -> int:
-    from standoff.protocol_doc import main as doc_main
-
-    return doc_main(["-o", args.output, *(["--check"] if args.check else [])])
-
-
 def add_flight_args(p: argparse.ArgumentParser) -> None:
     add_scenario_args(p, flight=True)
     p.add_argument("--mavlink-key", metavar="FILE",
@@ -144,7 +138,7 @@ def build_parser() -> argparse.ArgumentParser:
     mc.add_argument("--seed", type=int, default=0, help="base seed of the start states and sensor noise")
     mc.add_argument("--start-jitter", type=float, default=100.0, metavar="M", help="UAV starts drawn in a disc of this radius [m]")
     mc.add_argument("--heading-jitter", type=float, default=180.0, metavar="DEG", help="start headings within +- this [deg]")
-    mc.add_argument("--duration", type=_positive_float, metavar="S", help="[s] simulated seconds per run (default: the config's)")
+    mc.add_argument("--duration", type=positive_float, metavar="S", help="[s] simulated seconds per run (default: the config's)")
     mc.add_argument("--workers", type=int, default=0, help="local processes (default: one per core; 1: none)")
     mc.add_argument("--chunk", type=int, default=0, help="runs per vectorised batch (default: an even share per worker)")
     mc.add_argument("-o", "--output", default="recordings/montecarlo", help="folder for montecarlo.json and histograms.png")
@@ -230,7 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
     la.add_argument("--respawn-limit", type=_positive_int, default=3, metavar="N", help="respawns per process at most (default 3)")
     la.add_argument("--respawn-delay", type=float, default=1.0, metavar="S",
                     help="first back-off [s] (default 1; doubles with each respawn of that process, at most 30)")
-    la.add_argument("--stall-timeout", type=_positive_float, default=90.0, metavar="S",
+    la.add_argument("--stall-timeout", type=positive_float, default=90.0, metavar="S",
                     help="stop the run, with every process's last log lines, when no new tick comes for S s of wall time "
                          "after the start (default 90)")
     add_transport_args(la)
@@ -255,7 +249,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     fa = sub.add_parser("faults", help="run a scenario over a matrix of link and process faults; table to a file")
     fa.add_argument("config")
-    fa.add_argument("--duration", type=_positive_float, metavar="S",
+    fa.add_argument("--duration", type=positive_float, metavar="S",
                     help="[s] every cell's length (default: the scenario's; --realtime: 120)")
     fa.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                     help="change one value of the file for every cell, validated like the file (repeatable; recorded)")
@@ -296,7 +290,7 @@ def build_parser() -> argparse.ArgumentParser:
     pd = sub.add_parser("protocol-doc", help="write docs/PROTOCOL.md from the message types (--check: is it stale?)")
     pd.add_argument("-o", "--output", default="docs/PROTOCOL.md")
     pd.add_argument("--check", action="store_true", help="exit 1 if the file is not what the code says")
-    pd.set_defaults(func=cmd_protocol_doc)
+    pd.set_defaults(func=lazy("standoff.protocol_doc"))
     return p
 
 

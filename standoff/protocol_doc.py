@@ -14,7 +14,7 @@ import inspect
 import sys
 import typing
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from protocol import codec, messages
 from protocol.keys import UAV_KINDS, Keys
@@ -22,7 +22,6 @@ from runtime.secure import acl_for
 from runtime.session_config import LEASE_MS
 from runtime.transport import DEFAULT_WORLD_ENDPOINT
 
-OUT = Path("docs/PROTOCOL.md")
 RUN = "RUN"  # a placeholder run name, printed as <run>
 REASON_TEXT = {  # why a receiver refuses a payload (codec.REASONS); every reason must have one
     "malformed": "not MessagePack, not an envelope map of exactly v, k, tick, i, b, or larger than the payload limit",
@@ -110,11 +109,16 @@ def _nested(cls: type, seen: list[type]) -> None:
             _nested(tp, seen)  # type: ignore[arg-type]
 
 
-def _key_of(kind: str, keys: Keys, i: int | str) -> str | None:
+def _key_of(kind: str, keys: Keys) -> tuple[str, str]:
+    """(the key as the table shows it, one concrete key of it for the ACL lookup: UAV 1's, the world's health)."""
     if kind in UAV_KINDS:
-        return keys.uav(i, kind) if isinstance(i, int) else keys.uav(1, kind).replace("/uav/1/", f"/uav/{i}/")
-    return {"clock": keys.clock, "truth": keys.truth, "event": keys.event}.get(kind) or \
-        (keys.health("world").replace("/world", "/<process>") if kind == "health" else None)
+        k = keys.uav(1, kind)
+        return k.replace("/uav/1/", "/uav/<i>/"), k
+    if kind == "health":
+        k = keys.health("world")
+        return k.replace("/health/world", "/health/<process>"), k
+    k = {"clock": keys.clock, "truth": keys.truth, "event": keys.event}[kind]
+    return k, k
 
 
 def _matches(key: str, pattern: str) -> bool:
@@ -178,9 +182,7 @@ def render() -> str:
         "|---|---|---|---|---|",
     ]
     for kind, cls in codec.KINDS.items():
-        k = _key_of(kind, keys, "<i>")
-        concrete = _key_of(kind, keys, 1) if kind in UAV_KINDS else (keys.health("world") if kind == "health" else k)
-        assert k is not None and concrete is not None
+        k, concrete = _key_of(kind, keys)
         own = 1 if kind in UAV_KINDS else 0
         pubs = _people(_who(acl, concrete, "put", "ingress"), own)
         subs = _people(_who(acl, concrete, "declare_subscriber", "ingress"), own)
@@ -286,24 +288,16 @@ def render() -> str:
     return "\n".join(out)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="standoff protocol-doc", description=__doc__.splitlines()[0])
-    ap.add_argument("-o", "--output", type=Path, default=OUT, help=f"where to write it (default {OUT})")
-    ap.add_argument("--check", action="store_true", help="do not write: exit 1 if the file is not up to date")
-    args = ap.parse_args(argv)
-    text = render()
+def main(args: argparse.Namespace) -> int:
+    """`standoff protocol-doc [-o FILE] [--check]`."""
+    out, text = Path(args.output), render()
     if args.check:
-        current = args.output.read_text() if args.output.exists() else ""
-        if current != text:
-            print(f"{args.output} is stale: run `standoff protocol-doc -o {args.output}`", file=sys.stderr)
+        if not out.exists() or out.read_text() != text:
+            print(f"{out} is stale: run `standoff protocol-doc -o {out}`", file=sys.stderr)
             return 1
-        print(f"{args.output} is up to date")
+        print(f"{out} is up to date")
         return 0
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    args.output.write_text(text)
-    print(f"wrote {args.output} ({len(text.splitlines())} lines)")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    print(f"wrote {out} ({len(text.splitlines())} lines)")
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

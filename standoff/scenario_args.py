@@ -39,8 +39,7 @@ def add_scenario_args(p: argparse.ArgumentParser, flight: bool = False, duration
 def overrides_of(args: argparse.Namespace) -> Overrides:
     """What this command line changes in the scenario file (add_scenario_args; a montecarlo's --guidance is a list
     of laws to compare, not one)."""
-    law = getattr(args, "guidance", None)
-    return Overrides(sets=tuple(getattr(args, "sets", None) or ()), duration=getattr(args, "duration", None),
-                     law=law if law and "," not in law and args.command != "montecarlo" else None,
+    law = None if getattr(args, "command", None) == "montecarlo" else getattr(args, "guidance", None)
+    return Overrides(sets=tuple(getattr(args, "sets", None) or ()), duration=getattr(args, "duration", None), law=law,
                      target_filter=getattr(args, "filter", None), phasing=getattr(args, "phasing", None),
                      adapter=getattr(args, "adapter", None), mavlink_command=getattr(args, "mavlink_command", None))

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import dataclasses
-import typing
 
 import pytest
 
@@ -39,4 +38,3 @@ def test_a_field_added_to_a_message_makes_the_file_stale(monkeypatch: pytest.Mon
     monkeypatch.setitem(codec.KINDS, "pose", _PoseWithMore)
     after = render()
     assert after != before and "| `battery` | float | no (default `0.0`) | [V] a field added" in after
-    assert typing.get_type_hints(_PoseWithMore)["battery"] is float
