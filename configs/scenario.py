@@ -676,6 +676,8 @@ def _phasing(t: _Table) -> PhasingParams:
         sample=t.num("phasing_sample", d.sample, lo=0.0, lo_open=True),
         every=t.num("phasing_every", d.every, lo=0.0, lo_open=True),
         hysteresis=t.num("phasing_hysteresis", d.hysteresis, lo=0.0),
+        approach_push=t.num("approach_push", d.approach_push, lo=0.0),
+        approach_margin=t.num("approach_margin", d.approach_margin, lo=0.0),
     )
     if p.sample > p.horizon:
         raise t.err("phasing_sample", f"must be at most phasing_horizon ({p.horizon:g} s), got {p.sample:g}")

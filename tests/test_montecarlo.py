@@ -136,6 +136,22 @@ def test_s4_filter_meets_the_goal_and_beats_raw_measurements() -> None:
     assert cv["role_changes"] == raw["role_changes"] == 2  # the dropouts still hand the role over
 
 
+def test_s4_imm_is_no_worse_than_cv_on_the_same_windows() -> None:
+    """Issue 17: S4 (noise) with the IMM no worse than with cv (within 10 %), compared on the same stretches
+    of the run: S4's goal windows, the mean estimate error, and when the range settles in the +-2 m band.
+    (The max after convergence is not such a figure: it is taken after each run's own convergence, 981 s
+    with cv and 599 s with imm, so it covers 19 s of one run and 401 s of the other.)
+    Measured: window 250-350 s cv 2.41 / 2.21 m, imm 1.08 / 1.10 m; 800-1000 s cv 1.93 / 2.66, imm 1.36 / 1.20;
+    estimate error 0.94 against 0.88 m."""
+    cv, imm = run("s4_noisy", "vvf", "cv")[1], run("s4_noisy", "vvf", "imm")[1]
+    assert imm["target_filter"] == "imm"
+    for u in cv["uav"]:
+        for w, e in cv["uav"][u]["window_error_m"].items():
+            assert imm["uav"][u]["window_error_m"][w] <= 1.1 * e, (u, w)
+        assert imm["uav"][u]["estimate_error_mean_m"] <= 1.1 * cv["uav"][u]["estimate_error_mean_m"], u
+        assert imm["uav"][u]["convergence_time_s"] <= cv["uav"][u]["convergence_time_s"], u
+
+
 def test_dual_occlusion_tracking_continues_with_the_filter() -> None:
     """S5 to 230 s: canopy A hides the target from both UAVs for 32 s. With the filter the UAVs stay on
     the circle; with the paper's raw states they drift by the noise of the last sample (canopies B and C:

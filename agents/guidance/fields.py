@@ -153,6 +153,7 @@ def vvf_velocity(
     adj: Array,
     delta: Array,
     p: GuidanceParams,
+    push: Array | None = None,
 ) -> Array:
     """Flyable VVF: V = V_t + v_a LOS + (v_e + v_c) CIRC, with the changes SPEC sect. 2 asks for.
 
@@ -207,6 +208,9 @@ def vvf_velocity(
     v_c = p.vc_max * np.tanh(v_c_raw / p.vc_max)
 
     w = v_e + v_c
+    if push is not None:  # occlusion-aware approach (phasing.shadow_push): out of the shadows on the way in, not on the circle
+        w = w + p.direction * push * (1.0 - lam) * np.clip((e - 20.0) / 80.0, 0.0, 1.0)
+
     # = vel_t + v_a LOS + w CIRC, LOS = [cos, sin], CIRC = direction [sin, -cos]
     return np.stack([vel_t[..., 0] + v_a * cs + w * (p.direction * sn), vel_t[..., 1] + v_a * sn + w * (p.direction * -cs)], axis=-1)
 

@@ -41,6 +41,8 @@ class PhasingParams:
     sample: float = 1.0  # [s] its time step
     every: float = 1.0  # [s] how often the pattern is chosen again
     hysteresis: float = 2.0  # [s] of predicted all-blocked time another pattern must save to replace the current one
+    approach_push: float = 8.0  # [m/s] on the way in, how fast a UAV is moved out of an obstacle's shadow (0: not)
+    approach_margin: float = 10.0  # [m] added to the obstacles' radii for it
 
     @property
     def active(self) -> bool:
@@ -128,3 +130,30 @@ def choose(target: Array, velocity: Array, theta: Array, known: Array, current: 
     best_cost = np.take_along_axis(cost[..., :-1], best[..., None], -1)[..., 0]
     keep = cost[..., -1] - best_cost < p.hysteresis  # never with hysteresis 0: current is a candidate, so >= best
     return np.where(keep[..., None], current, cand[best])
+
+
+@dataclass(frozen=True)
+class Shadows:
+    """The map as the approach sees it: obstacle discs and how hard an approaching UAV is pushed out of their shadows."""
+
+    centers: Array  # (k, 2) [m, world frame]
+    radii: Array  # (k,) [m]
+    push: float  # [m/s] tangential speed that moves an approaching UAV out of a shadow
+    margin: float  # [m] added to every radius (the shadow's edge is not a safe place to sit)
+
+
+def shadow_push(rel: Array, target: Array, sh: Shadows) -> Array:
+    """Tangential speed [m/s] (...), positive towards increasing bearing from the target, that moves a UAV at
+    rel (..., 2) [m, from the target estimate `target` (..., 2)] out of every obstacle's shadow, towards the
+    shadow's nearer edge. A shadow is the wedge of bearings, seen from the target, that the disc (radius +
+    margin) hides: a UAV farther out than the obstacle at such a bearing has no line of sight. The push ramps
+    in over 0.05 rad from the wedge's edge and over 50 m behind the obstacle; it is zero elsewhere."""
+    o = sh.centers - target[..., None, :]  # (..., k, 2) obstacles from the target
+    dist = np.hypot(o[..., 0], o[..., 1])
+    half = np.arcsin(np.clip((sh.radii + sh.margin) / np.maximum(dist, 1e-9), 0.0, 1.0))  # (..., k) [rad]
+    beta = np.arctan2(rel[..., 1], rel[..., 0])[..., None]  # (..., 1) bearing of the UAV from the target
+    d = np.mod(beta - np.arctan2(o[..., 1], o[..., 0]) + math.pi, 2.0 * math.pi) - math.pi  # (..., k) from the wedge's centre
+    inside = np.clip((half - np.abs(d)) / 0.05, 0.0, 1.0)
+    r = np.hypot(rel[..., 0], rel[..., 1])[..., None]
+    beyond = np.clip((r - dist - sh.radii) / 50.0, 0.0, 1.0)
+    return sh.push * (np.tanh(d / 0.02) * inside * beyond).sum(-1)  # tanh: the nearer edge, smooth across the centre
