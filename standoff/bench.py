@@ -130,23 +130,36 @@ def bench_latency(n: int = 2000) -> dict[str, float]:
             "rtt_p50_us": float(np.percentile(r, 50)), "rtt_p99_us": float(np.percentile(r, 99))}
 
 
-def bench_lockstep(n_uavs: int = 2, seconds: float = 200.0, config: str = "s3_occlusion.toml") -> dict[str, float]:
-    """Distributed lockstep run (world + n agents, no recorder) of `config`: simulated s per wall s."""
+def bench_lockstep(n_uavs: int = 2, seconds: float = 200.0, config: str = "s3_occlusion.toml", record: bool = False,
+                   graph: str | None = None) -> dict[str, float]:
+    """Distributed lockstep run (world + n agents, with the recorder if `record`) of `config`, on the
+    communication `graph` if given (\"ring\"): simulated s per wall s."""
     sc = load_scenario(CONFIGS / config)
     text = sc.text.replace("duration = 800.0", f"duration = {seconds}")
     with tempfile.TemporaryDirectory() as d:
         cfg = Path(d) / "bench.toml"
         if n_uavs != 2:
             text = _n_uav_text(with_n_uavs(sc, n_uavs), text)
+        if graph is not None:
+            text = _with_graph(text, graph)
         cfg.write_text(text)
+        only = ["world"] + [f"agent:{i}" for i in range(1, n_uavs + 1)] + (["record"] if record else [])
         out = subprocess.run([sys.executable, "-m", "standoff.cli", "-v", "launch", str(cfg), "--only",
-                              ",".join(["world"] + [f"agent:{i}" for i in range(1, n_uavs + 1)]), "--run", f"bench{n_uavs}",
+                              ",".join(only), "--run", f"bench{n_uavs}",
                               "-o", str(Path(d) / "b.mcap")], capture_output=True, text=True, timeout=1200)
         log = (Path(d) / "b.logs" / "world.log").read_text()
     m = re.search(r"in ([0-9.]+) s wall: ([0-9.]+) x real time", log)
     if out.returncode != 0 or m is None:
         raise RuntimeError(f"lockstep bench failed: {out.stderr[-2000:]}")
     return {"wall_s": float(m.group(1)), "speed_factor": float(m.group(2)), "tick_ms": 1000 * float(m.group(1)) / (seconds / sc.dt)}
+
+
+def _with_graph(text: str, graph: str) -> str:
+    """Config text flying the communication graph `graph` (S3 has no [formation] table of its own)."""
+    if re.search(r"^\[formation\]", text, flags=re.M):
+        raise ValueError("the bench config already has a [formation] table")
+    body = re.sub(r"\[\[uav\]\].*", "", text, count=1, flags=re.S).rstrip()  # tables after the last key of the body
+    return body + f'\n\n[formation]\ngraph = "{graph}"\n\n' + text[len(body):].lstrip()
 
 
 def _n_uav_text(sc: Any, text: str) -> str:
@@ -161,7 +174,9 @@ def main(args: argparse.Namespace) -> int:
     lat = bench_latency()
     s3 = bench_lockstep(2, 200.0)
     s3_jsbsim = bench_lockstep(2, 200.0, "s3_jsbsim.toml")
+    s3_recorded = bench_lockstep(2, 200.0, record=True)
     scaling = {n: bench_lockstep(n, 30.0) for n in (2, 4, 8)}
+    n16 = bench_lockstep(16, 30.0, graph="ring")
     mc_s3 = bench_montecarlo(1000)
     mc_n = [bench_montecarlo(r, 2, 120.0) for r in (50, 200, 1000, 4000)]
     mc_uavs = [bench_montecarlo(1000, n, 60.0) for n in (2, 3, 4, 8)]
@@ -170,6 +185,10 @@ def main(args: argparse.Namespace) -> int:
         **runner,
         "lockstep_speed_factor": s3["speed_factor"],
         "lockstep_tick_ms": s3["tick_ms"],
+        "lockstep_speed_factor_recorded": s3_recorded["speed_factor"],
+        "lockstep_tick_ms_recorded": s3_recorded["tick_ms"],
+        "lockstep_speed_factor_n16": n16["speed_factor"],
+        "lockstep_tick_ms_n16": n16["tick_ms"],
         "lockstep_speed_factor_jsbsim": s3_jsbsim["speed_factor"],
         "lockstep_tick_ms_jsbsim": s3_jsbsim["tick_ms"],
         **lat,
@@ -190,6 +209,10 @@ def main(args: argparse.Namespace) -> int:
         "| measure | value |\n|---|---|\n"
         f"| **lockstep, separate processes over Zenoh**, S3 (world + 2 agents, 20 Hz, 200 s simulated, no recorder) | "
         f"{res['lockstep_speed_factor']:.1f} x real time ({res['lockstep_tick_ms']:.2f} ms per tick; goal 100 x) |\n"
+        f"| the same **with the recorder** (world + 2 agents + recorder writing MCAP) | "
+        f"{res['lockstep_speed_factor_recorded']:.1f} x real time ({res['lockstep_tick_ms_recorded']:.2f} ms per tick; goal 50 x) |\n"
+        f"| **16 agents**, ring graph (S3 obstacles and target, 30 s simulated, no recorder) | "
+        f"{res['lockstep_speed_factor_n16']:.2f} x real time ({res['lockstep_tick_ms_n16']:.2f} ms per tick; goal 10 x) |\n"
         f"| the same on the **JSBSim airframe** (`configs/s3_jsbsim.toml`: 2 JSBSim aircraft at 120 Hz in the world) | "
         f"{res['lockstep_speed_factor_jsbsim']:.1f} x real time ({res['lockstep_tick_ms_jsbsim']:.2f} ms per tick; goal 10 x) |\n"
         f"| inter-process message latency, one way (half the round trip, 100 B, loopback TCP) | "
@@ -198,9 +221,10 @@ def main(args: argparse.Namespace) -> int:
         f"({res['simulated_s']:.0f} s in {res['inprocess_wall_s']:.2f} s) |\n"
         f"| one agent tick (decision + guidance, Agent.step) | {res['agent_tick_us']:.0f} us |\n"
         f"| batched guidance + vehicle (4096 UAVs per numpy call) | {res['batch_uav_steps_per_s']:.3g} UAV-steps/s |\n\n"
-        "\nLockstep tick cost with the number of agents (S3 obstacles and target, 30 s simulated, no recorder):\n\n"
+        "\nLockstep tick cost with the number of agents (S3 obstacles and target, 30 s simulated, no recorder; complete graph up to 8):\n\n"
         "| agents | x real time | ms per tick |\n|---|---|---|\n"
         + "".join(f"| {n} | {v['speed_factor']:.1f} | {v['tick_ms']:.2f} |\n" for n, v in res["lockstep_scaling"].items())
+        + f"| 16 (ring graph) | {res['lockstep_speed_factor_n16']:.2f} | {res['lockstep_tick_ms_n16']:.2f} |\n"
         + "\nAll processes share the machine's 2 cores; each agent costs a Python process doing ~0.2 ms of\n"
         "guidance per tick plus message encoding, and the world waits for the slowest agent every tick.\n"
         "\n## Monte Carlo batch runner (`standoff montecarlo`, standoff/batch.py)\n\n"
