@@ -79,9 +79,7 @@ class Agent:
         self.next_phasing = 0.0  # [s] when the phasing chooses again
         obs = np.array(cfg.obstacles, dtype=float).reshape(-1, 3)
         self.map_centers, self.map_radii = obs[:, :2], obs[:, 2]
-        ph = cfg.phasing  # the approach's side of it: out of the obstacles' shadows on the way in (as the batch)
-        self.shadows = (phasing.Shadows(self.map_centers, self.map_radii, ph.approach_push, ph.approach_margin)
-                        if ph.active and ph.approach_push > 0.0 and len(self.map_radii) else None)
+        self.approach = phasing.Approach.of(cfg.phasing, self.map_centers, self.map_radii)  # as the batch runner
         self.wind: np.ndarray | None = None  # (2,) [m/s, world frame] filtered wind estimate; None: none yet
         self.last_pose_t: float | None = None  # [s] of the pose the wind estimate last took
 
@@ -136,7 +134,7 @@ class Agent:
                 wind=self.wind if windy else None,
                 air_heading=np.array(pose.yaw) if windy else None,
                 airspeed=np.array(pose.airspeed) if windy else None,
-                shadows=self.shadows,
+                approach=self.approach,
             )
             out = guidance_step(gi, g, self.cfg.dt)
             self.integral = out.integral

@@ -678,6 +678,7 @@ def _phasing(t: _Table) -> PhasingParams:
         hysteresis=t.num("phasing_hysteresis", d.hysteresis, lo=0.0),
         approach_push=t.num("approach_push", d.approach_push, lo=0.0),
         approach_margin=t.num("approach_margin", d.approach_margin, lo=0.0),
+        approach_consensus=t.bool_("approach_consensus", d.approach_consensus),
     )
     if p.sample > p.horizon:
         raise t.err("phasing_sample", f"must be at most phasing_horizon ({p.horizon:g} s), got {p.sample:g}")

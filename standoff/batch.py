@@ -162,8 +162,7 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
     bends = np.zeros((N, n, n))  # (run, receiver, slot) [rad] each receiver's pattern
     map_c = np.array([o.center for o in sc.obstacles], dtype=float).reshape(-1, 2)
     map_r = np.array([o.radius for o in sc.obstacles], dtype=float)
-    shadows = (phasing.Shadows(map_c, map_r, phase_p.approach_push, phase_p.approach_margin)
-               if phase_p.active and phase_p.approach_push > 0.0 and len(map_r) else None)
+    approach = phasing.Approach.of(phase_p, map_c, map_r)  # as agents/agent.py
 
     Kd = (K + pub_every - 1) // pub_every
     out = BatchTrace(ids, np.arange(K) * dt, np.zeros((N, n, K), np.float32), np.zeros((N, K), np.float32),
@@ -303,7 +302,7 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
             delta_run = delta[None] + own_b[:, :, None] - bends
         gi = GuidanceInput(veh.position, course, gspeed, np.where(has[..., None], est_p, 0.0),
                            np.where(has[..., None], est_v, 0.0), th_peer, adj, delta_run, integral,
-                           *((w_est, veh.heading, veh.speed) if compensate else (None, None, None)), shadows)
+                           *((w_est, veh.heading, veh.speed) if compensate else (None, None, None)), approach)
         go = guidance_step(gi, g, dt)
         v_cmd = np.where(has, go.speed_cmd, g.v_cruise)
         w_cmd = np.where(has, go.yaw_rate_cmd, g.direction * g.v_cruise / g.radius)

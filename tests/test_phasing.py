@@ -130,7 +130,7 @@ def test_the_shadow_push_is_the_line_of_sight_test_and_points_out_by_the_nearer_
     """phasing.shadow_push: non-zero only where a UAV behind an obstacle has no line of sight (margin 0: the
     wedge is the disc's tangents from the target), full strength well inside, and towards the nearer edge
     (away from the wedge's centre line)."""
-    from agents.guidance.phasing import Shadows, shadow_push
+    from agents.guidance.phasing import Approach, shadow_push
 
     rng = np.random.default_rng(1)
     pushed = 0
@@ -138,7 +138,7 @@ def test_the_shadow_push_is_the_line_of_sight_test_and_points_out_by_the_nearer_
         c, r = rng.uniform(-150, 150, (1, 2)), rng.uniform(10, 50, 1)
         target = rng.uniform(-20, 20, 2)
         uav = target + rng.uniform(-900, 900, (400, 2))
-        push = shadow_push(uav - target, target, Shadows(c, r, push=8.0, margin=0.0))
+        push = shadow_push(uav - target, target, Approach(c, r, push=8.0, margin=0.0, consensus=False))
         clear = line_of_sight(uav, target, (Obstacle((float(c[0, 0]), float(c[0, 1])), float(r[0])),))
         assert not np.any((push != 0.0) & clear)  # pushed only where hidden
         rel, o = uav - target, c[0] - target
@@ -147,7 +147,7 @@ def test_the_shadow_push_is_the_line_of_sight_test_and_points_out_by_the_nearer_
         assert np.array_equal(np.sign(push[on]), np.sign(d[on]))  # away from the centre line: the nearer edge
         pushed += int(on.sum())
     assert pushed > 100  # the comparison is not vacuous
-    sh = Shadows(np.array([[100.0, 0.0]]), np.array([30.0]), push=8.0, margin=0.0)
+    sh = Approach(np.array([[100.0, 0.0]]), np.array([30.0]), push=8.0, margin=0.0, consensus=False)
     assert shadow_push(600.0 * np.array([math.cos(0.1), math.sin(0.1)]), np.zeros(2), sh) == pytest.approx(
         8.0 * math.tanh(0.1 / 0.02))  # 600 m out, 0.1 rad left of the centre line, 0.2 rad from the edge: full
     assert shadow_push(np.array([50.0, 1.0]), np.zeros(2), sh) == 0.0  # nearer than the obstacle: not hidden by it
@@ -166,11 +166,12 @@ def _s3_start_in_the_shadow() -> "object":
 
 def test_the_approach_rule_flies_alike_in_the_agents_and_the_batch_and_moves_a_uav_out_of_a_shadow() -> None:
     """With `phasing = occlusion_aware` a UAV on its way in is moved out of an obstacle's shadow
-    (phasing.shadow_push); the batch runner flies it as the agents do."""
+    (phasing.shadow_push) and the consensus spreads the two on the way in; the batch runner flies it as the
+    agents do."""
     sc = _s3_start_in_the_shadow()
     paper, aware = run_scenario(sc), run_scenario(sc.with_phasing("occlusion_aware"))
     hidden = lambda tr: float(np.sum(~tr.visible[1]) * sc.dt)  # noqa: E731
-    assert hidden(aware) < 0.9 * hidden(paper)  # measured 12.55 s against 15.85 s
+    assert hidden(aware) < 0.8 * hidden(paper)  # measured 11.3 s against 15.85 s
     b = run_batch(sc.with_phasing("occlusion_aware"), 1, 0, Randomise(start_jitter=0.0, heading_jitter=0.0))
     r, _ = aware.range_and_los()
     assert np.max(np.abs(b.r[0] - r)) < 1e-3
@@ -178,14 +179,14 @@ def test_the_approach_rule_flies_alike_in_the_agents_and_the_batch_and_moves_a_u
 
 def test_the_approach_rule_lowers_s3s_all_occluded_time_from_random_starts() -> None:
     """S3's random-start dual occlusions lie in the first 60 s (the approach; DESIGN.md "Occlusion-aware
-    phasing"); the same 50 seeds over 120 s with and without the rule: measured 1.10 -> 0.70 s per run."""
+    phasing"); the same 50 seeds over 120 s with and without the rule: measured 1.10 -> 0.46 s per run."""
     sc = replace_duration(load_scenario(ROOT / "configs" / "s3_occlusion.toml"), 120.0)
     occ, cont = {}, {}
     for mode in ("paper", "occlusion_aware"):
         b = run_batch(sc.with_phasing(mode), 50, 0, Randomise())
         occ[mode] = float(np.mean(np.all(~b.visible, axis=1).sum(1) * sc.dt))
         cont[mode] = float(np.mean(b.fresh.min(1)))
-    assert occ["occlusion_aware"] < 0.75 * occ["paper"] and occ["paper"] > 0.5
+    assert occ["occlusion_aware"] < 0.5 * occ["paper"] and occ["paper"] > 0.5
     assert cont["occlusion_aware"] >= cont["paper"]
 
 

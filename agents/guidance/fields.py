@@ -154,6 +154,7 @@ def vvf_velocity(
     delta: Array,
     p: GuidanceParams,
     push: Array | None = None,
+    approach_consensus: bool = False,
 ) -> Array:
     """Flyable VVF: V = V_t + v_a LOS + (v_e + v_c) CIRC, with the changes SPEC sect. 2 asks for.
 
@@ -204,7 +205,8 @@ def vvf_velocity(
         v_e = (1.0 - sigma) * v_e + station_weight(w_t, p) * lam * station_speed(phi, v_circ, p)
 
     w_c = consensus_omega(theta, theta_peers, adj, delta)
-    v_c_raw = p.direction * p.k_coord * lam * w_c * r
+    # occlusion-aware approach: the consensus spreads the UAVs on the way in (lambda weights it to the circle)
+    v_c_raw = p.direction * p.k_coord * (1.0 if approach_consensus else lam) * w_c * r
     v_c = p.vc_max * np.tanh(v_c_raw / p.vc_max)
 
     w = v_e + v_c

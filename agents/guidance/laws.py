@@ -12,7 +12,7 @@ import numpy as np
 from agents.geometry import Array, wrap
 from agents.guidance import fields
 from agents.guidance.params import GuidanceParams
-from agents.guidance.phasing import Shadows, shadow_push
+from agents.guidance.phasing import Approach, shadow_push
 
 
 @dataclass(frozen=True)
@@ -32,8 +32,8 @@ class GuidanceInput:
     wind: Array | None = None  # (..., 2) wind estimate [m/s, world frame]; None: commands as ground speed and course rate
     air_heading: Array | None = None  # (...) where the nose points [rad] (compass)
     airspeed: Array | None = None  # (...) [m/s] (pitot)
-    # Occlusion-aware approach: push an approaching UAV out of the obstacles' shadows (phasing.shadow_push).
-    shadows: Shadows | None = None
+    # Occlusion-aware approach (phasing.Approach): out of the obstacles' shadows, spread before the circle.
+    approach: Approach | None = None
 
 
 @dataclass(frozen=True)
@@ -49,8 +49,10 @@ class GuidanceOutput:
 
 def _velocity_field(rel: Array, g: GuidanceInput, p: GuidanceParams, theta: Array) -> Array:
     if p.law == "vvf":
+        ap = g.approach
         return fields.vvf_velocity(rel, g.target_velocity, g.integral, g.peer_theta, g.peer_adjacency, g.peer_offset, p,
-                                   push=None if g.shadows is None else shadow_push(rel, g.target_position, g.shadows))
+                                   push=shadow_push(rel, g.target_position, ap) if ap is not None and ap.pushes() else None,
+                                   approach_consensus=ap is not None and ap.consensus)
     if p.law == "paper_literal":
         return fields.paper_velocity(rel, g.target_velocity, g.integral, g.peer_theta, g.peer_adjacency, g.peer_offset, p)
     if p.law in ("lvf", "lvf_c"):

@@ -43,6 +43,7 @@ class PhasingParams:
     hysteresis: float = 2.0  # [s] of predicted all-blocked time another pattern must save to replace the current one
     approach_push: float = 8.0  # [m/s] on the way in, how fast a UAV is moved out of an obstacle's shadow (0: not)
     approach_margin: float = 10.0  # [m] added to the obstacles' radii for it
+    approach_consensus: bool = True  # the phase consensus spreads the UAVs from the start of the approach
 
     @property
     def active(self) -> bool:
@@ -133,16 +134,26 @@ def choose(target: Array, velocity: Array, theta: Array, known: Array, current: 
 
 
 @dataclass(frozen=True)
-class Shadows:
-    """The map as the approach sees it: obstacle discs and how hard an approaching UAV is pushed out of their shadows."""
+class Approach:
+    """The occlusion-aware approach, as guidance_step flies it: the map (obstacle discs), how hard a UAV on its
+    way in is pushed out of their shadows, and whether the consensus spreads the UAVs before the circle."""
 
     centers: Array  # (k, 2) [m, world frame]
     radii: Array  # (k,) [m]
-    push: float  # [m/s] tangential speed that moves an approaching UAV out of a shadow
+    push: float  # [m/s] tangential speed that moves an approaching UAV out of a shadow (0: none)
     margin: float  # [m] added to every radius (the shadow's edge is not a safe place to sit)
+    consensus: bool  # the phase consensus acts from the start of the approach, not only near the circle
+
+    @classmethod
+    def of(cls, p: PhasingParams, centers: Array, radii: Array) -> "Approach | None":
+        """What `p` asks for (None for the paper's phasing): the same in the agents and the batch runner."""
+        return cls(centers, radii, p.approach_push, p.approach_margin, p.approach_consensus) if p.active else None
+
+    def pushes(self) -> bool:
+        return self.push > 0.0 and len(self.radii) > 0
 
 
-def shadow_push(rel: Array, target: Array, sh: Shadows) -> Array:
+def shadow_push(rel: Array, target: Array, sh: Approach) -> Array:
     """Tangential speed [m/s] (...), positive towards increasing bearing from the target, that moves a UAV at
     rel (..., 2) [m, from the target estimate `target` (..., 2)] out of every obstacle's shadow, towards the
     shadow's nearer edge. A shadow is the wedge of bearings, seen from the target, that the disc (radius +
