@@ -179,6 +179,10 @@ def vvf_velocity(
       circle on to stations on its track (ahead of and behind it, station_speed) and stop there,
       where guidance_step weaves along the circle's tangent; from v_min on they fly beside the
       target wherever they are (no tangential term: exact).
+    * occlusion-aware approach (not in the paper; phasing.Approach): `push` [m/s] (...), the tangential speed
+      that moves a UAV out of an obstacle's shadow, added on the way in only (weight 1 - lambda, from 20 m
+      outside the circle, full from 100 m); `approach_consensus` drops lambda from v_c, so the consensus
+      spreads the UAVs before they reach the circle.
     """
     # los_frame by components (the same arithmetic, without building the (..., 2) unit vectors)
     r = np.hypot(rel[..., 0], rel[..., 1])

@@ -150,6 +150,7 @@ class Approach:
         return cls(centers, radii, p.approach_push, p.approach_margin, p.approach_consensus) if p.active else None
 
     def pushes(self) -> bool:
+        """Whether there is a shadow push to compute (a push speed and at least one obstacle)."""
         return self.push > 0.0 and len(self.radii) > 0
 
 
