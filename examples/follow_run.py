@@ -56,7 +56,10 @@ def main() -> None:
         if b is None:
             return
         with lock:
-            if latest and (b["t"] >= state["next"] or b["done"]):
+            # a line once every UAV the world waits for has reported (statuses and clocks come from different
+            # publishers, so the first statuses of a run can arrive after the next clock)
+            heard = bool(latest) and set(b["live"]) <= latest.keys()
+            if heard and (b["t"] >= state["next"] or b["done"]):
                 state["next"] = b["t"] + args.every
                 print("  ".join(f"uav {i} t={s['t']:.2f} {s['role']:6s} {s['range_error']:+8.1f} m"
                                 for i, s in sorted(latest.items())), flush=True)
