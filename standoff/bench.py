@@ -158,7 +158,7 @@ def _with_graph(text: str, graph: str) -> str:
     """Config text flying the communication graph `graph` (S3 has no [formation] table of its own)."""
     if re.search(r"^\[formation\]", text, flags=re.M):
         raise ValueError("the bench config already has a [formation] table")
-    body = re.sub(r"\[\[uav\]\].*", "", text, count=1, flags=re.S).rstrip()  # tables after the last key of the body
+    body = re.sub(r"\[\[uav\]\].*", "", text, count=1, flags=re.S).rstrip()  # everything before the first [[uav]]
     return body + f'\n\n[formation]\ngraph = "{graph}"\n\n' + text[len(body):].lstrip()
 
 
@@ -212,7 +212,7 @@ def main(args: argparse.Namespace) -> int:
         f"| the same **with the recorder** (world + 2 agents + recorder writing MCAP) | "
         f"{res['lockstep_speed_factor_recorded']:.1f} x real time ({res['lockstep_tick_ms_recorded']:.2f} ms per tick; goal 50 x) |\n"
         f"| **16 agents**, ring graph (S3 obstacles and target, 30 s simulated, no recorder) | "
-        f"{res['lockstep_speed_factor_n16']:.2f} x real time ({res['lockstep_tick_ms_n16']:.2f} ms per tick; goal 10 x) |\n"
+        f"{res['lockstep_speed_factor_n16']:.1f} x real time ({res['lockstep_tick_ms_n16']:.2f} ms per tick; goal 10 x) |\n"
         f"| the same on the **JSBSim airframe** (`configs/s3_jsbsim.toml`: 2 JSBSim aircraft at 120 Hz in the world) | "
         f"{res['lockstep_speed_factor_jsbsim']:.1f} x real time ({res['lockstep_tick_ms_jsbsim']:.2f} ms per tick; goal 10 x) |\n"
         f"| inter-process message latency, one way (half the round trip, 100 B, loopback TCP) | "
@@ -224,7 +224,7 @@ def main(args: argparse.Namespace) -> int:
         "\nLockstep tick cost with the number of agents (S3 obstacles and target, 30 s simulated, no recorder; complete graph up to 8):\n\n"
         "| agents | x real time | ms per tick |\n|---|---|---|\n"
         + "".join(f"| {n} | {v['speed_factor']:.1f} | {v['tick_ms']:.2f} |\n" for n, v in res["lockstep_scaling"].items())
-        + f"| 16 (ring graph) | {res['lockstep_speed_factor_n16']:.2f} | {res['lockstep_tick_ms_n16']:.2f} |\n"
+        + f"| 16 (ring graph) | {res['lockstep_speed_factor_n16']:.1f} | {res['lockstep_tick_ms_n16']:.2f} |\n"
         + "\nAll processes share the machine's 2 cores; each agent costs a Python process doing ~0.2 ms of\n"
         "guidance per tick plus message encoding, and the world waits for the slowest agent every tick.\n"
         "\n## Monte Carlo batch runner (`standoff montecarlo`, standoff/batch.py)\n\n"

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -9,10 +10,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from agents.geometry import wrap
 from agents.guidance.phasing import PhasingParams, blocked, candidates, choose, min_separation
 from simworld.obstacles import Obstacle, line_of_sight
 from standoff.batch import Randomise, run_batch
-from configs.scenario import load_scenario
+from configs.scenario import Overrides, Scenario, load_scenario
 from standoff.metrics import summarize
 from standoff.runner import run_scenario
 
@@ -142,7 +144,7 @@ def test_the_shadow_push_is_the_line_of_sight_test_and_points_out_by_the_nearer_
         clear = line_of_sight(uav, target, (Obstacle((float(c[0, 0]), float(c[0, 1])), float(r[0])),))
         assert not np.any((push != 0.0) & clear)  # pushed only where hidden
         rel, o = uav - target, c[0] - target
-        d = np.mod(np.arctan2(rel[:, 1], rel[:, 0]) - math.atan2(o[1], o[0]) + math.pi, 2 * math.pi) - math.pi
+        d = wrap(np.arctan2(rel[:, 1], rel[:, 0]) - math.atan2(o[1], o[0]))
         on = push != 0.0
         assert np.array_equal(np.sign(push[on]), np.sign(d[on]))  # away from the centre line: the nearer edge
         pushed += int(on.sum())
@@ -153,15 +155,13 @@ def test_the_shadow_push_is_the_line_of_sight_test_and_points_out_by_the_nearer_
     assert shadow_push(np.array([50.0, 1.0]), np.zeros(2), sh) == 0.0  # nearer than the obstacle: not hidden by it
 
 
-def _s3_start_in_the_shadow() -> "object":
+def _s3_start_in_the_shadow() -> Scenario:
     """S3 cut to 90 s, UAV 2 starting 600 m out inside obstruction 3's shadow (bearing 140 deg from the target,
     the shadow spans 94-152 deg), flying into it."""
-    from dataclasses import replace
-
-    sc = load_scenario(ROOT / "configs" / "s3_occlusion.toml")
+    sc = load_scenario(ROOT / "configs" / "s3_occlusion.toml", Overrides(duration=90.0))
     u2 = replace(sc.uavs[1], x=460.0 - 600 * math.cos(math.radians(40)), y=600 * math.sin(math.radians(40)),
                  heading=math.radians(-60.0))
-    return replace(sc, uavs=(sc.uavs[0], u2), duration=90.0)
+    return replace(sc, uavs=(sc.uavs[0], u2))
 
 
 def test_the_approach_rule_flies_alike_in_the_agents_and_the_batch_and_moves_a_uav_out_of_a_shadow() -> None:
@@ -180,7 +180,7 @@ def test_the_approach_rule_flies_alike_in_the_agents_and_the_batch_and_moves_a_u
 def test_the_approach_rule_lowers_s3s_all_occluded_time_from_random_starts() -> None:
     """S3's random-start dual occlusions lie in the first 60 s (the approach; DESIGN.md "Occlusion-aware
     phasing"); the same 50 seeds over 120 s with and without the rule: measured 1.10 -> 0.46 s per run."""
-    sc = replace_duration(load_scenario(ROOT / "configs" / "s3_occlusion.toml"), 120.0)
+    sc = load_scenario(ROOT / "configs" / "s3_occlusion.toml", Overrides(duration=120.0))
     occ, cont = {}, {}
     for mode in ("paper", "occlusion_aware"):
         b = run_batch(sc.with_phasing(mode), 50, 0, Randomise())
@@ -189,8 +189,3 @@ def test_the_approach_rule_lowers_s3s_all_occluded_time_from_random_starts() -> 
     assert occ["occlusion_aware"] < 0.5 * occ["paper"] and occ["paper"] > 0.5
     assert cont["occlusion_aware"] >= cont["paper"]
 
-
-def replace_duration(sc, duration: float):  # type: ignore[no-untyped-def]
-    from dataclasses import replace
-
-    return replace(sc, duration=duration)

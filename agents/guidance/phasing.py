@@ -2,8 +2,7 @@
 
 The paper's formation holds theta_i - theta_j = Delta_ij = (i - j) 2 pi / n and circles the
 target, so its pattern of slots sweeps round at Omega = direction v / R. Where the obstacles
-around the target block opposite phases at once (S3 with random starts: 1.2 s a run on
-average, p95 9.7 s), every UAV goes blind together. An agent that knows the obstacles (the
+around the target block opposite phases at once, every UAV goes blind together. An agent that knows the obstacles (the
 scenario's map) can predict, for its target estimate, which phases will be blocked over the
 next `horizon` seconds, and pick among patterns that move one UAV's slot by up to `max_bend`
 (never closer than `min_separation` to any other slot) the one with the least predicted
@@ -13,8 +12,13 @@ saves `hysteresis` seconds. The pattern is a set of bends b (n,) [rad]: slot_j =
 
 Every agent evaluates the rule itself, on its own estimate and the phases it hears, at the
 same instants (multiples of `every`), so agreeing inputs give the same pattern without a
-message for it. Pure functions over numpy arrays, leading dims broadcast (the batch runner
-calls them on runs x UAVs).
+message for it.
+
+On the way in, before the formation exists (S3 from random starts: 1.2 s a run of all-blocked
+time on average, p95 9.7 s, all in the first minute), `Approach` moves a UAV out of the
+obstacles' shadows (`shadow_push`) and lets the consensus spread the UAVs before the circle.
+
+Pure functions over numpy arrays, leading dims broadcast (the batch runner calls them on runs x UAVs).
 """
 from __future__ import annotations
 
@@ -24,7 +28,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from agents.geometry import Array, discs_block
+from agents.geometry import Array, discs_block, wrap
 
 PHASINGS = ("paper", "occlusion_aware")
 
@@ -164,7 +168,7 @@ def shadow_push(rel: Array, target: Array, sh: Approach) -> Array:
     dist = np.hypot(o[..., 0], o[..., 1])
     half = np.arcsin(np.clip((sh.radii + sh.margin) / np.maximum(dist, 1e-9), 0.0, 1.0))  # (..., k) [rad]
     beta = np.arctan2(rel[..., 1], rel[..., 0])[..., None]  # (..., 1) bearing of the UAV from the target
-    d = np.mod(beta - np.arctan2(o[..., 1], o[..., 0]) + math.pi, 2.0 * math.pi) - math.pi  # (..., k) from the wedge's centre
+    d = wrap(beta - np.arctan2(o[..., 1], o[..., 0]))  # (..., k) from the wedge's centre
     inside = np.clip((half - np.abs(d)) / 0.05, 0.0, 1.0)
     r = np.hypot(rel[..., 0], rel[..., 1])[..., None]
     beyond = np.clip((r - dist - sh.radii) / 50.0, 0.0, 1.0)
