@@ -135,6 +135,7 @@ class Agent:
                 air_heading=np.array(pose.yaw) if windy else None,
                 airspeed=np.array(pose.airspeed) if windy else None,
                 approach=self.approach,
+                peers_blind=np.array(self._peers_blind(t)),
             )
             out = guidance_step(gi, g, self.cfg.dt)
             self.integral = out.integral
@@ -198,6 +199,11 @@ class Agent:
                                     self.map_centers, self.map_radii, self.cfg.phasing)
         b = dict(zip(ids, self.bends.tolist()))
         self.offsets = {j: base + b[self.cfg.uav_id] - b[j] for j, base in self.base_offsets.items()}
+
+    def _peers_blind(self, t: float) -> bool:
+        """Every peer heard reports no line of sight (their newest tuples' s_now = 0); False when none is heard."""
+        heard = [self.decision.peer_tuples[j] for j in self.decision.alive_peers(t)]
+        return bool(heard) and all(tp.s_now == 0 for tp in heard)
 
     def peer_lost(self, j: int) -> None:
         """The transport saw peer j's process die: treat it as silent from now on."""

@@ -302,7 +302,8 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
             delta_run = delta[None] + own_b[:, :, None] - bends
         gi = GuidanceInput(veh.position, course, gspeed, np.where(has[..., None], est_p, 0.0),
                            np.where(has[..., None], est_v, 0.0), th_peer, adj, delta_run, integral,
-                           *((w_est, veh.heading, veh.speed) if compensate else (None, None, None)), approach)
+                           *((w_est, veh.heading, veh.speed) if compensate else (None, None, None)), approach,
+                           peers_blind=any_last(alive_rs) & ~any_last(alive_rs & (tup["s_now"][:, None, :] == 1)))
         go = guidance_step(gi, g, dt)
         v_cmd = np.where(has, go.speed_cmd, g.v_cruise)
         w_cmd = np.where(has, go.yaw_rate_cmd, g.direction * g.v_cruise / g.radius)

@@ -179,13 +179,61 @@ def test_the_approach_rule_flies_alike_in_the_agents_and_the_batch_and_moves_a_u
 
 def test_the_approach_rule_lowers_s3s_all_occluded_time_from_random_starts() -> None:
     """S3's random-start dual occlusions lie in the first 60 s (the approach; DESIGN.md "Occlusion-aware
-    phasing"); the same 50 seeds over 120 s with and without the rule: measured 1.10 -> 0.46 s per run."""
+    phasing"); the same 50 seeds over 120 s with and without the rule: measured 1.10 -> 0.244 s per run."""
     sc = load_scenario(ROOT / "configs" / "s3_occlusion.toml", Overrides(duration=120.0))
     occ, cont = {}, {}
     for mode in ("paper", "occlusion_aware"):
         b = run_batch(sc.with_phasing(mode), 50, 0, Randomise())
         occ[mode] = float(np.mean(np.all(~b.visible, axis=1).sum(1) * sc.dt))
         cont[mode] = float(np.mean(b.fresh.min(1)))
-    assert occ["occlusion_aware"] < 0.5 * occ["paper"] and occ["paper"] > 0.5
+    assert occ["occlusion_aware"] < 0.3 * occ["paper"] and occ["paper"] > 0.5
     assert cont["occlusion_aware"] >= cont["paper"]
 
+
+def test_the_shadow_hold_slows_a_uav_before_a_shadows_entry_edge_only_while_every_peer_is_blind() -> None:
+    """phasing.shadow_hold: against the circling, in the band before the edge the circling enters the wedge
+    by, behind the obstacle, and only while every peer is blind; zero inside the wedge, past it, in front of
+    the obstacle, and while a peer sees. Both circling directions."""
+    from agents.guidance.phasing import Approach, shadow_hold
+
+    sh = Approach(np.array([[100.0, 0.0]]), np.array([30.0]), push=8.0, margin=0.0, consensus=False,
+                  hold=12.0, hold_band=math.radians(15.0))
+    half = math.asin(30.0 / 100.0)  # [rad] the wedge's half-width seen from the target at the origin
+    at = lambda beta, r=400.0: r * np.array([math.cos(beta), math.sin(beta)])  # noqa: E731
+    blind, seeing = np.array(True), np.array(False)
+    for direction in (1, -1):
+        edge = -direction * half  # the edge a UAV circling in `direction` enters the wedge by
+        just_before = at(edge - direction * math.radians(1.0))
+        assert shadow_hold(just_before, np.zeros(2), sh, direction, blind) == pytest.approx(
+            -direction * 12.0 * (1.0 - 1.0 / 15.0))  # against the circling, nearly full at the edge
+        half_band = at(edge - direction * math.radians(7.5))
+        assert shadow_hold(half_band, np.zeros(2), sh, direction, blind) == pytest.approx(-direction * 6.0)
+        assert shadow_hold(at(edge - direction * math.radians(20.0)), np.zeros(2), sh, direction, blind) == 0.0
+        assert shadow_hold(just_before, np.zeros(2), sh, direction, seeing) == 0.0  # a peer sees: no hold
+        assert shadow_hold(at(0.0), np.zeros(2), sh, direction, blind) == 0.0  # inside: the push's business
+        assert shadow_hold(at(-edge + direction * math.radians(1.0)), np.zeros(2), sh, direction, blind) == 0.0  # past it
+        assert shadow_hold(at(edge - direction * math.radians(1.0), 60.0), np.zeros(2), sh, direction, blind) == 0.0  # in front
+    # vectorised over UAVs, with their own peers_blind
+    rel = np.stack([at(-half - math.radians(1.0)), at(-half - math.radians(1.0))])
+    assert shadow_hold(rel, np.zeros(2), sh, 1, np.array([True, False])).tolist() == pytest.approx(
+        [-12.0 * (1.0 - 1.0 / 15.0), 0.0])
+
+
+def test_the_shadow_hold_keeps_the_last_line_of_sight_open_alike_in_the_agents_and_the_batch() -> None:
+    """S3 from the start of Monte Carlo run 16 (seed 0): UAV 2 starts 475 m out and is blind behind
+    obstruction 3 for its first ~45 s while UAV 1 circles into the same shadow. Without the hold both are blind
+    for 10.3 s; with it UAV 1 slows before the shadow until UAV 2 is out (measured 0 s). The agents (in-process)
+    and the batch runner fly it alike."""
+    sc = load_scenario(ROOT / "configs" / "s3_occlusion.toml", Overrides(duration=90.0, phasing="occlusion_aware"))
+    starts = (((635.9, 77.8), 169.7), ((380.8, 468.4), 109.6))  # [m], [deg]
+    sc = replace(sc, uavs=tuple(replace(u, x=p[0], y=p[1], heading=math.radians(h)) for u, (p, h) in zip(sc.uavs, starts)))
+    all_blind = {}
+    for hold in (12.0, 0.0):
+        s = replace(sc, phasing=replace(sc.phasing, shadow_hold=hold))
+        tr = run_scenario(s)
+        all_blind[hold] = float(np.sum(np.all(~tr.visible, axis=0)) * sc.dt)
+        b = run_batch(s, 1, 0, Randomise(start_jitter=0.0, heading_jitter=0.0))
+        r, _ = tr.range_and_los()
+        assert np.max(np.abs(b.r[0] - r)) < 1e-3
+    assert all_blind[0.0] > 8.0  # the case is a real one
+    assert all_blind[12.0] < 0.1 * all_blind[0.0]

@@ -155,6 +155,7 @@ def vvf_velocity(
     p: GuidanceParams,
     push: Array | None = None,
     approach_consensus: bool = False,
+    hold: Array | None = None,
 ) -> Array:
     """Flyable VVF: V = V_t + v_a LOS + (v_e + v_c) CIRC, with the changes SPEC sect. 2 asks for.
 
@@ -182,7 +183,8 @@ def vvf_velocity(
     * occlusion-aware approach (not in the paper; phasing.Approach): `push` [m/s] (...), the tangential speed
       that moves a UAV out of an obstacle's shadow, added on the way in only (weight 1 - lambda, from 20 m
       outside the circle, full from 100 m); `approach_consensus` drops lambda from v_c, so the consensus
-      spreads the UAVs before they reach the circle.
+      spreads the UAVs before they reach the circle; `hold` [m/s] (...), the tangential speed that slows a UAV
+      before a shadow while every peer is blind (phasing.shadow_hold), added everywhere, on the circle too.
     """
     # los_frame by components (the same arithmetic, without building the (..., 2) unit vectors)
     r = np.hypot(rel[..., 0], rel[..., 1])
@@ -216,6 +218,8 @@ def vvf_velocity(
     w = v_e + v_c
     if push is not None:  # occlusion-aware approach (phasing.shadow_push): out of the shadows on the way in, not on the circle
         w = w + p.direction * push * (1.0 - lam) * np.clip((e - 20.0) / 80.0, 0.0, 1.0)
+    if hold is not None:  # occlusion-aware hold (phasing.shadow_hold): not into a shadow while every peer is blind
+        w = w + p.direction * hold
 
     # = vel_t + v_a LOS + w CIRC, LOS = [cos, sin], CIRC = direction [sin, -cos]
     return np.stack([vel_t[..., 0] + v_a * cs + w * (p.direction * sn), vel_t[..., 1] + v_a * sn + w * (p.direction * -cs)], axis=-1)

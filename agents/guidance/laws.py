@@ -12,7 +12,7 @@ import numpy as np
 from agents.geometry import Array, wrap
 from agents.guidance import fields
 from agents.guidance.params import GuidanceParams
-from agents.guidance.phasing import Approach, shadow_push
+from agents.guidance.phasing import Approach, shadow_hold, shadow_push
 
 
 @dataclass(frozen=True)
@@ -34,6 +34,7 @@ class GuidanceInput:
     airspeed: Array | None = None  # (...) [m/s] (pitot)
     # Occlusion-aware approach (phasing.Approach): out of the obstacles' shadows, spread before the circle.
     approach: Approach | None = None
+    peers_blind: Array | None = None  # (...) bool: every peer heard reports no line of sight (tuples' s_now = 0); None: unknown
 
 
 @dataclass(frozen=True)
@@ -52,7 +53,9 @@ def _velocity_field(rel: Array, g: GuidanceInput, p: GuidanceParams, theta: Arra
         ap = g.approach
         return fields.vvf_velocity(rel, g.target_velocity, g.integral, g.peer_theta, g.peer_adjacency, g.peer_offset, p,
                                    push=shadow_push(rel, g.target_position, ap) if ap is not None and ap.pushes() else None,
-                                   approach_consensus=ap is not None and ap.consensus)
+                                   approach_consensus=ap is not None and ap.consensus,
+                                   hold=(shadow_hold(rel, g.target_position, ap, p.direction, g.peers_blind)
+                                         if ap is not None and ap.holds() and g.peers_blind is not None else None))
     if p.law == "paper_literal":
         return fields.paper_velocity(rel, g.target_velocity, g.integral, g.peer_theta, g.peer_adjacency, g.peer_offset, p)
     if p.law in ("lvf", "lvf_c"):

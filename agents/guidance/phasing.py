@@ -16,7 +16,8 @@ message for it.
 
 On the way in, before the formation exists (S3 from random starts: 1.2 s a run of all-blocked
 time on average, p95 9.7 s, all in the first minute), `Approach` moves a UAV out of the
-obstacles' shadows (`shadow_push`) and lets the consensus spread the UAVs before the circle.
+obstacles' shadows (`shadow_push`), lets the consensus spread the UAVs before the circle, and
+holds back a UAV that would enter a shadow while every peer is blind (`shadow_hold`).
 
 Pure functions over numpy arrays, leading dims broadcast (the batch runner calls them on runs x UAVs).
 """
@@ -48,6 +49,8 @@ class PhasingParams:
     approach_push: float = 8.0  # [m/s] on the way in, how fast a UAV is moved out of an obstacle's shadow (0: not)
     approach_margin: float = 10.0  # [m] added to the obstacles' radii for it
     approach_consensus: bool = True  # the phase consensus spreads the UAVs from the start of the approach
+    shadow_hold: float = 12.0  # [m/s] while every peer is blind, a UAV about to enter a shadow is slowed by this (0: not)
+    shadow_hold_band_deg: float = 15.0  # [deg] ... from this far before the shadow's entry edge (full at the edge)
 
     @property
     def active(self) -> bool:
@@ -147,29 +150,61 @@ class Approach:
     push: float  # [m/s] tangential speed that moves an approaching UAV out of a shadow (0: none)
     margin: float  # [m] added to every radius (the shadow's edge is not a safe place to sit)
     consensus: bool  # the phase consensus acts from the start of the approach, not only near the circle
+    hold: float = 0.0  # [m/s] slow-down before a shadow's entry edge while every peer is blind (0: none)
+    hold_band: float = 0.0  # [rad] how far before the edge the slow-down starts
 
     @classmethod
     def of(cls, p: PhasingParams, centers: Array, radii: Array) -> "Approach | None":
         """What `p` asks for (None for the paper's phasing): the same in the agents and the batch runner."""
-        return cls(centers, radii, p.approach_push, p.approach_margin, p.approach_consensus) if p.active else None
+        if not p.active:
+            return None
+        return cls(centers, radii, p.approach_push, p.approach_margin, p.approach_consensus,
+                   p.shadow_hold, math.radians(p.shadow_hold_band_deg))
 
     def pushes(self) -> bool:
         """Whether there is a shadow push to compute (a push speed and at least one obstacle)."""
         return self.push > 0.0 and len(self.radii) > 0
 
+    def holds(self) -> bool:
+        """Whether there is a shadow hold to compute (a hold speed, a band and at least one obstacle)."""
+        return self.hold > 0.0 and self.hold_band > 0.0 and len(self.radii) > 0
+
+
+def _shadows(rel: Array, target: Array, sh: Approach) -> tuple[Array, Array, Array]:
+    """Where a UAV at rel (..., 2) [m, from the target estimate `target` (..., 2)] is against every obstacle's
+    shadow, the wedge of bearings seen from the target that the disc (radius + margin) hides: d (..., k) [rad]
+    its bearing from the wedge's centre, half (..., k) [rad] the wedge's half-width, and beyond (..., k) [-],
+    how far it is past the obstacle (0 in front of it, ramping to 1 over 50 m behind: only there is it hidden)."""
+    o = sh.centers - target[..., None, :]  # (..., k, 2) obstacles from the target
+    dist = np.hypot(o[..., 0], o[..., 1])
+    half = np.arcsin(np.clip((sh.radii + sh.margin) / np.maximum(dist, 1e-9), 0.0, 1.0))
+    beta = np.arctan2(rel[..., 1], rel[..., 0])[..., None]  # (..., 1) bearing of the UAV from the target
+    d = wrap(beta - np.arctan2(o[..., 1], o[..., 0]))
+    r = np.hypot(rel[..., 0], rel[..., 1])[..., None]
+    beyond = np.clip((r - dist - sh.radii) / 50.0, 0.0, 1.0)
+    return d, half, beyond
+
 
 def shadow_push(rel: Array, target: Array, sh: Approach) -> Array:
     """Tangential speed [m/s] (...), positive towards increasing bearing from the target, that moves a UAV at
-    rel (..., 2) [m, from the target estimate `target` (..., 2)] out of every obstacle's shadow, towards the
-    shadow's nearer edge. A shadow is the wedge of bearings, seen from the target, that the disc (radius +
-    margin) hides: a UAV farther out than the obstacle at such a bearing has no line of sight. The push ramps
-    in over 0.05 rad from the wedge's edge and over 50 m behind the obstacle; it is zero elsewhere."""
-    o = sh.centers - target[..., None, :]  # (..., k, 2) obstacles from the target
-    dist = np.hypot(o[..., 0], o[..., 1])
-    half = np.arcsin(np.clip((sh.radii + sh.margin) / np.maximum(dist, 1e-9), 0.0, 1.0))  # (..., k) [rad]
-    beta = np.arctan2(rel[..., 1], rel[..., 0])[..., None]  # (..., 1) bearing of the UAV from the target
-    d = wrap(beta - np.arctan2(o[..., 1], o[..., 0]))  # (..., k) from the wedge's centre
+    rel (..., 2) [m, from the target estimate `target` (..., 2)] out of every obstacle's shadow (`_shadows`),
+    towards the shadow's nearer edge. The push ramps in over 0.05 rad from the wedge's edge and over 50 m
+    behind the obstacle; it is zero elsewhere."""
+    d, half, beyond = _shadows(rel, target, sh)
     inside = np.clip((half - np.abs(d)) / 0.05, 0.0, 1.0)
-    r = np.hypot(rel[..., 0], rel[..., 1])[..., None]
-    beyond = np.clip((r - dist - sh.radii) / 50.0, 0.0, 1.0)
     return sh.push * (np.tanh(d / 0.02) * inside * beyond).sum(-1)  # tanh: the nearer edge, smooth across the centre
+
+
+def shadow_hold(rel: Array, target: Array, sh: Approach, direction: int, peers_blind: Array) -> Array:
+    """Tangential speed [m/s] (...), positive towards increasing bearing, that slows a UAV at rel (..., 2) [m,
+    from the target estimate `target`] before it enters a shadow while every peer is blind (peers_blind (...)
+    bool, from their state tuples' s_now): entering then would hide the target from all of them. The UAV
+    circles in `direction` (+1 CCW), so it enters a wedge by its trailing edge; the hold is `sh.hold` against
+    the circling from that edge, fading out `sh.hold_band` before it, behind the obstacle only. On the
+    circle it slows the UAV towards v_min (the flyable field keeps it flying) and so buys the blind peer time to
+    come out; it is not weighted towards the approach like the push, because the UAV that would close the
+    last line of sight is usually the one already on the circle."""
+    d, half, beyond = _shadows(rel, target, sh)
+    before = -direction * d - half  # (..., k) [rad] > 0: short of the entry edge (along the circling)
+    w = np.clip(1.0 - before / sh.hold_band, 0.0, 1.0) * (before >= 0.0)
+    return -direction * sh.hold * np.minimum((w * beyond).sum(-1), 1.0) * peers_blind
