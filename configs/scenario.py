@@ -677,6 +677,7 @@ def _phasing(t: _Table) -> PhasingParams:
         every=t.num("phasing_every", d.every, lo=0.0, lo_open=True),
         hysteresis=t.num("phasing_hysteresis", d.hysteresis, lo=0.0),
         approach_push=t.num("approach_push", d.approach_push, lo=0.0),
+        approach_push_range=t.num("approach_push_range", d.approach_push_range, lo=0.0, lo_open=True),
         approach_margin=t.num("approach_margin", d.approach_margin, lo=0.0),
         approach_consensus=t.bool_("approach_consensus", d.approach_consensus),
         shadow_hold=t.num("shadow_hold", d.shadow_hold, lo=0.0),

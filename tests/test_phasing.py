@@ -140,7 +140,7 @@ def test_the_shadow_push_is_the_line_of_sight_test_and_points_out_by_the_nearer_
         c, r = rng.uniform(-150, 150, (1, 2)), rng.uniform(10, 50, 1)
         target = rng.uniform(-20, 20, 2)
         uav = target + rng.uniform(-900, 900, (400, 2))
-        push = shadow_push(uav - target, target, Approach(c, r, push=8.0, margin=0.0, consensus=False))
+        push = shadow_push(uav - target, target, Approach(c, r, push=8.0, push_range=250.0, margin=0.0, consensus=False))
         clear = line_of_sight(uav, target, (Obstacle((float(c[0, 0]), float(c[0, 1])), float(r[0])),))
         assert not np.any((push != 0.0) & clear)  # pushed only where hidden
         rel, o = uav - target, c[0] - target
@@ -149,9 +149,12 @@ def test_the_shadow_push_is_the_line_of_sight_test_and_points_out_by_the_nearer_
         assert np.array_equal(np.sign(push[on]), np.sign(d[on]))  # away from the centre line: the nearer edge
         pushed += int(on.sum())
     assert pushed > 100  # the comparison is not vacuous
-    sh = Approach(np.array([[100.0, 0.0]]), np.array([30.0]), push=8.0, margin=0.0, consensus=False)
-    assert shadow_push(600.0 * np.array([math.cos(0.1), math.sin(0.1)]), np.zeros(2), sh) == pytest.approx(
-        8.0 * math.tanh(0.1 / 0.02))  # 600 m out, 0.1 rad left of the centre line, 0.2 rad from the edge: full
+    sh = Approach(np.array([[100.0, 0.0]]), np.array([30.0]), push=8.0, push_range=250.0, margin=0.0, consensus=False)
+    left = np.array([math.cos(0.1), math.sin(0.1)])  # 0.1 rad left of the centre line, 0.2 rad from the edge: full
+    assert shadow_push(200.0 * left, np.zeros(2), sh) == pytest.approx(8.0 * math.tanh(0.1 / 0.02))
+    # beyond push_range the same angular rate (8 m/s at 250 m), so 2.4 times at 600 m; 3 times at most
+    assert shadow_push(600.0 * left, np.zeros(2), sh) == pytest.approx(8.0 * 2.4 * math.tanh(0.1 / 0.02))
+    assert shadow_push(1500.0 * left, np.zeros(2), sh) == pytest.approx(8.0 * 3.0 * math.tanh(0.1 / 0.02))
     assert shadow_push(np.array([50.0, 1.0]), np.zeros(2), sh) == 0.0  # nearer than the obstacle: not hidden by it
 
 
@@ -171,7 +174,7 @@ def test_the_approach_rule_flies_alike_in_the_agents_and_the_batch_and_moves_a_u
     sc = _s3_start_in_the_shadow()
     paper, aware = run_scenario(sc), run_scenario(sc.with_phasing("occlusion_aware"))
     hidden = lambda tr: float(np.sum(~tr.visible[1]) * sc.dt)  # noqa: E731
-    assert hidden(aware) < 0.8 * hidden(paper)  # measured 11.3 s against 15.85 s
+    assert hidden(aware) < 0.8 * hidden(paper)  # measured 10.55 s against 15.85 s
     b = run_batch(sc.with_phasing("occlusion_aware"), 1, 0, Randomise(start_jitter=0.0, heading_jitter=0.0))
     r, _ = aware.range_and_los()
     assert np.max(np.abs(b.r[0] - r)) < 1e-3
@@ -179,7 +182,7 @@ def test_the_approach_rule_flies_alike_in_the_agents_and_the_batch_and_moves_a_u
 
 def test_the_approach_rule_lowers_s3s_all_occluded_time_from_random_starts() -> None:
     """S3's random-start dual occlusions lie in the first 60 s (the approach; DESIGN.md "Occlusion-aware
-    phasing"); the same 50 seeds over 120 s with and without the rule: measured 1.10 -> 0.244 s per run."""
+    phasing"); the same 50 seeds over 120 s with and without the rule: measured 1.10 -> 0.277 s per run."""
     sc = load_scenario(ROOT / "configs" / "s3_occlusion.toml", Overrides(duration=120.0))
     occ, cont = {}, {}
     for mode in ("paper", "occlusion_aware"):
@@ -196,7 +199,7 @@ def test_the_shadow_hold_slows_a_uav_before_a_shadows_entry_edge_only_while_ever
     the obstacle, and while a peer sees. Both circling directions."""
     from agents.guidance.phasing import Approach, shadow_hold
 
-    sh = Approach(np.array([[100.0, 0.0]]), np.array([30.0]), push=8.0, margin=0.0, consensus=False,
+    sh = Approach(np.array([[100.0, 0.0]]), np.array([30.0]), push=8.0, push_range=250.0, margin=0.0, consensus=False,
                   hold=12.0, hold_band=math.radians(15.0))
     half = math.asin(30.0 / 100.0)  # [rad] the wedge's half-width seen from the target at the origin
     at = lambda beta, r=400.0: r * np.array([math.cos(beta), math.sin(beta)])  # noqa: E731

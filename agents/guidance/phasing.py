@@ -47,6 +47,8 @@ class PhasingParams:
     every: float = 1.0  # [s] how often the pattern is chosen again
     hysteresis: float = 2.0  # [s] of predicted all-blocked time another pattern must save to replace the current one
     approach_push: float = 8.0  # [m/s] on the way in, how fast a UAV is moved out of an obstacle's shadow (0: not)
+    approach_push_range: float = 250.0  # [m] beyond this range from the target the push grows with range (the same
+    #   angular rate, approach_push / approach_push_range), up to 3 times approach_push
     approach_margin: float = 10.0  # [m] added to the obstacles' radii for it
     approach_consensus: bool = True  # the phase consensus spreads the UAVs from the start of the approach
     shadow_hold: float = 12.0  # [m/s] while every peer is blind, a UAV about to enter a shadow is slowed by this (0: not)
@@ -148,6 +150,7 @@ class Approach:
     centers: Array  # (k, 2) [m, world frame]
     radii: Array  # (k,) [m]
     push: float  # [m/s] tangential speed that moves an approaching UAV out of a shadow (0: none)
+    push_range: float  # [m] beyond this range the push keeps its angular rate (grows with range), up to 3 times
     margin: float  # [m] added to every radius (the shadow's edge is not a safe place to sit)
     consensus: bool  # the phase consensus acts from the start of the approach, not only near the circle
     hold: float = 0.0  # [m/s] slow-down before a shadow's entry edge while every peer is blind (0: none)
@@ -158,7 +161,7 @@ class Approach:
         """What `p` asks for (None for the paper's phasing): the same in the agents and the batch runner."""
         if not p.active:
             return None
-        return cls(centers, radii, p.approach_push, p.approach_margin, p.approach_consensus,
+        return cls(centers, radii, p.approach_push, p.approach_push_range, p.approach_margin, p.approach_consensus,
                    p.shadow_hold, math.radians(p.shadow_hold_band_deg))
 
     def pushes(self) -> bool:
@@ -189,10 +192,13 @@ def shadow_push(rel: Array, target: Array, sh: Approach) -> Array:
     """Tangential speed [m/s] (...), positive towards increasing bearing from the target, that moves a UAV at
     rel (..., 2) [m, from the target estimate `target` (..., 2)] out of every obstacle's shadow (`_shadows`),
     towards the shadow's nearer edge. The push ramps in over 0.05 rad from the wedge's edge and over 50 m
-    behind the obstacle; it is zero elsewhere."""
+    behind the obstacle; it is zero elsewhere. Its speed is `sh.push` up to `sh.push_range` from the target and
+    grows with range beyond (up to 3 times): a UAV far out must move farther to leave a wedge, and at a fixed
+    speed it would not keep up with the wedge turning as the target moves past the obstacle."""
     d, half, beyond = _shadows(rel, target, sh)
     inside = np.clip((half - np.abs(d)) / 0.05, 0.0, 1.0)
-    return sh.push * (np.tanh(d / 0.02) * inside * beyond).sum(-1)  # tanh: the nearer edge, smooth across the centre
+    speed = sh.push * np.clip(np.hypot(rel[..., 0], rel[..., 1]) / sh.push_range, 1.0, 3.0)  # (...) [m/s]
+    return speed * (np.tanh(d / 0.02) * inside * beyond).sum(-1)  # tanh: the nearer edge, smooth across the centre
 
 
 def shadow_hold(rel: Array, target: Array, sh: Approach, direction: int, peers_blind: Array) -> Array:
