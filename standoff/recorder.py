@@ -43,7 +43,7 @@ REJECTED_SCHEMA = {"type": "object", "title": "standoff.rejected", "properties":
     "key": {"type": "string"}, "reason": {"type": "string"}, "detail": {"type": "string"}, "size": {"type": "integer"}},
     "required": ["key", "reason", "detail", "size"]}
 DRAIN_AFTER_DONE = 0.5  # [s] keep recording at least this long after the final clock (late statuses) ...
-DONE_TIMEOUT = 10.0  # [s] ... and until every agent has left (its last messages are in), at most this long
+DONE_TIMEOUT = 10.0  # [s] ... and until the last tick is in (lockstep) or every agent has left, at most this long
 CHUNK_SIZE = 256 * 1024  # [bytes, uncompressed] a SIGKILL loses at most the chunk being filled
 MAX_LOG_NS = 2**63 - 1  # [ns] MCAP times are unsigned 64-bit; clamp rather than fail on a hostile time field
 HOLD_LIMIT = 10_000  # messages kept back while waiting for the first clock (its epoch sets log times)
@@ -198,13 +198,39 @@ class McapSink:
         self.f.close()
 
 
+class LastTick:
+    """Whether a lockstep recording holds the run's last tick: the command and the status of every agent the
+    world waited for then (its last clock's `live`). An agent publishes both before its command reaches the
+    world, so the world's final clock can still overtake them on the way to the recorder, and on a loaded
+    machine an agent's last ticks trailed it by more than DRAIN_AFTER_DONE after the agent had already left."""
+
+    KINDS = ("cmd", "status")
+
+    def __init__(self) -> None:
+        self.live: tuple[int, ...] = ()  # the newest running clock's live list
+        self.newest: dict[tuple[str, int], int] = {}  # (kind, uav) -> newest tick recorded
+
+    def saw(self, env: Envelope) -> None:
+        if env.kind == "clock" and not env.body.done:
+            self.live = tuple(env.body.live)
+        elif env.kind in self.KINDS:
+            key = (env.kind, int(env.body.uav))
+            self.newest[key] = max(self.newest.get(key, -1), env.tick)
+
+    def complete(self, last: int) -> bool:
+        """Every live agent's command and status of tick `last` are in."""
+        return all(self.newest.get((kind, i), -1) >= last for i in self.live for kind in self.KINDS)
+
+
 def main(sc: Scenario, out: Path, args: argparse.Namespace) -> int:
     keys = Keys(args.run or sc.name)
     stop = stop_event()
     q: queue.SimpleQueue[tuple[str, bytes, int]] = queue.SimpleQueue()  # C-level, as the inbox's
     sink = McapSink(out, sc, keys, "realtime" if args.realtime else "lockstep")
     done_at: float | None = None
+    last_tick: int | None = None  # the run's last tick, from its final clock
     epoch: float | None = None  # [s] the run's, from its first clock
+    seen = LastTick()
     try:
         with open_session(args, user="record") as session:
             sub = session.declare_subscriber(keys.all, lambda s: q.put((str(s.key_expr), s.payload.to_bytes(), time.time_ns())))
@@ -218,9 +244,14 @@ def main(sc: Scenario, out: Path, args: argparse.Namespace) -> int:
             while not stop.is_set():
                 if done_at is not None:
                     # A fixed wait after the final clock lost an agent's last tuples on a loaded machine (its
-                    # messages can trail the world's); an agent leaves only after publishing its last tick.
+                    # messages can trail the world's). In lockstep the last tick says when everything is in; an
+                    # agent's leaving did not (its last ticks still came after it). In real time, the leaving.
                     since = time.monotonic() - done_at
-                    if since > DONE_TIMEOUT or (since > DRAIN_AFTER_DONE and not any(roster.is_alive(a) for a in agents)):
+                    finished = (seen.complete(last_tick) if not args.realtime and last_tick is not None
+                                else not any(roster.is_alive(a) for a in agents))
+                    if since > DONE_TIMEOUT or (since > DRAIN_AFTER_DONE and finished):
+                        if not finished:
+                            log.warning("the run's last messages did not all arrive within %.0f s of its end", DONE_TIMEOUT)
                         break
                 if health is not None and p_health is not None:
                     h = health.sample(time.time() - (epoch or time.time()), q.qsize() + len(sink.held))
@@ -234,10 +265,13 @@ def main(sc: Scenario, out: Path, args: argparse.Namespace) -> int:
                 env = sink.write(key, payload, ns)
                 if health is not None:
                     health.worked(time.monotonic() - t_work)
+                if env is not None:
+                    seen.saw(env)
                 if env is not None and env.kind == "clock":
                     epoch = epoch or env.body.epoch
                     if done_at is None and env.body.done:
                         done_at = time.monotonic()
+                        last_tick = env.tick - 1
             del tokens, sub, roster_sub
         while not q.empty():  # what arrived before the session closed
             sink.write(*q.get_nowait())

@@ -345,3 +345,57 @@ def test_a_cut_off_file_is_named_as_such(s3, tmp_path: Path) -> None:
     r = subprocess.run(CLI + ["report", str(cut)], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "standoff record --recover" in r.stderr
     assert path.stat().st_size > 2 * cut.stat().st_size - 2  # the original is untouched
+
+
+def test_a_lockstep_runs_last_tick_is_recorded_when_it_trails_the_final_clock_and_the_agents_leaving(
+        tmp_path: Path, procs: Procs) -> None:
+    """On a loaded machine an agent's last ticks reached the recorder after the world's final clock and after the
+    agent had left (the suite: S3 over 90 s lost UAV 1's last 8 ticks, so its continuity read 99.6 %). Here a
+    world and two agents faked in this process publish a short lockstep run, end it, drop their tokens, and only
+    1.5 s later publish the agents' last tick: the recorder waits for it (the world waited for it too)."""
+    import zenoh
+    from dataclasses import replace
+
+    from fuzzing import SAMPLES
+    from protocol.codec import encode
+    from protocol.keys import Keys
+    from protocol.messages import Clock, Command, Status, Truth, UavTruth
+    from runtime.roster import Roster
+    from runtime.session_config import zenoh_config
+
+    cfg = with_text(S3, tmp_path / "s3t.toml", {"duration = 800.0": "duration = 1.0"})
+    ep = f"tcp/127.0.0.1:{20000 + (os.getpid() + 41) % 20000}"
+    keys, out, last = Keys("trail"), tmp_path / "trail.mcap", 19  # ticks 0..19, the final clock is tick 20
+    cmd = next(m for m in SAMPLES if isinstance(m, Command))
+    status = next(m for m in SAMPLES if isinstance(m, Status))
+
+    def tick_of(s: Any, i: int, k: int) -> None:
+        s.put(keys.uav(i, "status"), encode(replace(status, uav=i, tick=k, t=0.05 * k), k))
+        s.put(keys.uav(i, "cmd"), encode(replace(cmd, uav=i, tick=k, t=0.05 * k), k))
+
+    with zenoh.open(zenoh_config("peer", [ep], [])) as s:
+        roster = Roster(keys)
+        watch = roster.subscribe(s)
+        tokens = [s.liveliness().declare_token(keys.alive(r)) for r in ("world", "agent/1", "agent/2")]
+        rec = procs.start("record", ["record", str(cfg), "-o", str(out), "--run", "trail", "--connect", ep])
+        assert not roster.wait("ready", {"record"}, 60), procs.log("record")
+        epoch = time.time()
+        for k in range(last + 1):
+            s.put(keys.clock, encode(Clock(k, 0.05 * k, epoch, (), (0, 0), (1, 2)), k))
+            s.put(keys.truth, encode(Truth(k, 0.05 * k, 460.0, 0.0, 0.0, 2.0, (
+                UavTruth(1, 660.0, 0.0, 0.0, 15.0, 0.0, True), UavTruth(2, 260.0, 0.0, 0.0, 15.0, 0.0, True))), k))
+            for i in (1, 2):
+                if k < last:
+                    tick_of(s, i, k)
+        s.put(keys.clock, encode(Clock(last + 1, 0.05 * (last + 1), epoch, (), (0, 0), (), done=True), last + 1))
+        for tok in tokens:
+            tok.undeclare()  # everyone has left ...
+        time.sleep(1.5)  # ... well past the recorder's 0.5 s drain
+        for i in (1, 2):
+            tick_of(s, i, last)
+        assert procs.wait(rec, 30) == 0
+        del watch
+    got = {(topic, doc["_envelope"]["tick"]) for topic, _schema, doc, _ns in iter_messages(out) if "_envelope" in doc}
+    for i in (1, 2):
+        for kind in ("cmd", "status"):
+            assert (keys.uav(i, kind), last) in got and (keys.uav(i, kind), last - 1) in got
