@@ -205,8 +205,9 @@ def shadow_hold(rel: Array, target: Array, sh: Approach, direction: int, peers_b
     """Tangential speed [m/s] (...), positive towards increasing bearing, that slows a UAV at rel (..., 2) [m,
     from the target estimate `target`] before it enters a shadow while every peer is blind (peers_blind (...)
     bool, from their state tuples' s_now): entering then would hide the target from all of them. The UAV
-    circles in `direction` (+1 CCW), so it enters a wedge by its trailing edge; the hold is `sh.hold` against
-    the circling from that edge, fading out `sh.hold_band` before it, behind the obstacle only. On the
+    circles in `direction` (+1 CCW), so it enters a wedge by the edge at its lower bearing (CCW; the higher
+    one CW); the hold is `sh.hold` against the circling at that edge, fading out `sh.hold_band` before it,
+    behind the obstacle only. On the
     circle it slows the UAV towards v_min (the flyable field keeps it flying) and so buys the blind peer time to
     come out; it is not weighted towards the approach like the push, because the UAV that would close the
     last line of sight is usually the one already on the circle."""
