@@ -135,7 +135,7 @@ class Agent:
                 air_heading=np.array(pose.yaw) if windy else None,
                 airspeed=np.array(pose.airspeed) if windy else None,
                 approach=self.approach,
-                peers_blind=np.array(self._peers_blind(t)),
+                peers_blind=np.array(self._peers_blind(t)) if self.approach is not None and self.approach.holds() else None,
             )
             out = guidance_step(gi, g, self.cfg.dt)
             self.integral = out.integral

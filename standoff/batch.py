@@ -163,6 +163,7 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
     map_c = np.array([o.center for o in sc.obstacles], dtype=float).reshape(-1, 2)
     map_r = np.array([o.radius for o in sc.obstacles], dtype=float)
     approach = phasing.Approach.of(phase_p, map_c, map_r)  # as agents/agent.py
+    holds = approach is not None and approach.holds()  # the shadow hold reads whether every peer is blind
 
     Kd = (K + pub_every - 1) // pub_every
     out = BatchTrace(ids, np.arange(K) * dt, np.zeros((N, n, K), np.float32), np.zeros((N, K), np.float32),
@@ -233,6 +234,7 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
 
         alive = tup_has & (t - tup_rx <= dp.peer_timeout)  # (N, n) sender heard recently (by every receiver)
         alive_rs = alive[:, None, :] & not_self[None]  # (N, receiver, sender)
+        peer_sees = alive_rs & (tup["s_now"][:, None, :] == 1)  # (N, receiver, sender) heard, and seeing the target
 
         # 3. decision tick: s, arbitration on the time-aligned states of the previous decision tick, publish
         if k % pub_every == 0:
@@ -251,7 +253,7 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
             role_changes += new & (d != master) & (master != 0)
             master = np.where(new, d, master)
             valid_made |= new
-            seers = (s_now == 1)[:, :, None] & eye | (alive_rs & (tup["s_now"][:, None, :] == 1))
+            seers = (s_now == 1)[:, :, None] & eye | peer_sees
             boot = np.where(any_last(seers), ids_a[np.argmax(seers, -1)], master)
             master = np.where(~valid_made, boot, master)
             pending_tup = {"t": np.full((N, n), t), "s_now": s_now.astype(float), "s_prev": s_prev.astype(float),
@@ -263,7 +265,7 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
         send = np.zeros((N, n), bool)
         if sampled:
             observable = t - last_obs <= dp.obs_timeout
-            mode_dual = (s_now + sum_last(alive_rs & (tup["s_now"][:, None, :] == 1))) >= 2
+            mode_dual = (s_now + sum_last(peer_sees)) >= 2
             peer_all = ~any_last(~(alive_rs | ~not_self[None])) & (n > 1)
             slave = (master != 0) & (master != ids_a[None])
             send = meas_ok & observable & (~slave | mode_dual | ~peer_all)
@@ -303,7 +305,7 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
         gi = GuidanceInput(veh.position, course, gspeed, np.where(has[..., None], est_p, 0.0),
                            np.where(has[..., None], est_v, 0.0), th_peer, adj, delta_run, integral,
                            *((w_est, veh.heading, veh.speed) if compensate else (None, None, None)), approach,
-                           peers_blind=any_last(alive_rs) & ~any_last(alive_rs & (tup["s_now"][:, None, :] == 1)))
+                           peers_blind=any_last(alive_rs) & ~any_last(peer_sees) if holds else None)
         go = guidance_step(gi, g, dt)
         v_cmd = np.where(has, go.speed_cmd, g.v_cruise)
         w_cmd = np.where(has, go.yaw_rate_cmd, g.direction * g.v_cruise / g.radius)

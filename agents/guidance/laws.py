@@ -12,7 +12,7 @@ import numpy as np
 from agents.geometry import Array, wrap
 from agents.guidance import fields
 from agents.guidance.params import GuidanceParams
-from agents.guidance.phasing import Approach, shadow_hold, shadow_push
+from agents.guidance.phasing import Approach, Shadows, shadow_hold, shadow_push
 
 
 @dataclass(frozen=True)
@@ -50,12 +50,9 @@ class GuidanceOutput:
 
 def _velocity_field(rel: Array, g: GuidanceInput, p: GuidanceParams, theta: Array) -> Array:
     if p.law == "vvf":
-        ap = g.approach
+        push, hold = _approach_terms(rel, g, p)
         return fields.vvf_velocity(rel, g.target_velocity, g.integral, g.peer_theta, g.peer_adjacency, g.peer_offset, p,
-                                   push=shadow_push(rel, g.target_position, ap) if ap is not None and ap.pushes() else None,
-                                   approach_consensus=ap is not None and ap.consensus,
-                                   hold=(shadow_hold(rel, g.target_position, ap, p.direction, g.peers_blind)
-                                         if ap is not None and ap.holds() and g.peers_blind is not None else None))
+                                   push=push, approach_consensus=g.approach is not None and g.approach.consensus, hold=hold)
     if p.law == "paper_literal":
         return fields.paper_velocity(rel, g.target_velocity, g.integral, g.peer_theta, g.peer_adjacency, g.peer_offset, p)
     if p.law in ("lvf", "lvf_c"):
@@ -63,6 +60,20 @@ def _velocity_field(rel: Array, g: GuidanceInput, p: GuidanceParams, theta: Arra
         c = 2.0 if p.law == "lvf" else p.lvf_c
         return fields.lvf_velocity(rel, g.target_velocity, v0, c, p)
     raise ValueError(f"unknown guidance law {p.law!r}")
+
+
+def _approach_terms(rel: Array, g: GuidanceInput, p: GuidanceParams) -> tuple[Array | None, Array | None]:
+    """The occlusion-aware approach's shadow push and shadow hold [m/s] (None where not asked for), on one
+    computation of where the UAV is against the shadows."""
+    ap = g.approach
+    if ap is None:
+        return None, None
+    pushes, holds = ap.pushes(), ap.holds() and g.peers_blind is not None
+    if not (pushes or holds):
+        return None, None
+    at = Shadows.of(rel, g.target_position, ap)
+    return (shadow_push(rel, g.target_position, ap, at) if pushes else None,
+            shadow_hold(rel, g.target_position, ap, p.direction, g.peers_blind, at) if holds else None)
 
 
 def _integral(integral: Array, e: Array, saturated: Array, p: GuidanceParams, dt: float) -> Array:

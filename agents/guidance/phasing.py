@@ -173,45 +173,53 @@ class Approach:
         return self.hold > 0.0 and self.hold_band > 0.0 and len(self.radii) > 0
 
 
-def _shadows(rel: Array, target: Array, sh: Approach) -> tuple[Array, Array, Array]:
-    """Where a UAV at rel (..., 2) [m, from the target estimate `target` (..., 2)] is against every obstacle's
-    shadow, the wedge of bearings seen from the target that the disc (radius + margin) hides: d (..., k) [rad]
-    its bearing from the wedge's centre, half (..., k) [rad] the wedge's half-width, and beyond (..., k) [-],
-    how far it is past the obstacle (0 in front of it, ramping to 1 over 50 m behind: only there is it hidden)."""
-    o = sh.centers - target[..., None, :]  # (..., k, 2) obstacles from the target
-    dist = np.hypot(o[..., 0], o[..., 1])
-    half = np.arcsin(np.clip((sh.radii + sh.margin) / np.maximum(dist, 1e-9), 0.0, 1.0))
-    beta = np.arctan2(rel[..., 1], rel[..., 0])[..., None]  # (..., 1) bearing of the UAV from the target
-    d = wrap(beta - np.arctan2(o[..., 1], o[..., 0]))
-    r = np.hypot(rel[..., 0], rel[..., 1])[..., None]
-    beyond = np.clip((r - dist - sh.radii) / 50.0, 0.0, 1.0)
-    return d, half, beyond
+@dataclass(frozen=True)
+class Shadows:
+    """Where a UAV is against every obstacle's shadow, the wedge of bearings seen from the target that the disc
+    (radius + margin) hides. shadow_push and shadow_hold read the same one (guidance_step computes it once)."""
+
+    d: Array  # (..., k) [rad] the UAV's bearing from the target, from the wedge's centre line
+    half: Array  # (..., k) [rad] the wedge's half-width
+    beyond: Array  # (..., k) [-] how far past the obstacle: 0 in front of it, ramping to 1 over 50 m behind it
+    r: Array  # (...) [m] the UAV's range from the target
+
+    @classmethod
+    def of(cls, rel: Array, target: Array, sh: Approach) -> "Shadows":
+        """For a UAV at rel (..., 2) [m, from the target estimate `target` (..., 2)]."""
+        o = sh.centers - target[..., None, :]  # (..., k, 2) obstacles from the target
+        dist = np.hypot(o[..., 0], o[..., 1])
+        half = np.arcsin(np.clip((sh.radii + sh.margin) / np.maximum(dist, 1e-9), 0.0, 1.0))
+        beta = np.arctan2(rel[..., 1], rel[..., 0])[..., None]  # (..., 1) bearing of the UAV from the target
+        r = np.hypot(rel[..., 0], rel[..., 1])
+        beyond = np.clip((r[..., None] - dist - sh.radii) / 50.0, 0.0, 1.0)
+        return cls(wrap(beta - np.arctan2(o[..., 1], o[..., 0])), half, beyond, r)
 
 
-def shadow_push(rel: Array, target: Array, sh: Approach) -> Array:
+def shadow_push(rel: Array, target: Array, sh: Approach, at: Shadows | None = None) -> Array:
     """Tangential speed [m/s] (...), positive towards increasing bearing from the target, that moves a UAV at
-    rel (..., 2) [m, from the target estimate `target` (..., 2)] out of every obstacle's shadow (`_shadows`),
-    towards the shadow's nearer edge. The push ramps in over 0.05 rad from the wedge's edge and over 50 m
-    behind the obstacle; it is zero elsewhere. Its speed is `sh.push` up to `sh.push_range` from the target and
-    grows with range beyond (up to 3 times): a UAV far out must move farther to leave a wedge, and at a fixed
-    speed it would not keep up with the wedge turning as the target moves past the obstacle."""
-    d, half, beyond = _shadows(rel, target, sh)
-    inside = np.clip((half - np.abs(d)) / 0.05, 0.0, 1.0)
-    speed = sh.push * np.clip(np.hypot(rel[..., 0], rel[..., 1]) / sh.push_range, 1.0, 3.0)  # (...) [m/s]
-    return speed * (np.tanh(d / 0.02) * inside * beyond).sum(-1)  # tanh: the nearer edge, smooth across the centre
+    rel (..., 2) [m, from the target estimate `target` (..., 2)] out of every obstacle's shadow (`Shadows`, given
+    as `at` or computed), towards the shadow's nearer edge. The push ramps in over 0.05 rad from the wedge's
+    edge and over 50 m behind the obstacle; it is zero elsewhere. Its speed is `sh.push` up to `sh.push_range`
+    from the target and grows with range beyond (up to 3 times): a UAV far out must move farther to leave a
+    wedge, and at a fixed speed it would not keep up with the wedge turning as the target moves past the obstacle."""
+    s = Shadows.of(rel, target, sh) if at is None else at
+    inside = np.clip((s.half - np.abs(s.d)) / 0.05, 0.0, 1.0)
+    speed = sh.push * np.clip(s.r / sh.push_range, 1.0, 3.0)  # (...) [m/s]
+    return speed * (np.tanh(s.d / 0.02) * inside * s.beyond).sum(-1)  # tanh: the nearer edge, smooth across the centre
 
 
-def shadow_hold(rel: Array, target: Array, sh: Approach, direction: int, peers_blind: Array) -> Array:
+def shadow_hold(rel: Array, target: Array, sh: Approach, direction: int, peers_blind: Array,
+                at: Shadows | None = None) -> Array:
     """Tangential speed [m/s] (...), positive towards increasing bearing, that slows a UAV at rel (..., 2) [m,
-    from the target estimate `target`] before it enters a shadow while every peer is blind (peers_blind (...)
-    bool, from their state tuples' s_now): entering then would hide the target from all of them. The UAV
-    circles in `direction` (+1 CCW), so it enters a wedge by the edge at its lower bearing (CCW; the higher
-    one CW); the hold is `sh.hold` against the circling at that edge, fading out `sh.hold_band` before it,
-    behind the obstacle only. On the
-    circle it slows the UAV towards v_min (the flyable field keeps it flying) and so buys the blind peer time to
-    come out; it is not weighted towards the approach like the push, because the UAV that would close the
-    last line of sight is usually the one already on the circle."""
-    d, half, beyond = _shadows(rel, target, sh)
-    before = -direction * d - half  # (..., k) [rad] > 0: short of the entry edge (along the circling)
+    from the target estimate `target`] before it enters a shadow (`Shadows`, given as `at` or computed) while
+    every peer is blind (peers_blind (...) bool, from their state tuples' s_now): entering then would hide the
+    target from all of them. The UAV circles in `direction` (+1 CCW), so it enters a wedge by the edge at its
+    lower bearing (CCW; the higher one CW); the hold is `sh.hold` against the circling at that edge, fading out
+    `sh.hold_band` before it, behind the obstacle only. On the circle it slows the UAV towards v_min (the
+    flyable field keeps it flying) and so buys the blind peer time to come out; it is not weighted towards the
+    approach like the push, because the UAV that would close the last line of sight is usually the one already
+    on the circle."""
+    s = Shadows.of(rel, target, sh) if at is None else at
+    before = -direction * s.d - s.half  # (..., k) [rad] > 0: short of the entry edge (along the circling)
     w = np.clip(1.0 - before / sh.hold_band, 0.0, 1.0) * (before >= 0.0)
-    return -direction * sh.hold * np.minimum((w * beyond).sum(-1), 1.0) * peers_blind
+    return -direction * sh.hold * np.minimum((w * s.beyond).sum(-1), 1.0) * peers_blind
