@@ -200,26 +200,31 @@ class McapSink:
 
 class LastTick:
     """Whether a lockstep recording holds the run's last tick: the command and the status of every agent the
-    world waited for then (its last clock's `live`). An agent publishes both before its command reaches the
-    world, so the world's final clock can still overtake them on the way to the recorder, and on a loaded
-    machine an agent's last ticks trailed it by more than DRAIN_AFTER_DONE after the agent had already left."""
+    world waited for then (its last running clock's `live`). The world's final clock follows those commands
+    but comes from another publisher, so it can reach the recorder first; on a loaded machine an agent's last
+    ticks arrived more than DRAIN_AFTER_DONE after it, and after the agent had left."""
 
     KINDS = ("cmd", "status")
 
     def __init__(self) -> None:
         self.live: tuple[int, ...] = ()  # the newest running clock's live list
+        self.last: int | None = None  # the run's last tick, once its final clock is in
         self.newest: dict[tuple[str, int], int] = {}  # (kind, uav) -> newest tick recorded
 
     def saw(self, env: Envelope) -> None:
-        if env.kind == "clock" and not env.body.done:
-            self.live = tuple(env.body.live)
+        if env.kind == "clock":
+            if env.body.done:
+                self.last = env.tick - 1
+            else:
+                self.live = tuple(env.body.live)
         elif env.kind in self.KINDS:
             key = (env.kind, int(env.body.uav))
             self.newest[key] = max(self.newest.get(key, -1), env.tick)
 
-    def complete(self, last: int) -> bool:
-        """Every live agent's command and status of tick `last` are in."""
-        return all(self.newest.get((kind, i), -1) >= last for i in self.live for kind in self.KINDS)
+    def complete(self) -> bool:
+        """The final clock is in, and so is every live agent's command and status of the last tick."""
+        return self.last is not None and all(
+            self.newest.get((kind, i), -1) >= self.last for i in self.live for kind in self.KINDS)
 
 
 def main(sc: Scenario, out: Path, args: argparse.Namespace) -> int:
@@ -228,7 +233,6 @@ def main(sc: Scenario, out: Path, args: argparse.Namespace) -> int:
     q: queue.SimpleQueue[tuple[str, bytes, int]] = queue.SimpleQueue()  # C-level, as the inbox's
     sink = McapSink(out, sc, keys, "realtime" if args.realtime else "lockstep")
     done_at: float | None = None
-    last_tick: int | None = None  # the run's last tick, from its final clock
     epoch: float | None = None  # [s] the run's, from its first clock
     seen = LastTick()
     try:
@@ -247,8 +251,7 @@ def main(sc: Scenario, out: Path, args: argparse.Namespace) -> int:
                     # messages can trail the world's). In lockstep the last tick says when everything is in; an
                     # agent's leaving did not (its last ticks still came after it). In real time, the leaving.
                     since = time.monotonic() - done_at
-                    finished = (seen.complete(last_tick) if not args.realtime and last_tick is not None
-                                else not any(roster.is_alive(a) for a in agents))
+                    finished = seen.complete() if not args.realtime else not any(roster.is_alive(a) for a in agents)
                     if since > DONE_TIMEOUT or (since > DRAIN_AFTER_DONE and finished):
                         if not finished:
                             log.warning("the run's last messages did not all arrive within %.0f s of its end", DONE_TIMEOUT)
@@ -267,11 +270,10 @@ def main(sc: Scenario, out: Path, args: argparse.Namespace) -> int:
                     health.worked(time.monotonic() - t_work)
                 if env is not None:
                     seen.saw(env)
-                if env is not None and env.kind == "clock":
-                    epoch = epoch or env.body.epoch
-                    if done_at is None and env.body.done:
-                        done_at = time.monotonic()
-                        last_tick = env.tick - 1
+                    if env.kind == "clock":
+                        epoch = epoch or env.body.epoch
+                        if done_at is None and env.body.done:
+                            done_at = time.monotonic()
             del tokens, sub, roster_sub
         while not q.empty():  # what arrived before the session closed
             sink.write(*q.get_nowait())

@@ -119,18 +119,23 @@ def test_the_scene_holds_uavs_target_circle_obstacles_and_los_coloured_by_visibi
         assert (c["pose"]["position"]["x"], c["pose"]["position"]["y"]) == o.center and c["size"]["x"] == 2 * o.radius
 
 
+def _truth(k: int, visible: bool = True) -> Any:
+    """The world's truth of tick k: the target at (460, 0), UAV 1 at (660, 0) seeing it or not, UAV 2 at (260, 0)."""
+    from protocol.messages import Truth, UavTruth
+
+    return Truth(k, 0.05 * k, 460.0, 0.0, 0.0, 2.0, (UavTruth(1, 660.0, 0.0, 0.0, 15.0, 0.0, visible),
+                                                     UavTruth(2, 260.0, 0.0, 0.0, 15.0, 0.0, True)))
+
+
 def test_a_status_ahead_of_its_truth_waits_for_it() -> None:
     """Truth (from the world) and status (from an agent) of one tick can reach the recorder in either
     order; the plot document pairs the status with the truth of *its* tick, not the newest one."""
-    from protocol.messages import Status, Truth, UavTruth
+    from protocol.messages import Status
     from configs.scenario import load_scenario
     from standoff.viz.derive import Deriver
 
     d = Deriver(load_scenario(S3))
-
-    def truth(k: int, visible: bool) -> Truth:
-        return Truth(k, 0.05 * k, 460.0, 0.0, 0.0, 2.0, (UavTruth(1, 660.0, 0.0, 0.0, 15.0, 0.0, visible),
-                                                         UavTruth(2, 260.0, 0.0, 0.0, 15.0, 0.0, True)))
+    truth = _truth
 
     def status(k: int) -> Status:
         return Status(1, k, 0.05 * k, "master", 1, "dual", 0, 1, 1, "own", 0.0, 0.0, 0.0, 10, 0, 0, 0, True)
@@ -359,7 +364,7 @@ def test_a_lockstep_runs_last_tick_is_recorded_when_it_trails_the_final_clock_an
     from fuzzing import SAMPLES
     from protocol.codec import encode
     from protocol.keys import Keys
-    from protocol.messages import Clock, Command, Status, Truth, UavTruth
+    from protocol.messages import Clock, Command, Status
     from runtime.roster import Roster
     from runtime.session_config import zenoh_config
 
@@ -382,10 +387,9 @@ def test_a_lockstep_runs_last_tick_is_recorded_when_it_trails_the_final_clock_an
         epoch = time.time()
         for k in range(last + 1):
             s.put(keys.clock, encode(Clock(k, 0.05 * k, epoch, (), (0, 0), (1, 2)), k))
-            s.put(keys.truth, encode(Truth(k, 0.05 * k, 460.0, 0.0, 0.0, 2.0, (
-                UavTruth(1, 660.0, 0.0, 0.0, 15.0, 0.0, True), UavTruth(2, 260.0, 0.0, 0.0, 15.0, 0.0, True))), k))
-            for i in (1, 2):
-                if k < last:
+            s.put(keys.truth, encode(_truth(k), k))
+            if k < last:
+                for i in (1, 2):
                     tick_of(s, i, k)
         s.put(keys.clock, encode(Clock(last + 1, 0.05 * (last + 1), epoch, (), (0, 0), (), done=True), last + 1))
         for tok in tokens:
