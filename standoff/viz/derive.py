@@ -88,6 +88,11 @@ CIRCLE_POINTS = 90
 FULL_EVERY = 1.0  # [s] static entities re-sent this often, so a seek shows them within a second
 TRAIL_LENGTH, TRAIL_STEP = 60.0, 1.0  # [s] trail shows this much history, one point per step
 LOG_THROTTLE = 1.0  # [s] repeated warnings of one kind per UAV at most this often
+# A status is drawn with the truth of its own tick. The two come from different processes, and a busy recorder can
+# take one topic's backlog long after the other's (CI drew UAV 1 as seeing inside its occlusion: its statuses came
+# more than 5 ticks after their truths, and went out on the newest), so truths are kept this many ticks (30 s at 20 Hz)...
+TRUTH_KEEP = 600
+HELD_TICKS = 5  # ...and a status ahead of its truth waits this many ticks for it before it goes out on the nearest
 
 
 @dataclass(frozen=True)
@@ -116,7 +121,7 @@ class Deriver:
         self.next_of = {u: self.ids[(i + 1) % len(self.ids)] for i, u in enumerate(self.ids)}
         self.spacing = 2 * math.pi / len(self.ids)  # [rad]
         self.epoch_ns: int | None = None
-        self.truths: dict[int, Truth] = {}  # tick -> truth (the last few)
+        self.truths: dict[int, Truth] = {}  # tick -> truth (the last TRUTH_KEEP ticks)
         self.cmds: dict[int, Command] = {}
         self.status: dict[int, Status] = {}
         self.vehicle: dict[int, VehicleReport] = {}  # newest flight-controller report per UAV
@@ -177,12 +182,12 @@ class Deriver:
     def _on_truth(self, tr: Truth) -> list[Derived]:
         tr = replace(tr, uavs=tuple(u for u in tr.uavs if u.uav in self.radius))
         self.truths[tr.tick] = tr
-        for old in [k for k in self.truths if k < tr.tick - 5]:
-            del self.truths[old]
+        while next(iter(self.truths)) < tr.tick - TRUTH_KEEP:  # ticks come in order, so the oldest is first
+            del self.truths[next(iter(self.truths))]
         ns = self.ns(tr.t)
         out = [Derived(TOPIC_TF, fx.TRANSFORMS, {"transforms": self._transforms(ns, tr)}, ns)]
-        # statuses that came before their tick's truth; any whose truth never came go out on the newest one
-        for k in sorted(k for k in self.held if k == tr.tick or k < tr.tick - 5):
+        # statuses that came before their tick's truth; any whose truth never came go out on the nearest one
+        for k in sorted(k for k in self.held if k == tr.tick or k < tr.tick - HELD_TICKS):
             out += self._plots(self.held.pop(k))
         if tr.t >= self.next_trail_t:
             for u in tr.uavs:
@@ -310,9 +315,9 @@ class Deriver:
         return [Derived(TOPIC_LOG, fx.LOG, fx.log_entry(ns, fx.WARNING, message(n), name), ns)]
 
     def _plot(self, uav: int, st: Status) -> Doc | None:
-        tr = self.truths.get(st.tick) or (self.truths[max(self.truths)] if self.truths else None)
-        if tr is None:
+        if not self.truths:
             return None
+        tr = self.truths.get(st.tick) or self.truths[min(self.truths, key=lambda k: abs(k - st.tick))]
         by_id = {u.uav: u for u in tr.uavs}
         me, nxt = by_id.get(uav), by_id.get(self.next_of[uav])
         if me is None or nxt is None:
