@@ -151,18 +151,21 @@ def test_a_status_ahead_of_its_truth_waits_for_it() -> None:
 
 
 def test_a_status_long_after_its_truth_is_drawn_with_its_own_tick() -> None:
-    """A busy recorder can take the statuses' backlog seconds after the truths': a status 100 ticks (5 s) late is
-    still drawn with its own tick's truth (UAV 1 blind then), not the newest one (UAV 1 seeing again)."""
-    from protocol.messages import Status
+    """A busy recorder can take the statuses' backlog seconds after the truths' and the commands': a status 100
+    ticks (5 s) late is still drawn with its own tick's truth (UAV 1 blind then) and command, not the newest ones
+    (UAV 1 seeing again, another speed)."""
+    from protocol.messages import Command, Status
     from configs.scenario import load_scenario
     from standoff.viz.derive import Deriver
 
     d = Deriver(load_scenario(S3))
     for k in range(120):
         d.feed("truth", None, _truth(k, visible=not 10 <= k < 30))
+        d.feed("cmd", 1, Command(1, k, 0.05 * k, 10.0 + 0.1 * k, 0.0))
     late = d.feed("status", 1, Status(1, 15, 0.75, "slave", 2, "dual", 0, 1, 1, "shared", 0.0, 0.0, 0.0, 10, 0, 0, 0, True))
     plots = [x.doc for x in late if x.topic == plot_topic(1)]
     assert len(plots) == 1 and plots[0]["t"] == pytest.approx(0.75) and plots[0]["visible"] is False
+    assert plots[0]["cmd_speed"] == pytest.approx(11.5)
 
 
 def test_frames_logs_and_plots_carry_the_run(s3) -> None:

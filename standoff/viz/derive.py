@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 
@@ -88,11 +88,35 @@ CIRCLE_POINTS = 90
 FULL_EVERY = 1.0  # [s] static entities re-sent this often, so a seek shows them within a second
 TRAIL_LENGTH, TRAIL_STEP = 60.0, 1.0  # [s] trail shows this much history, one point per step
 LOG_THROTTLE = 1.0  # [s] repeated warnings of one kind per UAV at most this often
-# A status is drawn with the truth of its own tick. The two come from different processes, and a busy recorder can
-# take one topic's backlog long after the other's (CI drew UAV 1 as seeing inside its occlusion: its statuses came
-# more than 5 ticks after their truths, and went out on the newest), so truths are kept this many ticks (30 s at 20 Hz)...
-TRUTH_KEEP = 600
+# A status is drawn with the truth, command and vehicle report of its own tick. They come from different processes
+# (or topics), and a busy recorder can take one topic's backlog long after another's (CI drew UAV 1 as seeing inside
+# its occlusion: its statuses came more than 5 ticks after their truths, and went out on the newest), so each is kept
+# this many ticks back (30 s at 20 Hz)...
+KEEP_TICKS = 600
 HELD_TICKS = 5  # ...and a status ahead of its truth waits this many ticks for it before it goes out on the nearest
+
+
+T = TypeVar("T")
+
+
+class ByTick(Generic[T]):
+    """The last KEEP_TICKS messages of one stream by their tick; `at` gives a tick's own, else the nearest held."""
+
+    def __init__(self) -> None:
+        self.items: dict[int, T] = {}
+
+    def put(self, tick: int, item: T) -> None:
+        self.items[tick] = item
+        while next(iter(self.items)) < tick - KEEP_TICKS:  # ticks come in order, so the oldest is first
+            del self.items[next(iter(self.items))]
+
+    def at(self, tick: int) -> T | None:
+        if tick in self.items:
+            return self.items[tick]
+        return self.items[min(self.items, key=lambda k: abs(k - tick))] if self.items else None
+
+    def __contains__(self, tick: int) -> bool:
+        return tick in self.items
 
 
 @dataclass(frozen=True)
@@ -121,10 +145,11 @@ class Deriver:
         self.next_of = {u: self.ids[(i + 1) % len(self.ids)] for i, u in enumerate(self.ids)}
         self.spacing = 2 * math.pi / len(self.ids)  # [rad]
         self.epoch_ns: int | None = None
-        self.truths: dict[int, Truth] = {}  # tick -> truth (the last TRUTH_KEEP ticks)
-        self.cmds: dict[int, Command] = {}
+        self.truths: ByTick[Truth] = ByTick()
+        self.cmds: dict[int, ByTick[Command]] = {u: ByTick() for u in self.ids}
         self.status: dict[int, Status] = {}
-        self.vehicle: dict[int, VehicleReport] = {}  # newest flight-controller report per UAV
+        self.vehicle: dict[int, ByTick[VehicleReport]] = {u: ByTick() for u in self.ids}  # flight-controller reports
+        self.flight_mode: dict[int, str] = {}  # newest flight mode per UAV (its changes go to the event log)
         self.trails: dict[int, deque[tuple[float, float, float]]] = {u: deque(maxlen=int(TRAIL_LENGTH / TRAIL_STEP) + 1) for u in self.ids}
         self.next_trail_t = 0.0
         self.next_full_t = 0.0
@@ -149,7 +174,7 @@ class Deriver:
         if kind == "truth":
             return self._on_truth(body)
         if kind == "cmd" and uav is not None:
-            self.cmds[uav] = body
+            self.cmds[uav].put(body.tick, body)
             return []
         if kind == "vehicle" and uav is not None:
             return self._on_vehicle(uav, body)
@@ -165,13 +190,14 @@ class Deriver:
 
     def _on_vehicle(self, uav: int, vr: VehicleReport) -> list[Derived]:
         """An autopilot's report: kept for the plots; a change of flight mode goes to the event log."""
-        prev = self.vehicle.get(uav)
-        self.vehicle[uav] = vr
-        if prev is None or prev.flight_mode == vr.flight_mode:
+        prev = self.flight_mode.get(uav)
+        self.vehicle[uav].put(vr.tick, vr)
+        self.flight_mode[uav] = vr.flight_mode
+        if prev is None or prev == vr.flight_mode:
             return []
         ns = self.ns(vr.t)
         level = fx.INFO if vr.flight_mode == "GUIDED" else fx.WARNING
-        return [Derived(TOPIC_LOG, fx.LOG, fx.log_entry(ns, level, f"UAV {uav} autopilot: mode {prev.flight_mode} -> {vr.flight_mode}",
+        return [Derived(TOPIC_LOG, fx.LOG, fx.log_entry(ns, level, f"UAV {uav} autopilot: mode {prev} -> {vr.flight_mode}",
                                                         f"autopilot{uav}"), ns)]
 
     def rejected(self, key: str, reason: str, t: float) -> list[Derived]:
@@ -181,9 +207,7 @@ class Deriver:
     # -- truth: frames every tick, LOS lines every tick, the rest every FULL_EVERY s or on a label change
     def _on_truth(self, tr: Truth) -> list[Derived]:
         tr = replace(tr, uavs=tuple(u for u in tr.uavs if u.uav in self.radius))
-        self.truths[tr.tick] = tr
-        while next(iter(self.truths)) < tr.tick - TRUTH_KEEP:  # ticks come in order, so the oldest is first
-            del self.truths[next(iter(self.truths))]
+        self.truths.put(tr.tick, tr)
         ns = self.ns(tr.t)
         out = [Derived(TOPIC_TF, fx.TRANSFORMS, {"transforms": self._transforms(ns, tr)}, ns)]
         # statuses that came before their tick's truth; any whose truth never came go out on the nearest one
@@ -315,16 +339,16 @@ class Deriver:
         return [Derived(TOPIC_LOG, fx.LOG, fx.log_entry(ns, fx.WARNING, message(n), name), ns)]
 
     def _plot(self, uav: int, st: Status) -> Doc | None:
-        if not self.truths:
+        tr = self.truths.at(st.tick)
+        if tr is None:
             return None
-        tr = self.truths.get(st.tick) or self.truths[min(self.truths, key=lambda k: abs(k - st.tick))]
         by_id = {u.uav: u for u in tr.uavs}
         me, nxt = by_id.get(uav), by_id.get(self.next_of[uav])
         if me is None or nxt is None:
             return None
         r, th = range_and_los([[me.x, me.y], [nxt.x, nxt.y]], [tr.target_x, tr.target_y])  # [m], [rad]
-        c = self.cmds.get(uav)
-        vr = self.vehicle.get(uav)
+        c = self.cmds[uav].at(st.tick)
+        vr = self.vehicle[uav].at(st.tick)
         return {
             "t": st.t,
             "range_error": float(r[0]) - self.radius[uav],
