@@ -18,13 +18,28 @@ from configs.scenario import Scenario
 from standoff.trace import Trace
 
 
-def convergence_time(t: np.ndarray, r: np.ndarray, band: float = 2.0) -> float | None:
-    """First time after which |r - r_final| <= band for the rest of the run [s]; None if never."""
-    outside = np.nonzero(np.abs(r - r[-1]) > band)[0]
+APPROACH_BAND = 5.0  # [m] SPEC's approach time: |r - R| within this for the rest of the run
+
+
+def _settled_from(t: np.ndarray, deviation: np.ndarray, band: float) -> float | None:
+    """First time after which |deviation| <= band for the rest of the run [s]; None if it ends outside."""
+    outside = np.nonzero(np.abs(deviation) > band)[0]
     if outside.size == 0:
         return float(t[0])
     last = int(outside[-1])
     return None if last + 1 >= len(t) else float(t[last + 1])
+
+
+def convergence_time(t: np.ndarray, r: np.ndarray, band: float = 2.0) -> float | None:
+    """First time after which |r - r_final| <= band for the rest of the run [s]; None if never."""
+    return _settled_from(t, r - r[-1], band)
+
+
+def approach_time(t: np.ndarray, r: np.ndarray, radius: float, band: float = APPROACH_BAND) -> float | None:
+    """SPEC's approach time: first time after which |r - R| <= band for the rest of the run [s]; None if the run
+    ends outside it (a short cut, or a UAV that never got to its circle). Unlike the convergence time it is
+    measured against R, so a UAV that settles anywhere else has not arrived."""
+    return _settled_from(t, r - radius, band)
 
 
 def steady_state_error(t: np.ndarray, r: np.ndarray, radius: float, t_conv: float | None) -> float | None:
@@ -270,10 +285,13 @@ def summarize(sc: Scenario, tr: Trace) -> dict[str, Any]:
     for i, u in enumerate(tr.uav_ids):
         r = ranges[i]
         tc = convergence_time(tr.t, r, mp.band)
+        ta = approach_time(tr.t, r, R)
         occl = episodes(tr.t, ~tr.visible[i])
         after = tr.t >= (tc if tc is not None else tr.t[-1])
         per_uav[str(u)] = {
             "law": sc.uavs[i].guidance.law,
+            "approach_time_s": ta,
+            "max_error_after_approach_m": None if ta is None else float(np.max(np.abs(r[tr.t >= ta] - R))),
             "convergence_time_s": tc,
             "steady_state_error_m": steady_state_error(tr.t, r, R, tc),
             "final_range_m": float(r[-1]),

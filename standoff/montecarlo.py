@@ -20,15 +20,14 @@ import numpy as np
 
 from standoff.batch import BLOCK, BatchTrace, Randomise, check_batchable, run_batch, target_track
 from configs.scenario import Scenario
-from standoff.metrics import changes_of, convergence_time, ideal_masters, phase_convergence_time, steady_state_error
+from standoff.metrics import (APPROACH_BAND, approach_time, changes_of, convergence_time, ideal_masters,
+                              phase_convergence_time, steady_state_error)
 
 MAX_CHUNK_ELEMENTS = 25_000_000  # runs x UAVs x ticks of one chunk (float32 range + angle: ~0.2 GB)
 
 # metric -> (label, unit); the order of the table and the histograms
-APPROACH_BAND = 5.0  # [m] a UAV has arrived once |r - R| first drops below this
-
 METRICS: dict[str, tuple[str, str]] = {
-    "approach_time_s": (f"approach to within {APPROACH_BAND:g} m of R (slowest UAV)", "s"),
+    "approach_time_s": (f"approach, within {APPROACH_BAND:g} m of R from then on (slowest UAV)", "s"),
     "convergence_time_s": ("convergence (slowest UAV)", "s"),
     "steady_state_error_m": ("steady-state error (mean of UAVs)", "m"),
     "max_error_after_convergence_m": ("max error after convergence", "m"),
@@ -57,9 +56,9 @@ def run_metrics(sc: Scenario, b: BatchTrace) -> list[dict[str, float | None]]:
         conv = None if any(x is None for x in tcs) else max(tcs)  # type: ignore[type-var]
         sse = [steady_state_error(t, r[i], R, tcs[i]) for i in range(n)]
         after = [np.max(np.abs(r[i][t >= tcs[i]] - R)) for i in range(n) if tcs[i] is not None]
-        near = np.abs(r - R) <= APPROACH_BAND
+        tas = [approach_time(t, r[i], R) for i in range(n)]
         m: dict[str, float | None] = {
-            "approach_time_s": float(max(t[np.argmax(near[i])] for i in range(n))) if near.any(axis=1).all() else None,
+            "approach_time_s": None if any(x is None for x in tas) else max(tas),  # type: ignore[type-var]
             "convergence_time_s": conv,
             "steady_state_error_m": None if any(x is None for x in sse) else float(np.mean(sse)),  # type: ignore[arg-type]
             "max_error_after_convergence_m": float(max(after)) if len(after) == n else None,

@@ -22,11 +22,11 @@ def metrics_table(summary: dict[str, Any]) -> str:
     rows = []
     for uid, m in summary["uav"].items():
         man = ", ".join(f"{k}s:{v:.2f}" for k, v in m["manoeuvre_error_m"].items()) or "—"
-        rows.append([uid, m["law"], m["convergence_time_s"], m["steady_state_error_m"], m["max_error_after_convergence_m"],
-                     man, f"{100 * m['continuity']:.1f}%", m["occlusions"]])
+        rows.append([uid, m["law"], m.get("approach_time_s"), m["convergence_time_s"], m["steady_state_error_m"],
+                     m["max_error_after_convergence_m"], man, f"{100 * m['continuity']:.1f}%", m["occlusions"]])
     changed = f"  [{' '.join(summary['overrides'])}]" if summary.get("overrides") else ""  # the command line's changes
     out = [f"scenario {summary['scenario']}  ({summary['duration_s']:g} s, seed {summary['seed']}){changed}",
-           table(["uav", "law", "converge [s]", "steady err [m]", "max err [m]", "manoeuvre err [m]", "continuity", "occlusions"], rows)]
+           table(["uav", "law", "approach [s]", "converge [s]", "steady err [m]", "max err [m]", "manoeuvre err [m]", "continuity", "occlusions"], rows)]
     if "phase_convergence_time_s" in summary:
         s = summary
         out.append(table(["phase conv. [s]", "phase 0 -> end [deg]", "role changes", "tau [s]", "bound [s]", "both occluded [s]",

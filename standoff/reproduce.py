@@ -157,7 +157,8 @@ def beyond(w: Any, sc: dict[str, Any], S: Any, T: Any, R: float, mc: dict[str, l
     w("Convergence (SPEC's definition) is the last time a UAV leaves a ±2 m band around its *final* range: Frew's field "
       "settles ~14 m outside R and stays there, while the VVF holds R to ~2 m, so a late manoeuvre excursion just past "
       "2 m (S3's acceleration at 650 s) re-opens its band and pushes its 'convergence' late in some runs. The approach "
-      "row (first time every UAV is within 5 m of R) and the error rows show the two laws as they fly.\n")
+      "row (SPEC sect. 5: the first time after which every UAV stays within 5 m of R; Frew's 14 m offset keeps every "
+      "run out of it) and the error rows show the two laws as they fly.\n")
     histograms(mc, figdir / "montecarlo_s3.png", f"S3: {MC_RUNS} runs per law")
     w("![Monte Carlo S3](figures/montecarlo_s3.png)\n")
 

@@ -65,3 +65,24 @@ def test_a_realtime_matrix_keeps_the_lockstep_table_of_an_older_file_without_sec
     assert _section(legacy, SECTIONS[True]) == ""  # nothing of it was real time
     both = "# Fault matrix\n\n## Lockstep\n\nL\n\n## Real time\n\nR\n"
     assert _section(both, SECTIONS[False]).strip() == "## Lockstep\n\nL" and _section(both, SECTIONS[True]).strip() == "## Real time\n\nR"
+
+
+def test_a_cut_that_ends_before_a_uav_reaches_its_circle_says_so_instead_of_a_max_error() -> None:
+    """In the first 80 s of S3, UAV 2 flies through its circle and is ~216 m outside it when the cut ends. The
+    table's max |r - R| is taken after SPEC's approach time, so the row says `not there` for it (it read 215.9 m,
+    'after convergence' to wherever the cut ended), and UAV 1's figure is within the 5 m band."""
+    from dataclasses import replace
+
+    from configs.scenario import load_scenario
+    from standoff.faults import HEADERS, row
+    from standoff.metrics import summarize
+
+    sc = load_scenario(ROOT / "configs" / "s3_occlusion.toml")
+    sc = replace(sc, duration=80.0)
+    s = summarize(sc, run_scenario(sc))
+    assert s["uav"]["2"]["approach_time_s"] is None and s["uav"]["1"]["approach_time_s"] is not None
+    res = {"summary": s, "rcs": {"world": 0}, "cell": "baseline", "what": "no fault", "mode": "lockstep", "duration_s": 80.0,
+           "bound": "holds", "complete": True, "notes": []}
+    err = row(res)[HEADERS.index("max |r-R| [m]")]
+    first, second = err.split(" / ")
+    assert second == "not there" and 0.0 <= float(first) <= 5.0

@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 
-from standoff.metrics import continuity, convergence_time, episodes, manoeuvre_errors, phase_convergence_time, phase_error, steady_state_error
+from standoff.metrics import approach_time, continuity, convergence_time, episodes, manoeuvre_errors, phase_convergence_time, phase_error, steady_state_error
 
 t = np.arange(0, 100, 0.5)
 
@@ -18,6 +18,20 @@ def test_convergence_time_is_relative_to_the_final_radius() -> None:
     assert convergence_time(t, r2, 2.0) == t[151]
     assert convergence_time(t, np.linspace(300, 200, t.size), 0.1) == t[-1]  # only the last sample is in the band
     assert steady_state_error(t, r, 200.0, 30.0) == 5.0
+
+
+def test_approach_time_is_relative_to_r_and_none_for_a_uav_that_is_not_there_when_the_run_ends() -> None:
+    """SPEC's approach time: |r - R| <= 5 m from then on. A UAV that passes through its circle and is 216 m out
+    when an 80 s cut ends (S3's UAV 2) has no approach time, though its convergence time (against r_final) exists."""
+    r = np.where(t < 30, 300.0, 203.0)
+    assert approach_time(t, r, 200.0) == 30.0
+    assert approach_time(t, np.where(t < 30, 300.0, 206.0), 200.0) is None  # settled 6 m off: not there
+    passing = 200.0 + 150.0 * np.cos(t / 15.0)  # through the circle and out again
+    passing[-10:] = passing[-11]  # ... and level at the end, where convergence_time calls it settled
+    assert approach_time(t, passing, 200.0) is None and convergence_time(t, passing, 2.0) is not None
+    dip = r.copy()
+    dip[100] = 196.0  # an excursion within the band keeps it
+    assert approach_time(t, dip, 200.0) == 30.0
 
 
 def test_phase_error_wraps_and_converges() -> None:
