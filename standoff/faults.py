@@ -270,7 +270,9 @@ def row(res: dict[str, Any]) -> list[Any]:
         n = s.get("role_changes", 0) if s else 0
         tau = (f"— ({n} role changes, none from a valid D: no tau)" if n else "no role change") if s else "—"
     cont = " / ".join(f"{100 * m['continuity']:.1f}%" for m in s.get("uav", {}).values()) or "—"
-    err = " / ".join("not there" if m.get("max_error_after_approach_m") is None else f"{m['max_error_after_approach_m']:.1f}"
+    # after convergence (SPEC), but only for a UAV that got to its circle: a cut can end before one did, and then
+    # "convergence" is to wherever it is (215.9 m for S3's UAV 2 in an 80 s cut)
+    err = " / ".join("not there" if m.get("approach_time_s") is None else f"{m['max_error_after_convergence_m']:.1f}"
                      for m in s.get("uav", {}).values()) or "—"
     phase = f"{s['final_phase_error_deg']:.1f}" if "final_phase_error_deg" in s else "—"
     drops = f"{s.get('messages_dropped_by_link', 0)}/{s.get('tuples_discarded', 0)}" if s else "—"
@@ -291,8 +293,8 @@ def markdown(results: list[dict[str, Any]], command: str, sc: Scenario, wall: fl
              f"Scenario `{sc.name}` (seed {sc.seed}), separate processes over Zenoh. Link faults apply to both directions "
              "between the agents. tau = the decision delay of each role change (bound 2 T_pub + dt_sync). *bound should*: "
              "`holds` where SPEC's bound is guaranteed, `no guarantee` where messages are lost, `must not hold` where every "
-             "tuple fails dt_sync (no decision is valid, so the roles stay as they were). Max |r-R| is after the approach (SPEC: from the "
-             "first time after which |r - R| <= 5 m for the rest of the run; `not there` for a UAV the cut ends before); "
+             "tuple fails dt_sync (no decision is valid, so the roles stay as they were). Max |r-R| is after convergence; `not there` for a UAV "
+             "that the cut ends before it is within 5 m of R for good (SPEC's approach time); "
              "dropped/discarded counts peer messages lost on the emulated links and tuples failing dt_sync. In real time "
              "the emulated delay competes with real scheduling (the agents step at their own clocks), and each cell is a "
              "cut of the scenario; the clock-offset cells are real time in both sections.\n")

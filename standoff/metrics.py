@@ -291,7 +291,6 @@ def summarize(sc: Scenario, tr: Trace) -> dict[str, Any]:
         per_uav[str(u)] = {
             "law": sc.uavs[i].guidance.law,
             "approach_time_s": ta,
-            "max_error_after_approach_m": None if ta is None else float(np.max(np.abs(r[tr.t >= ta] - R))),
             "convergence_time_s": tc,
             "steady_state_error_m": steady_state_error(tr.t, r, R, tc),
             "final_range_m": float(r[-1]),

@@ -68,9 +68,9 @@ def test_a_realtime_matrix_keeps_the_lockstep_table_of_an_older_file_without_sec
 
 
 def test_a_cut_that_ends_before_a_uav_reaches_its_circle_says_so_instead_of_a_max_error() -> None:
-    """In the first 80 s of S3, UAV 2 flies through its circle and is ~216 m outside it when the cut ends. The
-    table's max |r - R| is taken after SPEC's approach time, so the row says `not there` for it (it read 215.9 m,
-    'after convergence' to wherever the cut ended), and UAV 1's figure is within the 5 m band."""
+    """In the first 80 s of S3, UAV 2 flies through its circle and is ~216 m outside it when the cut ends. It has
+    no approach time, so the row says `not there` for it (it read 215.9 m, 'after convergence' to wherever the cut
+    ended); UAV 1 got there, and its figure is the max after convergence."""
     from dataclasses import replace
 
     from configs.scenario import load_scenario
@@ -85,4 +85,5 @@ def test_a_cut_that_ends_before_a_uav_reaches_its_circle_says_so_instead_of_a_ma
            "bound": "holds", "complete": True, "notes": []}
     err = row(res)[HEADERS.index("max |r-R| [m]")]
     first, second = err.split(" / ")
-    assert second == "not there" and 0.0 <= float(first) <= 5.0
+    assert second == "not there" and float(first) == pytest.approx(s["uav"]["1"]["max_error_after_convergence_m"], abs=0.05)
+    assert float(first) < 2.0
