@@ -150,6 +150,23 @@ def test_a_status_ahead_of_its_truth_waits_for_it() -> None:
     assert [x.doc["visible"] for x in in_order if x.topic == plot_topic(1)] == [False]
 
 
+def test_by_tick_gives_a_ticks_own_message_else_the_nearest_kept() -> None:
+    from standoff.viz.derive import KEEP_TICKS, ByTick
+
+    b: ByTick[int] = ByTick()
+    assert b.at(3) is None
+    for k in (*range(0, 10), *range(20, 1000)):
+        b.put(k, 10 * k)
+    assert b.at(500) == 5000  # its own
+    assert b.at(1000) == 9990  # ahead of all (a status before its command): the newest
+    assert b.at(0) == 10 * (999 - KEEP_TICKS)  # pruned: the oldest kept
+    assert 999 - KEEP_TICKS in b and 999 - KEEP_TICKS - 1 not in b
+    c: ByTick[int] = ByTick()
+    for k in (*range(0, 10), *range(20, 30)):
+        c.put(k, k)
+    assert c.at(12) == 9 and c.at(17) == 20  # in a gap: the nearer side
+
+
 def test_a_status_long_after_its_truth_is_drawn_with_its_own_tick() -> None:
     """A busy recorder can take the statuses' backlog seconds after the truths' and the commands': a status 100
     ticks (5 s) late is still drawn with its own tick's truth (UAV 1 blind then) and command, not the newest ones

@@ -104,16 +104,22 @@ class ByTick(Generic[T]):
 
     def __init__(self) -> None:
         self.items: dict[int, T] = {}
+        self.newest = -1  # the newest tick put
 
     def put(self, tick: int, item: T) -> None:
         self.items[tick] = item
+        self.newest = max(self.newest, tick)
         while next(iter(self.items)) < tick - KEEP_TICKS:  # ticks come in order, so the oldest is first
             del self.items[next(iter(self.items))]
 
     def at(self, tick: int) -> T | None:
         if tick in self.items:
             return self.items[tick]
-        return self.items[min(self.items, key=lambda k: abs(k - tick))] if self.items else None
+        if not self.items:
+            return None
+        if tick > self.newest:  # the usual miss (an agent puts its status before its command): the newest, at once
+            return self.items[self.newest]
+        return self.items[min(self.items, key=lambda k: abs(k - tick))]
 
     def __contains__(self, tick: int) -> bool:
         return tick in self.items
