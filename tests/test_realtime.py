@@ -8,6 +8,7 @@ another socket. The rest test the pieces the loop is made of.
 from __future__ import annotations
 
 import argparse
+import math
 import threading
 import time
 from dataclasses import replace
@@ -16,7 +17,7 @@ from typing import Any
 import pytest
 
 from conftest import scenario
-from protocol.codec import Envelope, decode
+from protocol.codec import Envelope, decode, encode
 from protocol.messages import Clock, Pose, SensorReading, StateTuple, TargetShare, TargetState
 from agents.inputs import InputBuffer
 from agents.timing import PeerClocks, SourceClock, StepTiming
@@ -174,3 +175,28 @@ def test_deadline_misses_count_steps_more_than_a_period_late() -> None:
     periods = [st.step(t) for t in (0.0, 0.05, 0.11, 0.16, 0.27, 0.32)]
     assert periods[0] == 0.05 and periods[2] == pytest.approx(0.06)
     assert st.deadline_misses == 1  # only 0.16 -> 0.27 (0.11 s: due at 0.21, late by more than a period)
+
+
+@pytest.mark.parametrize("target_filter", ["raw", "cv"])
+def test_a_share_from_a_peer_clock_ahead_is_steered_on_as_new_and_its_status_is_recordable(target_filter: str) -> None:
+    """UAV 2's clock 0.5 s ahead, compared raw (the paper): its share is stamped 0.5 s after UAV 1's now.
+
+    It is used as a share of age 0 (not predicted backwards, not a negative age), and the status says so in a
+    form the recorder takes. (Before, the status carried an age of -0.5 s: the recorder refused every status
+    of the blind UAV, and the run's continuity read 94 % for a UAV that steered on shares all along.)
+    """
+    from agents.agent import Agent
+    from agents.config import agent_config
+
+    sc = scenario("s3_occlusion")
+    if target_filter != "raw":
+        sc = sc.with_overrides(target_filter, None)
+    agent = Agent(agent_config(sc, 1))
+    t = 66.0  # [s, UAV 1's clock] UAV 1 blind, UAV 2 sees the target at (500, 20) moving east at 2 m/s
+    ahead = TargetState(t + 0.5, 500.0, 20.0, 2.0, 0.0, 2)
+    out = agent.step(1320, t, Pose(1, 1320, t, 700.0, 0.0, 1.6, 15.0), None, [TargetShare(2, 1, t + 0.5, ahead)])
+    st = out.status
+    assert st.target_source == "shared" and st.target_age == 0.0
+    env = decode(encode(st, 1320), expect_kind="status", expect_uav=1)  # the recorder's own check
+    assert env.body.target_age == 0.0
+    assert math.hypot(st.target_x - 500.0, st.target_y - 20.0) < 0.5  # not moved 1 m back along its track

@@ -96,7 +96,8 @@ class FilteredTarget:
         if self.track is None:
             return None, SOURCE_NONE, math.inf
         _, x, _ = self._at(now)
-        age_own, age_shared = now - self.last_own, now - self.last_shared
+        # never below 0: a share stamped ahead of our clock is a peer clock ahead (agents.decision.targets.age_of)
+        age_own, age_shared = max(0.0, now - self.last_own), max(0.0, now - self.last_shared)
         source = SOURCE_OWN if age_own <= fresh else SOURCE_SHARED if age_shared <= fresh else SOURCE_PREDICTED
         est = TargetState(now, float(x[0]), float(x[1]), float(math.hypot(x[2], x[3])),
                           float(math.atan2(x[3], x[2])), self.uav_id, turn_rate=float(imm.turn_rate(x)))
