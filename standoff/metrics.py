@@ -317,7 +317,9 @@ def summarize(sc: Scenario, tr: Trace) -> dict[str, Any]:
                            "blind_tracking": blind_tracking(tr, ranges, est_err, R, mp.reacquire_after),
                            "process_deaths": sum(1 for e in tr.events if e.what == EVENT_DIED),
                            "process_events": [{"t_s": round(e.t, 2), "process": e.process, "what": e.what, "detail": e.detail}
-                                              for e in tr.events]}
+                                              for e in tr.events],
+                           # payloads the recorder refused ("key: reason" -> count): what they said is missing above
+                           "rejected_payloads": dict(tr.rejected)}
     if len(tr.uav_ids) >= 2:
         err = spacing_error(thetas, tr.uav_ids)
         decision_every = max(1, round(dp.t_pub / sc.dt))

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+from collections import Counter
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Iterator
@@ -74,11 +75,15 @@ def load_recording(path: str | Path) -> tuple[Scenario, Trace]:
     cmds: dict[int, dict[int, Any]] = {}
     stats: dict[int, dict[int, Any]] = {}
     events: list[Any] = []
+    rejected: Counter[str] = Counter()
     for topic, _schema, doc, _ns in iter_messages(p):
+        if topic == f"{keys.prefix}/_rejected":
+            rejected[f"{doc.get('key')}: {doc.get('reason')}"] += 1
+            continue
         try:
             kind, uav = keys.parse(topic)
         except ValueError:
-            continue  # _rejected and anything not ours
+            continue  # anything not ours
         if kind == "event":
             events.append(from_plain("event", body_of(doc)))
             continue
@@ -102,6 +107,7 @@ def load_recording(path: str | Path) -> tuple[Scenario, Trace]:
     tr = b.build()
     tr.clock = meta.get("clock", "lockstep")
     tr.events = events
+    tr.rejected = dict(rejected)
     return sc, tr
 
 

@@ -38,6 +38,9 @@ def metrics_table(summary: dict[str, Any]) -> str:
     if events:
         out.append(f"processes ({summary.get('process_deaths', 0)} deaths):\n" + "\n".join(
             f"  {e.get('t_s', e.get('t', 0.0)):7.1f} s  {e['process']} {e['what'].replace('_', ' ')}: {e['detail']}" for e in events))
+    if summary.get("rejected_payloads"):
+        out.append("payloads the recorder refused (not in the figures above):\n" + "\n".join(
+            f"  {n:6d}  {what}" for what, n in sorted(summary["rejected_payloads"].items())))
     if summary.get("clock") == "realtime":
         spread = lambda d: "—" if d.get("p50") is None else f"{d['p50']:.1f} / {d['p99']:.1f} / {d['max']:.1f}"  # noqa: E731
         rows = [[uid, spread(tm["period_ms"]), spread(tm["pose_age_ms"]), spread(tm["sensor_age_ms"]), spread(tm["tuple_age_ms"]),

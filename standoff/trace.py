@@ -42,6 +42,7 @@ class Trace:
     clock: str = "lockstep"  # how the run kept time: "lockstep" (and in-process) or "realtime"
     events: list[Event] = field(default_factory=list)  # the launcher's process events (deaths, respawns), in order
     counters: dict[int, dict[str, int]] = field(default_factory=dict)  # final counters per UAV
+    rejected: dict[str, int] = field(default_factory=dict)  # "key: reason" -> payloads the recorder refused
     uav_wind: np.ndarray | None = None  # (n, K, 2) [m/s, world frame] the true wind at each UAV (0: still air)
     wind_estimate: np.ndarray | None = None  # (n, K, 2) [m/s, world frame] each agent's wind estimate (0: none)
 

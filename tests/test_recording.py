@@ -438,3 +438,31 @@ def test_a_lockstep_runs_last_tick_is_recorded_when_it_trails_the_final_clock_an
     for i in (1, 2):
         for kind in ("cmd", "status"):
             assert (keys.uav(i, kind), last) in got and (keys.uav(i, kind), last - 1) in got
+
+
+def test_payloads_the_recorder_refused_are_counted_in_the_summary_and_the_report(tmp_path: Path) -> None:
+    """A refused payload is kept under `_rejected`; the summary and the report say how many, of which key and why,
+    so a figure built without them (a continuity, a role count) is not read as the whole run."""
+    from configs.scenario import load_scenario
+    from protocol.codec import encode
+    from protocol.keys import Keys
+    from protocol.messages import Status
+    from standoff.metrics import summarize
+    from standoff.recorder import McapSink
+    from standoff.report import metrics_table
+
+    sc = load_scenario(S3)
+    keys = Keys("refused")
+    path = tmp_path / "refused.mcap"
+    sink = McapSink(path, sc, keys, "realtime")
+    for k in range(4):
+        sink.write(keys.truth, encode(_truth(k), k), k * 50_000_000)
+        age = -0.45 if k == 2 else 0.0  # out of the codec's range: refused
+        st = Status(1, k, 0.05 * k, "master", 1, "single", 0, 1, 1, "shared", age, 0.0, 0.0, 10, 0, 0, 0, True)
+        sink.write(keys.uav(1, "status"), encode(st, k), k * 50_000_000 + 1)
+    sink.close()
+    _, tr = load_recording(path)
+    s = summarize(sc, tr)
+    key = keys.uav(1, "status")
+    assert s["rejected_payloads"] == {f"{key}: out_of_range": 1}, s["rejected_payloads"]
+    assert f"1  {key}: out_of_range" in metrics_table(s)
