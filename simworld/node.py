@@ -117,9 +117,11 @@ def main(sc: Scenario, args: argparse.Namespace) -> int:
                     for rep in world.fleet.reports(k, truth.t):
                         p_vehicle[rep.uav].put(encode(rep, k))
                 for i in sc.uav_ids:
-                    p_pose[i].put(encode(poses[i], k))
+                    # the reading before the pose: a real-time agent steps as soon as a new pose is in, and would
+                    # otherwise take this tick's reading one step (a period) late
                     if readings[i] is not None:
                         p_sensor[i].put(encode(readings[i], k))
+                    p_pose[i].put(encode(poses[i], k))
                 live = still_alive(live)
                 sensors = tuple(i for i in sc.uav_ids if readings[i] is not None)
                 p_clock.put(encode(Clock(k, world.time(k), epoch, sensors, prev_sent, tuple(sorted(live))), k))
