@@ -21,10 +21,11 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from configs.scenario import ConfigError, Overrides, Scenario, load_scenario, text_with_duration
 from standoff.metrics import summarize
@@ -154,28 +155,30 @@ class Run:
                 p.wait()
 
 
-def _wait_tick(ep: str, run: str, tick: int, timeout: float) -> bool:
-    """Until the world's clock reaches `tick` (a Zenoh client session on the world's endpoint)."""
+def _at_tick(ep: str, run: str, tick: int, timeout: float, fault: Callable[[], None]) -> bool:
+    """Run `fault` as soon as the world's clock reaches `tick` (a Zenoh session on the world's endpoint), or after
+    `timeout` [s] if it never does; whether it was on time."""
     from protocol.codec import DecodeError, decode
     from protocol.keys import Keys
     from runtime.transport import open_session
 
-    seen = {"tick": -1}
+    reached = threading.Event()  # set on Zenoh's thread: the fault follows the tick at once, not on a poll
+    # (a lockstep world does ~400 ticks a second: a 50 ms poll put the fault 20-40 ticks late)
 
     def on_clock(s: Any) -> None:
         try:
-            seen["tick"] = max(seen["tick"], decode(s.payload.to_bytes()).body.tick)
+            if decode(s.payload.to_bytes()).body.tick >= tick:
+                reached.set()
         except DecodeError:
             pass
 
     ns = argparse.Namespace(connect=[ep], listen=["tcp/127.0.0.1:0"], mode="peer", run=run)
     with open_session(ns) as session:
         sub = session.declare_subscriber(Keys(run).clock, on_clock)
-        deadline = time.monotonic() + timeout
-        while seen["tick"] < tick and time.monotonic() < deadline:
-            time.sleep(0.05)
+        ok = reached.wait(timeout)
+        fault()  # before the session closes, which takes a while
         del sub
-    return seen["tick"] >= tick
+    return ok
 
 
 def run_cell(sc: Scenario, cell: Cell, cfg: Path, folder: Path) -> dict[str, Any]:
@@ -196,9 +199,10 @@ def run_cell(sc: Scenario, cell: Cell, cfg: Path, folder: Path) -> dict[str, Any
         if cell.process in ("agent_restart", "agent_freeze"):
             r.start("launch", launch + ["--only", "world,record,agent:1"])
             r.start("agent:2", ["agent", str(cfg), "--id", "2", "--connect", ep, "--world-timeout", "15", *net])
-            _wait_tick(ep, run, fault_tick, 300)
+            hit = signal.SIGKILL if cell.process == "agent_restart" else signal.SIGSTOP
+            if not _at_tick(ep, run, fault_tick, 300, lambda: r.signal("agent:2", hit)):
+                notes.append(f"the world never reached tick {fault_tick} in 300 s: injected then")
             if cell.process == "agent_restart":
-                r.signal("agent:2", signal.SIGKILL)
                 r.procs["agent:2"].wait()
                 notes.append(f"agent 2 killed at tick {fault_tick}")
                 time.sleep(1.0)
@@ -206,23 +210,22 @@ def run_cell(sc: Scenario, cell: Cell, cfg: Path, folder: Path) -> dict[str, Any
                 r.procs.pop("agent:2")
                 r.rcs["agent:2 (killed)"] = -9
             else:
-                r.signal("agent:2", signal.SIGSTOP)
                 time.sleep(4.0)
                 r.signal("agent:2", signal.SIGCONT)
                 notes.append(f"agent 2 frozen 4 s at tick {fault_tick}")
         elif cell.process == "recorder_kill":
             r.start("launch", launch + ["--only", "world,agent:1,agent:2"])
             r.start("record", ["record", str(cfg), "-o", str(out), "--connect", ep, *net])
-            _wait_tick(ep, run, fault_tick, 300)
-            r.signal("record", signal.SIGKILL)
+            if not _at_tick(ep, run, fault_tick, 300, lambda: r.signal("record", signal.SIGKILL)):
+                notes.append(f"the world never reached tick {fault_tick} in 300 s: injected then")
             r.procs.pop("record").wait()
             r.rcs["record (killed)"] = -9
         elif cell.process == "world_restart":
             r.start("launch", launch + ["--only", "record,agent:1,agent:2"])
             world = ["world", str(cfg), "--listen", ep, "--wait-for", "agents,record", "--run", run, "--expect", net[3], *sets]
             r.start("world", world)
-            _wait_tick(ep, run, fault_tick, 300)
-            r.signal("world", signal.SIGKILL)
+            if not _at_tick(ep, run, fault_tick, 300, lambda: r.signal("world", signal.SIGKILL)):
+                notes.append(f"the world never reached tick {fault_tick} in 300 s: injected then")
             r.procs.pop("world").wait()
             r.rcs["world (killed)"] = -9
             notes.append(f"world killed at tick {fault_tick}, restarted after 3 s")
