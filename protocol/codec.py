@@ -16,7 +16,7 @@ import math
 import typing
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Any
+from typing import Any, Callable
 
 import msgpack
 
@@ -139,58 +139,101 @@ def _check_number(name: str, v: float) -> None:
     if isinstance(v, float) and not math.isfinite(v):
         raise DecodeError("non_finite", f"{name} = {v}")
     lo_hi = _RANGES.get(name, (-MAX_ABS_OTHER, MAX_ABS_OTHER))
-    if lo_hi is not None and not lo_hi[0] <= v <= lo_hi[1]:
+    if not lo_hi[0] <= v <= lo_hi[1]:
         raise DecodeError("out_of_range", f"{name} = {v} outside {lo_hi}")
 
 
-def _build(cls: type, data: Any, path: str) -> Any:
-    if not isinstance(data, dict):
-        raise DecodeError("bad_field", f"{path} must be a map")
-    hints = _hints(cls)
-    names = [f.name for f in dataclasses.fields(cls)]
-    required = {f.name for f in dataclasses.fields(cls)
-                if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING}  # type: ignore[misc]
-    extra = set(data) - set(names)
-    if extra:
-        raise DecodeError("bad_field", f"{path}: unknown field(s) {sorted(map(str, extra))}")
-    missing = required - set(data)
-    if missing:
-        raise DecodeError("bad_field", f"{path}: missing field(s) {sorted(missing)}")
-    kwargs = {n: _value(hints[n], data[n], f"{path}.{n}", n) for n in names if n in data}
-    return cls(**kwargs)
+# Validation is compiled once per message class into one checker per field: the reflection (fields, type
+# hints, ranges) is paid at the first message, not on every one (a status decoded in 83 us before, most of
+# it dataclasses.fields and typing calls). A checker takes (value, path of its container) and returns the
+# value as the message holds it; the field's own path is only built for an error message.
+Check = Callable[[Any, str], Any]
 
 
-def _value(tp: Any, v: Any, path: str, name: str) -> Any:
-    origin = typing.get_origin(tp)
+def _checker(tp: Any, name: str, suffix: str) -> Check:
+    """The checker of a value of type `tp` in field `name`; its path is its container's + `suffix`."""
     if dataclasses.is_dataclass(tp):
-        return _build(tp, v, path)
-    if origin is tuple:
-        args = typing.get_args(tp)
-        if not isinstance(v, (list, tuple)) or len(v) > 4096:
-            raise DecodeError("bad_field", f"{path} must be an array")
-        return tuple(_value(args[0], x, f"{path}[]", name) for x in v)
+        build = _builder(tp)
+        return lambda v, parent: build(v, parent + suffix)
+    if typing.get_origin(tp) is tuple:
+        item = _checker(typing.get_args(tp)[0], name, "[]")
+
+        def tuple_of(v: Any, parent: str) -> tuple[Any, ...]:
+            if not isinstance(v, (list, tuple)) or len(v) > 4096:
+                raise DecodeError("bad_field", f"{parent}{suffix} must be an array")
+            here = parent + suffix
+            return tuple(item(x, here) for x in v)
+        return tuple_of
     if tp is bool:
-        if not isinstance(v, bool):
-            raise DecodeError("bad_field", f"{path} must be a bool")
-        return v
+        def boolean(v: Any, parent: str) -> bool:
+            if v is True or v is False:
+                return v
+            raise DecodeError("bad_field", f"{parent}{suffix} must be a bool")
+        return boolean
+    lo, hi = _RANGES.get(name, (-MAX_ABS_OTHER, MAX_ABS_OTHER))
     if tp is int:
-        if isinstance(v, bool) or not isinstance(v, int):
-            raise DecodeError("bad_field", f"{path} must be an integer")
-        _check_number(name, v)
-        return v
+        def integer(v: Any, parent: str) -> int:
+            if type(v) is not int and (isinstance(v, bool) or not isinstance(v, int)):
+                raise DecodeError("bad_field", f"{parent}{suffix} must be an integer")
+            if not lo <= v <= hi:
+                _check_number(name, v)
+            return v
+        return integer
     if tp is float:
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise DecodeError("bad_field", f"{path} must be a number")
-        v = float(v)
-        _check_number(name, v)
-        return v
+        def number(v: Any, parent: str) -> float:
+            if type(v) is not float:
+                if isinstance(v, bool) or not isinstance(v, (int, float)):
+                    raise DecodeError("bad_field", f"{parent}{suffix} must be a number")
+                v = float(v)
+            if not lo <= v <= hi:  # also every nan (and an inf beyond the range)
+                _check_number(name, v)
+            return v
+        return number
     if tp is str:
-        if not isinstance(v, str) or len(v) > (240 if name == "detail" else 64):
-            raise DecodeError("bad_field", f"{path} must be a short string")
-        if name in _ENUMS and v not in _ENUMS[name]:
-            raise DecodeError("bad_field", f"{path} = {v!r}, not one of {', '.join(_ENUMS[name])}")
-        return v
-    raise DecodeError("bad_field", f"{path}: unsupported type {tp}")
+        longest, allowed = (240 if name == "detail" else 64), _ENUMS.get(name)
+
+        def text(v: Any, parent: str) -> str:
+            if not isinstance(v, str) or len(v) > longest:
+                raise DecodeError("bad_field", f"{parent}{suffix} must be a short string")
+            if allowed is not None and v not in allowed:
+                raise DecodeError("bad_field", f"{parent}{suffix} = {v!r}, not one of {', '.join(allowed)}")
+            return v
+        return text
+    raise TypeError(f"{name}: unsupported field type {tp} in a message")  # a programming error, at import
+
+
+@lru_cache(maxsize=None)
+def _builder(cls: type) -> Callable[[Any, str], Any]:
+    """The validating constructor of message class `cls` from its map: (data, path) -> instance."""
+    hints = _hints(cls)
+    fields = dataclasses.fields(cls)
+    names = frozenset(f.name for f in fields)
+    required = frozenset(f.name for f in fields
+                         if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING)  # type: ignore[misc]
+    checks = tuple((f.name, _checker(hints[f.name], f.name, "." + f.name)) for f in fields)
+
+    def build(data: Any, path: str) -> Any:
+        if not isinstance(data, dict):
+            raise DecodeError("bad_field", f"{path} must be a map")
+        keys = data.keys()
+        if len(keys) == len(names) and keys == names:  # every field given (the norm)
+            return cls(**{n: check(data[n], path) for n, check in checks})
+        extra = keys - names
+        if extra:
+            raise DecodeError("bad_field", f"{path}: unknown field(s) {sorted(map(str, extra))}")
+        missing = required - keys
+        if missing:
+            raise DecodeError("bad_field", f"{path}: missing field(s) {sorted(missing)}")
+        return cls(**{n: check(data[n], path) for n, check in checks if n in data})
+    return build
+
+
+def _build(cls: type, data: Any, path: str) -> Any:
+    return _builder(cls)(data, path)
+
+
+for _cls in KINDS.values():  # compiled at import: a field type the codec cannot check fails here, not on a peer's message
+    _builder(_cls)
 
 
 def from_plain(kind: str, body: dict[str, Any]) -> Any:

@@ -60,6 +60,25 @@ def bench_agent_tick(ticks: int = 4000) -> float:
     return (time.perf_counter() - t0) / ticks * 1e6
 
 
+def bench_decode(n: int = 5000) -> dict[str, float]:
+    """Mean wall time of decoding (and validating) one message of each kind a lockstep tick carries most [us]."""
+    from protocol.codec import decode, encode
+    from protocol.messages import Command, Status, Truth, UavTruth
+
+    uavs = (UavTruth(1, 660.0, 0.0, 0.0, 15.0, 0.0, True), UavTruth(2, 260.0, 0.0, 0.0, 15.0, 0.0, True))
+    msgs = {"status": Status(1, 5, 0.25, "master", 1, "dual", 0, 1, 1, "own", 0.0, 0.0, 0.0, 10, 0, 0, 0, True),
+            "truth": Truth(5, 0.25, 460.0, 0.0, 0.0, 2.0, uavs), "pose": Pose(1, 5, 0.25, 600.0, 100.0, 0.3, 15.0),
+            "cmd": Command(1, 5, 0.25, 15.0, 0.01)}
+    out = {}
+    for kind, m in msgs.items():
+        b = encode(m, 5)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            decode(b, expect_kind=kind)
+        out[kind] = (time.perf_counter() - t0) / n * 1e6
+    return out
+
+
 def bench_batch(batch: int = 4096, steps: int = 200) -> float:
     """UAV-steps per second of guidance + vehicle, vectorised over a batch of UAVs."""
     p = GuidanceParams()
@@ -193,6 +212,7 @@ def main(args: argparse.Namespace) -> int:
         "lockstep_tick_ms_jsbsim": s3_jsbsim["tick_ms"],
         **lat,
         "agent_tick_us": bench_agent_tick(),
+        "decode_us": bench_decode(),
         "batch_uav_steps_per_s": bench_batch(),
         "lockstep_scaling": {str(n): v for n, v in scaling.items()},
         "montecarlo_s3_1000": mc_s3, "montecarlo_by_runs": mc_n, "montecarlo_by_uavs": mc_uavs, "montecarlo_one_worker": mc_one,
@@ -220,6 +240,7 @@ def main(args: argparse.Namespace) -> int:
         f"| in-process runner, S3 (2 UAVs, 20 Hz), simulated s per wall s | {res['inprocess_speed_factor']:.1f} x real time "
         f"({res['simulated_s']:.0f} s in {res['inprocess_wall_s']:.2f} s) |\n"
         f"| one agent tick (decision + guidance, Agent.step) | {res['agent_tick_us']:.0f} us |\n"
+        "| decoding one validated message (codec) | " + ", ".join(f"{k} {v:.1f} us" for k, v in res["decode_us"].items()) + " |\n"
         f"| batched guidance + vehicle (4096 UAVs per numpy call) | {res['batch_uav_steps_per_s']:.3g} UAV-steps/s |\n\n"
         "\nLockstep tick cost with the number of agents (S3 obstacles and target, 30 s simulated, no recorder; complete graph up to 8):\n\n"
         "| agents | x real time | ms per tick |\n|---|---|---|\n"
