@@ -72,6 +72,7 @@ class AgentNode:
         self.pose_ticks: set[int] = set()  # lockstep barrier: ticks whose pose / sensor reading has arrived
         self.sensor_ticks: set[int] = set()
         self.clocks: dict[int, Clock] = {}
+        self.clock_at: dict[int, float] = {}  # [s, time.monotonic] when each open tick's clock was taken from the inbox
         self.peer_raw: dict[tuple[int, int], dict[int, PeerMessage]] = defaultdict(dict)  # (send tick, sender) -> index -> msg
         self.world_clock = SourceClock()  # real time: the world's clock (its stamps) against ours
         self.vehicle_clock = SourceClock()  # ... and the MAVLink vehicle's (time_boot_ms)
@@ -130,6 +131,7 @@ class AgentNode:
                 self.world_clock.observe(b.t, self.own_time(r.rx))
             else:
                 self.clocks[b.tick] = b
+                self.clock_at[b.tick] = time.monotonic()
             self.done |= b.done
         elif r.kind == "pose" and r.uav == self.i:
             if not rt:
@@ -175,6 +177,7 @@ class AgentNode:
         self.sensor_ticks = {t for t in self.sensor_ticks if t <= tick}
         self.peer_raw = defaultdict(dict, {key: m for key, m in self.peer_raw.items() if key[0] <= tick})
         self.clocks.clear()
+        self.clock_at.clear()
         self.epoch, self.fresh, self.world_restarted = epoch, True, True
 
     def now(self) -> float:
@@ -333,6 +336,7 @@ class AgentNode:
                 log.warning("agent %d: world is at tick %d, we were at %d; rejoining there", self.i, newest, tick)
                 self.rejoins += 1
                 self.clocks = {newest: self.clocks[newest]}
+                self.clock_at = {t: v for t, v in self.clock_at.items() if t >= newest}
                 self.pose_ticks = {t for t in self.pose_ticks if t >= newest}
                 self.sensor_ticks = {t for t in self.sensor_ticks if t >= newest}
                 self.inputs.drop_before(newest * self.sc.dt)
@@ -353,6 +357,10 @@ class AgentNode:
                     log.warning("agent %d: no tick %d from the world for %.0f s; still waiting", self.i, tick, IDLE_TIMEOUT)
                     since = time.monotonic()
                 continue
+            seen = self.clock_at.pop(tick, None)
+            if seen is not None and seen > mark:  # the drain that brought the clock was still waiting for the world
+                self.timing["wait_world_s"] += seen - mark
+                mark = seen
             self.timing["wait_inputs_s"] += time.monotonic() - mark
             mark = time.monotonic()
             if self.i not in c.live:
