@@ -44,6 +44,7 @@ REJECTED_SCHEMA = {"type": "object", "title": "standoff.rejected", "properties":
     "required": ["key", "reason", "detail", "size"]}
 DRAIN_AFTER_DONE = 0.5  # [s] keep recording at least this long after the final clock (late statuses) ...
 DONE_TIMEOUT = 10.0  # [s] ... and until the last tick is in (lockstep) or every agent has left, at most this long
+LEFT_AT_END_NS = 1_000_000_000  # [ns] a process gone less than this before the final clock arrived left at the end
 CHUNK_SIZE = 256 * 1024  # [bytes, uncompressed] a SIGKILL loses at most the chunk being filled
 MAX_LOG_NS = 2**63 - 1  # [ns] MCAP times are unsigned 64-bit; clamp rather than fail on a hostile time field
 HOLD_LIMIT = 10_000  # messages kept back while waiting for the first clock (its epoch sets log times)
@@ -223,8 +224,26 @@ class LastTick:
 
     def complete(self) -> bool:
         """The final clock is in, and so is every live agent's command and status of the last tick."""
-        return self.last is not None and all(
-            self.newest.get((kind, i), -1) >= self.last for i in self.live for kind in self.KINDS)
+        return self.last is not None and not self.missing()
+
+    def missing(self) -> list[str]:
+        """What of the last tick is not in: 'agent 2 cmd (newest tick 1299)', ..."""
+        return [f"agent {i} {kind} (newest tick {self.newest.get((kind, i), -1)})" for i in self.live for kind in self.KINDS
+                if self.last is None or self.newest.get((kind, i), -1) < self.last]
+
+
+def vanishings(presence: list[tuple[str, bool, int]], done_ns: int | None) -> list[str]:
+    """One line for each process that vanished before the run ended: (role, present, time.time_ns()) liveliness
+    changes as they came, and when the final clock arrived (None: never). Processes leaving at the end are not news."""
+    out = []
+    for n, (role, present, at) in enumerate(presence):
+        if present or role == "record" or (done_ns is not None and at >= done_ns - LEFT_AT_END_NS):
+            continue  # (every process leaves at the end, its token often gone before the final clock is read)
+        back = next((t for r, p, t in presence[n + 1:] if r == role and p), None)
+        when = "before the run ended" if done_ns is None else f"{(done_ns - at) / 1e9:.1f} s before the run ended"
+        then = "what it sent after that is not in the recording" if back is None else f"back {(back - at) / 1e9:.1f} s later"
+        out.append(f"{role} vanished {when} (its liveliness token went: a dead process or a lost link); {then}")
+    return out
 
 
 def main(sc: Scenario, out: Path, args: argparse.Namespace) -> int:
@@ -233,12 +252,16 @@ def main(sc: Scenario, out: Path, args: argparse.Namespace) -> int:
     q: queue.SimpleQueue[tuple[str, bytes, int]] = queue.SimpleQueue()  # C-level, as the inbox's
     sink = McapSink(out, sc, keys, "realtime" if args.realtime else "lockstep")
     done_at: float | None = None
+    done_ns: int | None = None  # [ns, time.time_ns] when the final clock arrived
     epoch: float | None = None  # [s] the run's, from its first clock
     seen = LastTick()
     try:
         with open_session(args, user="record") as session:
             sub = session.declare_subscriber(keys.all, lambda s: q.put((str(s.key_expr), s.payload.to_bytes(), time.time_ns())))
-            roster = Roster(keys)
+            # A link that dies under load takes that process's messages with it, and the figures later miss
+            # them: the processes that vanished before the final clock arrived are named when the recording ends.
+            presence: list[tuple[str, bool, int]] = []  # (role, present, time.time_ns()), appended on Zenoh's thread
+            roster = Roster(keys, on_change=lambda role, present: presence.append((role, present, time.time_ns())))
             roster_sub = roster.subscribe(session)
             tokens = roster.start_up(session, "record", roles_from(args.expect or DEFAULT_EXPECT, sc.uav_ids), 60.0, stop)
             log.info("recording %s to %s", keys.all, out)
@@ -254,7 +277,8 @@ def main(sc: Scenario, out: Path, args: argparse.Namespace) -> int:
                     finished = seen.complete() if not args.realtime else not any(roster.is_alive(a) for a in agents)
                     if since > DONE_TIMEOUT or (since > DRAIN_AFTER_DONE and finished):
                         if not finished:
-                            log.warning("the run's last messages did not all arrive within %.0f s of its end", DONE_TIMEOUT)
+                            log.warning("the run's last messages did not all arrive within %.0f s of its end%s", DONE_TIMEOUT,
+                                        "" if args.realtime else f" (tick {seen.last}): missing " + ", ".join(seen.missing()))
                         break
                 if health is not None and p_health is not None:
                     h = health.sample(time.time() - (epoch or time.time()), q.qsize() + len(sink.held))
@@ -273,7 +297,9 @@ def main(sc: Scenario, out: Path, args: argparse.Namespace) -> int:
                     if env.kind == "clock":
                         epoch = epoch or env.body.epoch
                         if done_at is None and env.body.done:
-                            done_at = time.monotonic()
+                            done_at, done_ns = time.monotonic(), ns
+            for line in vanishings(presence, done_ns):
+                log.warning("%s", line)
             del tokens, sub, roster_sub
         while not q.empty():  # what arrived before the session closed
             sink.write(*q.get_nowait())

@@ -466,3 +466,20 @@ def test_payloads_the_recorder_refused_are_counted_in_the_summary_and_the_report
     key = keys.uav(1, "status")
     assert s["rejected_payloads"] == {f"{key}: out_of_range": 1}, s["rejected_payloads"]
     assert f"1  {key}: out_of_range" in metrics_table(s)
+
+
+def test_the_recorder_names_a_process_that_vanished_mid_run_and_whether_it_came_back() -> None:
+    """A stream that stops early in a file (a killed agent, or a link lost under load) gets a line in the
+    recorder's log saying when and whether it came back; processes leaving at the run's end do not."""
+    from standoff.recorder import vanishings
+
+    s = 1_000_000_000
+    presence = [("agent/2", False, 10 * s), ("agent/2", True, 12 * s), ("agent/1", False, 30 * s),
+                ("world", False, 59 * s + s // 2), ("agent/2", False, 59 * s + s // 2), ("record", False, 20 * s)]
+    lines = vanishings(presence, done_ns=60 * s)
+    assert lines == [
+        "agent/2 vanished 50.0 s before the run ended (its liveliness token went: a dead process or a lost link); "
+        "back 2.0 s later",
+        "agent/1 vanished 30.0 s before the run ended (its liveliness token went: a dead process or a lost link); "
+        "what it sent after that is not in the recording"]
+    assert len(vanishings(presence, done_ns=None)) == 4  # no final clock: every vanishing is before the end
