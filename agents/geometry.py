@@ -36,7 +36,20 @@ def dead_reckon(x: float, y: float, speed: float, heading: float, dt: float) -> 
 def unit(angle: ArrayLike) -> Array:
     """Unit vector(s) [cos a, sin a] with shape (..., 2)."""
     a = np.asarray(angle, dtype=float)
-    return np.stack([np.cos(a), np.sin(a)], axis=-1)
+    return stack_last(np.cos(a), np.sin(a))
+
+
+# The agent's step evaluates the guidance on one UAV, where numpy's Python-level wrappers cost more than the
+# arithmetic: np.clip 5.0 us and np.stack 5.4 us per call on 0-d arrays, against 1.8 and 2.1 us for these
+# (timeit). Same values, and the same broadcasting over batches.
+def clamp(x: ArrayLike, lo: ArrayLike, hi: ArrayLike) -> Array:
+    """np.clip(x, lo, hi): hi where lo > hi, nan stays nan."""
+    return np.minimum(np.maximum(x, lo), hi)
+
+
+def stack_last(*parts: ArrayLike) -> Array:
+    """np.stack(parts, axis=-1) for parts of one shape."""
+    return np.concatenate([np.asarray(p)[..., None] for p in parts], axis=-1)
 
 
 def sum_last(x: ArrayLike) -> Array:
@@ -76,7 +89,7 @@ def segment_disc_distance(a: ArrayLike, b: ArrayLike, centers: ArrayLike) -> Arr
     cx, cy = c[:, 0] - ax, c[:, 1] - ay  # centre relative to a
     L2 = abx * abx + aby * aby
     t = np.where(L2 > 0, (cx * abx + cy * aby) / np.where(L2 > 0, L2, 1.0), 0.0)
-    t = np.clip(t, 0.0, 1.0)
+    t = clamp(t, 0.0, 1.0)
     return np.hypot(cx - t * abx, cy - t * aby)
 
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.geometry import Array, wrap
+from agents.geometry import Array, clamp, stack_last, wrap
 from agents.guidance.params import Limits
 
 
@@ -25,7 +25,7 @@ class VehicleState:
 
     def ground_velocity(self) -> Array:
         """(..., 2) [m/s, world frame]: air velocity + wind."""
-        air = self.speed[..., None] * np.stack([np.cos(self.heading), np.sin(self.heading)], axis=-1)
+        air = self.speed[..., None] * stack_last(np.cos(self.heading), np.sin(self.heading))
         return air if self.wind is None else air + self.wind
 
 
@@ -33,10 +33,11 @@ def step_vehicle(state: VehicleState, speed_cmd: Array, yaw_rate_cmd: Array, lim
                  wind: Array | None = None) -> VehicleState:
     """Advance by dt [s] under constant yaw rate and constant acceleration (exact for that input), carried by
     `wind` (..., 2) [m/s, world frame], constant over the tick (None: still air)."""
-    v_target = np.clip(np.nan_to_num(speed_cmd, nan=state.speed), limits.v_min, limits.v_max)
-    dv = np.clip(v_target - state.speed, -limits.a_max * dt, limits.a_max * dt)
-    v_new = np.clip(state.speed + dv, limits.v_min, limits.v_max)
-    w = np.clip(np.nan_to_num(yaw_rate_cmd, nan=0.0), -limits.omega_max, limits.omega_max)
+    # no command (nan): hold the speed, fly straight (np.where, not np.nan_to_num: 30 us a call; an inf is clamped alike)
+    v_target = clamp(np.where(np.isnan(speed_cmd), state.speed, speed_cmd), limits.v_min, limits.v_max)
+    dv = clamp(v_target - state.speed, -limits.a_max * dt, limits.a_max * dt)
+    v_new = clamp(state.speed + dv, limits.v_min, limits.v_max)
+    w = clamp(np.where(np.isnan(yaw_rate_cmd), 0.0, yaw_rate_cmd), -limits.omega_max, limits.omega_max)
     # Mean speed over the tick with constant acceleration; arc at constant turn rate.
     v_mid = 0.5 * (state.speed + v_new)
     psi0 = state.heading
@@ -47,7 +48,7 @@ def step_vehicle(state: VehicleState, speed_cmd: Array, yaw_rate_cmd: Array, lim
     chord = np.where(small, 1.0, np.sin(0.5 * safe) / (0.5 * safe))
     dist = v_mid * dt * chord
     mid = psi0 + 0.5 * dpsi
-    pos = state.position + np.stack([dist * np.cos(mid), dist * np.sin(mid)], axis=-1)
+    pos = state.position + stack_last(dist * np.cos(mid), dist * np.sin(mid))
     if wind is not None:
         pos = pos + wind * dt
     return VehicleState(position=pos, heading=wrap(psi0 + dpsi), speed=v_new, yaw_rate=w, wind=wind)

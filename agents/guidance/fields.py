@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.geometry import Array, sum_last, wrap
+from agents.geometry import Array, clamp, stack_last, sum_last, wrap
 from agents.guidance.params import GuidanceParams
 
 
@@ -24,8 +24,8 @@ def los_frame(rel: Array, direction: int) -> tuple[Array, Array, Array, Array]:
     r = np.hypot(rel[..., 0], rel[..., 1])
     theta = np.arctan2(-rel[..., 1], -rel[..., 0])
     c, s = np.cos(theta), np.sin(theta)
-    los = np.stack([c, s], axis=-1)
-    circ = direction * np.stack([s, -c], axis=-1)
+    los = stack_last(c, s)
+    circ = direction * stack_last(s, -c)
     return r, theta, los, circ
 
 
@@ -75,20 +75,20 @@ def holdable_circling_speed(target_speed: Array, p: GuidanceParams) -> Array:
     u_hi = 0.5 * (A + np.sqrt(np.maximum(disc, 0.0)))
     lo = w + lim.v_min
     hi = np.maximum(lim.v_max - w, lo)
-    return np.where((disc >= 0.0) & (u_hi >= lo), u_hi, np.clip(2.0 * w, lo, hi))
+    return np.where((disc >= 0.0) & (u_hi >= lo), u_hi, clamp(2.0 * w, lo, hi))
 
 
 def fast_weight(target_speed: Array, p: GuidanceParams) -> Array:
     """sigma(w) in [0, 1]: how far the VVF has traded circling for station keeping (smoothstep over
     [fast_lo, fast_hi] of the target speed w [m/s]; 0 below, 1 above)."""
-    x = np.clip((np.asarray(target_speed, dtype=float) - p.fast_lo) / max(p.fast_hi - p.fast_lo, 1e-9), 0.0, 1.0)
+    x = clamp((np.asarray(target_speed, dtype=float) - p.fast_lo) / max(p.fast_hi - p.fast_lo, 1e-9), 0.0, 1.0)
     return x * x * (3.0 - 2.0 * x)
 
 
 def below_v_min(target_speed: Array, p: GuidanceParams) -> Array:
     """1 while a target is slower than the UAV can fly (it cannot just fly beside it), 0 from v_min on
     (a linear ramp over the last 0.2 m/s)."""
-    return 1.0 - np.clip((np.asarray(target_speed, dtype=float) - (p.limits.v_min - 0.2)) / 0.2, 0.0, 1.0)
+    return 1.0 - clamp((np.asarray(target_speed, dtype=float) - (p.limits.v_min - 0.2)) / 0.2, 0.0, 1.0)
 
 
 def station_weight(target_speed: Array, p: GuidanceParams) -> Array:
@@ -118,7 +118,7 @@ def station(theta: Array, vel_t: Array, theta_peers: Array, adj: Array, delta: A
 def station_speed(phi: Array, v_circ: Array, p: GuidanceParams) -> Array:
     """Tangential speed [m/s, along CIRC] that takes a UAV phi [rad] past its station back to it: the
     circling speed until within station_band, then a ramp to rest on it."""
-    return v_circ * np.clip(-phi / p.station_band, -1.0, 1.0)
+    return v_circ * clamp(-phi / p.station_band, -1.0, 1.0)
 
 
 def weave_velocity(V: Array, theta: Array, vel_t: Array, p: GuidanceParams) -> Array:
@@ -142,7 +142,7 @@ def weave_velocity(V: Array, theta: Array, vel_t: Array, p: GuidanceParams) -> A
     alpha = np.where(vv < p.limits.v_min**2, -vc + side * root, 0.0)
     chi = np.arctan2(vel_t[..., 1], vel_t[..., 0])
     alpha = alpha * np.abs(np.cos(theta - chi))
-    return np.stack([V[..., 0] + alpha * cx, V[..., 1] + alpha * cy], axis=-1)
+    return stack_last(V[..., 0] + alpha * cx, V[..., 1] + alpha * cy)
 
 
 def vvf_velocity(
@@ -206,7 +206,7 @@ def vvf_velocity(
     v_a = np.where(outside, lam * v_pi + (1.0 - lam) * tan_a, v_pi)
     v_e = np.where(outside, lam * v_circ + (1.0 - lam) * tan_e, lam * v_circ)
     sigma = fast_weight(w_t, p)
-    if np.any(sigma > 0.0):  # a fast target (the scenarios' slow ones never pay for this): keep a station instead
+    if (sigma > 0.0).any():  # a fast target (the scenarios' slow ones never pay for this): keep a station instead
         _, phi = station(theta, vel_t, theta_peers, adj, delta, p)
         v_e = (1.0 - sigma) * v_e + station_weight(w_t, p) * lam * station_speed(phi, v_circ, p)
 
@@ -217,12 +217,12 @@ def vvf_velocity(
 
     w = v_e + v_c
     if push is not None:  # occlusion-aware approach (phasing.shadow_push): out of the shadows on the way in, not on the circle
-        w = w + p.direction * push * (1.0 - lam) * np.clip((e - 20.0) / 80.0, 0.0, 1.0)
+        w = w + p.direction * push * (1.0 - lam) * clamp((e - 20.0) / 80.0, 0.0, 1.0)
     if hold is not None:  # occlusion-aware hold (phasing.shadow_hold): not into a shadow while every peer is blind
         w = w + p.direction * hold
 
     # = vel_t + v_a LOS + w CIRC, LOS = [cos, sin], CIRC = direction [sin, -cos]
-    return np.stack([vel_t[..., 0] + v_a * cs + w * (p.direction * sn), vel_t[..., 1] + v_a * sn + w * (p.direction * -cs)], axis=-1)
+    return stack_last(vel_t[..., 0] + v_a * cs + w * (p.direction * sn), vel_t[..., 1] + v_a * sn + w * (p.direction * -cs))
 
 
 def paper_velocity(
@@ -258,7 +258,7 @@ def lvf_velocity(rel: Array, vel_t: Array, v0: Array, c: float, p: GuidanceParam
     q = r * r - R * R
     den = r * np.sqrt(r**4 + (c * c - 2.0) * r * r * R * R + R**4)
     gain = -v0 / den
-    u = np.stack([gain * (q * x + k * y), gain * (q * y - k * x)], axis=-1)
+    u = stack_last(gain * (q * x + k * y), gain * (q * y - k * x))
     return vel_t + u
 
 

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.geometry import Array, wrap
+from agents.geometry import Array, clamp, stack_last, wrap
 from agents.guidance import fields
 from agents.guidance.params import GuidanceParams
 from agents.guidance.phasing import Approach, Shadows, shadow_hold, shadow_push
@@ -81,7 +81,7 @@ def _integral(integral: Array, e: Array, saturated: Array, p: GuidanceParams, dt
     if p.law == "vvf":
         run = (np.abs(e) < p.i_band) & ~saturated
         i_lim = p.i_max / max(p.ki, 1e-12)
-        return np.where(run, np.clip(integral + e * dt, -i_lim, i_lim), integral)
+        return np.where(run, clamp(integral + e * dt, -i_lim, i_lim), integral)
     if p.law == "paper_literal":
         return integral + e * dt
     return integral
@@ -90,7 +90,7 @@ def _integral(integral: Array, e: Array, saturated: Array, p: GuidanceParams, dt
 def airspeed_for(ground_speed: Array, course: Array, wind: Array) -> Array:
     """[m/s] The airspeed that flies `ground_speed` [m/s] along `course` [rad] in `wind` (..., 2) [m/s, world
     frame]: |V_g - w|, the wind triangle (the heading that goes with it is the course loop's business)."""
-    want_air = ground_speed[..., None] * np.stack([np.cos(course), np.sin(course)], axis=-1) - wind
+    want_air = ground_speed[..., None] * stack_last(np.cos(course), np.sin(course)) - wind
     return np.hypot(want_air[..., 0], want_air[..., 1])
 
 
@@ -125,13 +125,13 @@ def guidance_step(g: GuidanceInput, p: GuidanceParams, dt: float) -> GuidanceOut
         # by a central difference on the field (a one-sided step leaves the circle to second order,
         # where the field already points back in, and over-states the turn rate: a ~omega dt / 2
         # inward bias). The three points are evaluated in one vectorised call.
-        own_vel = g.speed[..., None] * np.stack([np.cos(g.heading), np.sin(g.heading)], axis=-1)
+        own_vel = g.speed[..., None] * stack_last(np.cos(g.heading), np.sin(g.heading))
         step = 0.5 * dt * (own_vel - g.target_velocity)
-        V3 = _velocity_field(np.stack([rel, rel + step, rel - step]), g, p, theta)
+        V3 = _velocity_field(np.array([rel, rel + step, rel - step]), g, p, theta)  # np.stack, cheaper
         V, V_fwd, V_bwd = V3[0], V3[1], V3[2]
         w_t = np.hypot(g.target_velocity[..., 0], g.target_velocity[..., 1])
         sigma = fields.station_weight(w_t, p)
-        if np.any(sigma > 0.0):  # a target slower than v_min, held at a station: near it, weave
+        if (sigma > 0.0).any():  # a target slower than v_min, held at a station: near it, weave
             Vw = fields.weave_velocity(V, theta, g.target_velocity, p)
             V = V + sigma[..., None] * (Vw - V)
     else:
@@ -166,8 +166,8 @@ def guidance_step(g: GuidanceInput, p: GuidanceParams, dt: float) -> GuidanceOut
         v_raw = airspeed_for(v_raw, psi_d, g.wind)
         w_raw = w_raw * to_heading_rate
 
-    v_cmd = np.clip(v_raw, lim.v_min, lim.v_max)
-    w_cmd = np.clip(w_raw, -lim.omega_max, lim.omega_max)
+    v_cmd = clamp(v_raw, lim.v_min, lim.v_max)
+    w_cmd = clamp(w_raw, -lim.omega_max, lim.omega_max)
     saturated = (v_cmd != v_raw) | (w_cmd != w_raw)
 
     integral = _integral(g.integral, e, saturated, p, dt)

@@ -29,7 +29,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from agents.geometry import Array, discs_block, wrap
+from agents.geometry import Array, clamp, discs_block, stack_last, wrap
 
 PHASINGS = ("paper", "occlusion_aware")
 
@@ -90,7 +90,7 @@ def blocked(target: Array, theta: Array, radius: float, centers: Array, radii: A
     [rad, from the UAV to the target] has its line of sight crossed by an obstacle disc (the world's test)."""
     t = np.asarray(target, dtype=float)
     th = np.asarray(theta, dtype=float)
-    uav = t - radius * np.stack([np.cos(th), np.sin(th)], -1)
+    uav = t - radius * stack_last(np.cos(th), np.sin(th))
     return discs_block(uav, np.broadcast_to(t, uav.shape), centers, radii)
 
 
@@ -188,10 +188,10 @@ class Shadows:
         """For a UAV at rel (..., 2) [m, from the target estimate `target` (..., 2)]."""
         o = sh.centers - target[..., None, :]  # (..., k, 2) obstacles from the target
         dist = np.hypot(o[..., 0], o[..., 1])
-        half = np.arcsin(np.clip((sh.radii + sh.margin) / np.maximum(dist, 1e-9), 0.0, 1.0))
+        half = np.arcsin(clamp((sh.radii + sh.margin) / np.maximum(dist, 1e-9), 0.0, 1.0))
         beta = np.arctan2(rel[..., 1], rel[..., 0])[..., None]  # (..., 1) bearing of the UAV from the target
         r = np.hypot(rel[..., 0], rel[..., 1])
-        beyond = np.clip((r[..., None] - dist - sh.radii) / 50.0, 0.0, 1.0)
+        beyond = clamp((r[..., None] - dist - sh.radii) / 50.0, 0.0, 1.0)
         return cls(wrap(beta - np.arctan2(o[..., 1], o[..., 0])), half, beyond, r)
 
 
@@ -203,8 +203,8 @@ def shadow_push(rel: Array, target: Array, sh: Approach, at: Shadows | None = No
     from the target and grows with range beyond (up to 3 times): a UAV far out must move farther to leave a
     wedge, and at a fixed speed it would not keep up with the wedge turning as the target moves past the obstacle."""
     s = Shadows.of(rel, target, sh) if at is None else at
-    inside = np.clip((s.half - np.abs(s.d)) / 0.05, 0.0, 1.0)
-    speed = sh.push * np.clip(s.r / sh.push_range, 1.0, 3.0)  # (...) [m/s]
+    inside = clamp((s.half - np.abs(s.d)) / 0.05, 0.0, 1.0)
+    speed = sh.push * clamp(s.r / sh.push_range, 1.0, 3.0)  # (...) [m/s]
     return speed * (np.tanh(s.d / 0.02) * inside * s.beyond).sum(-1)  # tanh: the nearer edge, smooth across the centre
 
 
@@ -221,5 +221,5 @@ def shadow_hold(rel: Array, target: Array, sh: Approach, direction: int, peers_b
     on the circle."""
     s = Shadows.of(rel, target, sh) if at is None else at
     before = -direction * s.d - s.half  # (..., k) [rad] > 0: short of the entry edge (along the circling)
-    w = np.clip(1.0 - before / sh.hold_band, 0.0, 1.0) * (before >= 0.0)
+    w = clamp(1.0 - before / sh.hold_band, 0.0, 1.0) * (before >= 0.0)
     return -direction * sh.hold * np.minimum((w * s.beyond).sum(-1), 1.0) * peers_blind
