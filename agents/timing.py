@@ -14,6 +14,7 @@
   clock filter). dt_sync uses it only when `[decision] clock_correction = true`.
 - `StepTiming`: the loop period, the ages of the inputs at use and deadline misses (a step
   later than one period after it was due), which every status carries.
+- `age`: how old a time stamp is, never below 0.
 """
 from __future__ import annotations
 
@@ -22,6 +23,16 @@ from collections import deque
 from dataclasses import dataclass, field
 
 from protocol.messages import StateTuple
+
+def age(now: float, stamp: float) -> float:
+    """Age [s] at `now` of something stamped `stamp`, never below 0.
+
+    A stamp ahead of our clock is a clock disagreement (a peer's clock ahead of ours, compared raw as the paper
+    does), not news from the future: the thing is as new as now, neither reported with a negative age nor
+    predicted backwards.
+    """
+    return max(0.0, now - stamp)
+
 
 SOURCE_WINDOW = 10.0  # [s] a source's offset is the minimum over this long (a restarted source is followed within it)
 PEER_SAMPLES = 32  # NTP samples kept per peer (3.2 s of tuples at T_pub = 0.1 s)

@@ -5,22 +5,13 @@ import math
 from dataclasses import dataclass, field, replace
 
 from agents.geometry import dead_reckon
+from agents.timing import age
 from protocol.messages import SOURCE_NONE, SOURCE_OWN, SOURCE_PREDICTED, SOURCE_SHARED, TargetState
-
-
-def age_of(ts: TargetState, now: float) -> float:
-    """Age [s] of a target state at `now`, never below 0.
-
-    A time stamp ahead of our clock is a clock disagreement (a peer's clock ahead of ours, compared raw as the
-    paper does), not a state from the future: the state is taken as new as now, neither reported with a negative
-    age nor predicted backwards.
-    """
-    return max(0.0, now - ts.t)
 
 
 def predict_target(ts: TargetState, t: float) -> TargetState:
     """Constant-velocity prediction of a target state to time t [s] (SPEC: the Slave predicts by age)."""
-    x, y = dead_reckon(ts.x, ts.y, ts.speed, ts.heading, age_of(ts, t))
+    x, y = dead_reckon(ts.x, ts.y, ts.speed, ts.heading, age(t, ts.t))
     return replace(ts, t=t, x=x, y=y)
 
 
@@ -44,14 +35,14 @@ class TargetStore:
         Order: own measurement if fresh; else the freshest shared state (the Master's on a
         tie); else the newest state of any kind, predicted forward ("predicted").
         """
-        if self.own is not None and age_of(self.own, now) <= fresh:
-            return predict_target(self.own, now), SOURCE_OWN, age_of(self.own, now)
+        if self.own is not None and (a := age(now, self.own.t)) <= fresh:
+            return predict_target(self.own, now), SOURCE_OWN, a
         if self.shared:
             best = max(self.shared.values(), key=lambda s: (s.t, s.source == preferred_peer))
-            if age_of(best, now) <= fresh:
-                return predict_target(best, now), SOURCE_SHARED, age_of(best, now)
+            if (a := age(now, best.t)) <= fresh:
+                return predict_target(best, now), SOURCE_SHARED, a
         candidates = [s for s in [self.own, *self.shared.values()] if s is not None]
         if not candidates:
             return None, SOURCE_NONE, math.inf
         newest = max(candidates, key=lambda s: s.t)
-        return predict_target(newest, now), SOURCE_PREDICTED, age_of(newest, now)
+        return predict_target(newest, now), SOURCE_PREDICTED, age(now, newest.t)

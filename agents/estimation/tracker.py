@@ -17,6 +17,7 @@ from agents.estimation.cv import FilterParams, position_sigma
 from agents.estimation.fusion import pack_cov, unpack_cov
 from agents.estimation.update import fuse_share, own_update, share_state
 from agents.geometry import Array
+from agents.timing import age
 from protocol.messages import SOURCE_NONE, SOURCE_OWN, SOURCE_PREDICTED, SOURCE_SHARED, TargetState
 
 
@@ -38,7 +39,7 @@ class FilteredTarget:
         assert self.track is not None
         key = (t, self._version)
         if self._memo is None or self._memo[0] != key:  # select, sigma and share ask for the same time
-            tr = imm.predict(self.track, np.array(max(t - self.t, 0.0)), self.p)
+            tr = imm.predict(self.track, np.array(age(t, self.t)), self.p)
             self._memo = (key, (tr, *imm.combine(tr)))
         return self._memo[1]
 
@@ -96,8 +97,7 @@ class FilteredTarget:
         if self.track is None:
             return None, SOURCE_NONE, math.inf
         _, x, _ = self._at(now)
-        # never below 0: a share stamped ahead of our clock is a peer clock ahead (agents.decision.targets.age_of)
-        age_own, age_shared = max(0.0, now - self.last_own), max(0.0, now - self.last_shared)
+        age_own, age_shared = age(now, self.last_own), age(now, self.last_shared)
         source = SOURCE_OWN if age_own <= fresh else SOURCE_SHARED if age_shared <= fresh else SOURCE_PREDICTED
         est = TargetState(now, float(x[0]), float(x[1]), float(math.hypot(x[2], x[3])),
                           float(math.atan2(x[3], x[2])), self.uav_id, turn_rate=float(imm.turn_rate(x)))
