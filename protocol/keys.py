@@ -36,6 +36,11 @@ class Keys:
         return f"{self.prefix}/world/truth"
 
     @property
+    def rejected(self) -> str:
+        """Where a recording keeps the payloads its recorder refused (a recording's topic, never put on the bus)."""
+        return f"{self.prefix}/_rejected"
+
+    @property
     def event(self) -> str:
         return f"{self.prefix}/launch/event"
 

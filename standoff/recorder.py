@@ -88,7 +88,7 @@ class McapSink:
 
     def __init__(self, path: Path, sc: Scenario, keys: Keys, clock_mode: str, derive: bool = True) -> None:
         self.keys = keys
-        self.rejected_topic = f"{keys.prefix}/_rejected"
+        self.rejected_topic = keys.rejected
         self.lockstep = clock_mode == "lockstep"
         path.parent.mkdir(parents=True, exist_ok=True)
         self.f = UnbufferedFile(path)

@@ -77,7 +77,7 @@ def load_recording(path: str | Path) -> tuple[Scenario, Trace]:
     events: list[Any] = []
     rejected: Counter[str] = Counter()
     for topic, _schema, doc, _ns in iter_messages(p):
-        if topic == f"{keys.prefix}/_rejected":
+        if topic == keys.rejected:
             rejected[f"{doc.get('key')}: {doc.get('reason')}"] += 1
             continue
         try:

@@ -36,10 +36,11 @@ FINISH_TIMEOUT = 60.0  # [s] for an expected recorder to finish (it exits on the
 
 def load_traffic(path: Path, run: str, new_run: str) -> list[tuple[int, str, bytes]]:
     """(log time ns, key, payload) of every replayable message, in log-time order, keys moved to `new_run`."""
-    old, new = Keys(run).prefix + "/", Keys(new_run).prefix + "/"
+    keys = Keys(run)
+    old, new = keys.prefix + "/", Keys(new_run).prefix + "/"
     out = []
     for topic, _schema, doc, ns in iter_messages(path, raw_only=True, log_time_order=True):
-        if topic.endswith("/_rejected") or not topic.startswith(old):
+        if topic == keys.rejected or not topic.startswith(old):
             continue
         try:
             payload = payload_of(doc)
