@@ -144,8 +144,8 @@ def _check_number(name: str, v: float) -> None:
 
 
 # Validation is compiled once per message class into one checker per field: the reflection (fields, type
-# hints, ranges) is paid at the first message, not on every one (a status decoded in 83 us before, most of
-# it dataclasses.fields and typing calls). A checker takes (value, path of its container) and returns the
+# hints, ranges) is paid once, not on every message (a status decoded in 61 us before, 17.9 us after:
+# `standoff bench`'s decode_us). A checker takes (value, path of its container) and returns the
 # value as the message holds it; the field's own path is only built for an error message.
 Check = Callable[[Any, str], Any]
 
@@ -228,17 +228,13 @@ def _builder(cls: type) -> Callable[[Any, str], Any]:
     return build
 
 
-def _build(cls: type, data: Any, path: str) -> Any:
-    return _builder(cls)(data, path)
-
-
 for _cls in KINDS.values():  # compiled at import: a field type the codec cannot check fails here, not on a peer's message
     _builder(_cls)
 
 
 def from_plain(kind: str, body: dict[str, Any]) -> Any:
     """The message of `kind` from its plain map (as recorded), validated like a received one."""
-    return _build(KINDS[kind], body, kind)
+    return _builder(KINDS[kind])(body, kind)
 
 
 def decode(data: bytes, expect_kind: str | None = None, expect_uav: int | None = None) -> Envelope:
@@ -261,7 +257,7 @@ def decode(data: bytes, expect_kind: str | None = None, expect_uav: int | None =
     for n in ("tick", "i"):
         if isinstance(raw[n], bool) or not isinstance(raw[n], int) or not 0 <= raw[n] <= MAX_TICK:
             raise DecodeError("bad_field", f"envelope {n} = {raw[n]!r}")
-    body = _build(KINDS[kind], raw["b"], kind)
+    body = _builder(KINDS[kind])(raw["b"], kind)
     if expect_uav is not None and getattr(body, "uav", expect_uav) != expect_uav:
         raise DecodeError("sender_mismatch", f"{kind} from uav {body.uav} on the key of uav {expect_uav}")
     return Envelope(kind, raw["tick"], raw["i"], body, raw["b"])

@@ -33,7 +33,8 @@ def step_vehicle(state: VehicleState, speed_cmd: Array, yaw_rate_cmd: Array, lim
                  wind: Array | None = None) -> VehicleState:
     """Advance by dt [s] under constant yaw rate and constant acceleration (exact for that input), carried by
     `wind` (..., 2) [m/s, world frame], constant over the tick (None: still air)."""
-    # no command (nan): hold the speed, fly straight (np.where, not np.nan_to_num: 30 us a call; an inf is clamped alike)
+    # no command (nan): hold the speed, fly straight. np.where, not np.nan_to_num: 1.4 against 6.9 us a call on
+    # one UAV (timeit); an inf is clamped alike
     v_target = clamp(np.where(np.isnan(speed_cmd), state.speed, speed_cmd), limits.v_min, limits.v_max)
     dv = clamp(v_target - state.speed, -limits.a_max * dt, limits.a_max * dt)
     v_new = clamp(state.speed + dv, limits.v_min, limits.v_max)
