@@ -155,15 +155,15 @@ class Run:
                 p.wait()
 
 
-def _at_tick(ep: str, run: str, tick: int, timeout: float, fault: Callable[[], None]) -> bool:
+def _at_tick(ep: str, run: str, tick: int, fault: Callable[[], None], notes: list[str], timeout: float = 300.0) -> None:
     """Run `fault` as soon as the world's clock reaches `tick` (a Zenoh session on the world's endpoint), or after
-    `timeout` [s] if it never does; whether it was on time."""
+    `timeout` [s] if it never does, which goes into the cell's `notes`."""
     from protocol.codec import DecodeError, decode
     from protocol.keys import Keys
     from runtime.transport import open_session
 
     reached = threading.Event()  # set on Zenoh's thread: the fault follows the tick at once, not on a poll
-    # (a lockstep world does ~400 ticks a second: a 50 ms poll put the fault 20-40 ticks late)
+    # (a lockstep world does ~400 ticks a second: a 50 ms poll put a kill 16 ticks late in one matrix run, 42 in a test)
 
     def on_clock(s: Any) -> None:
         try:
@@ -175,10 +175,11 @@ def _at_tick(ep: str, run: str, tick: int, timeout: float, fault: Callable[[], N
     ns = argparse.Namespace(connect=[ep], listen=["tcp/127.0.0.1:0"], mode="peer", run=run)
     with open_session(ns) as session:
         sub = session.declare_subscriber(Keys(run).clock, on_clock)
-        ok = reached.wait(timeout)
+        on_time = reached.wait(timeout)
         fault()  # before the session closes, which takes a while
         del sub
-    return ok
+    if not on_time:
+        notes.append(f"the world never reached tick {tick} in {timeout:.0f} s: injected then")
 
 
 def run_cell(sc: Scenario, cell: Cell, cfg: Path, folder: Path) -> dict[str, Any]:
@@ -200,8 +201,7 @@ def run_cell(sc: Scenario, cell: Cell, cfg: Path, folder: Path) -> dict[str, Any
             r.start("launch", launch + ["--only", "world,record,agent:1"])
             r.start("agent:2", ["agent", str(cfg), "--id", "2", "--connect", ep, "--world-timeout", "15", *net])
             hit = signal.SIGKILL if cell.process == "agent_restart" else signal.SIGSTOP
-            if not _at_tick(ep, run, fault_tick, 300, lambda: r.signal("agent:2", hit)):
-                notes.append(f"the world never reached tick {fault_tick} in 300 s: injected then")
+            _at_tick(ep, run, fault_tick, lambda: r.signal("agent:2", hit), notes)
             if cell.process == "agent_restart":
                 r.procs["agent:2"].wait()
                 notes.append(f"agent 2 killed at tick {fault_tick}")
@@ -216,16 +216,14 @@ def run_cell(sc: Scenario, cell: Cell, cfg: Path, folder: Path) -> dict[str, Any
         elif cell.process == "recorder_kill":
             r.start("launch", launch + ["--only", "world,agent:1,agent:2"])
             r.start("record", ["record", str(cfg), "-o", str(out), "--connect", ep, *net])
-            if not _at_tick(ep, run, fault_tick, 300, lambda: r.signal("record", signal.SIGKILL)):
-                notes.append(f"the world never reached tick {fault_tick} in 300 s: injected then")
+            _at_tick(ep, run, fault_tick, lambda: r.signal("record", signal.SIGKILL), notes)
             r.procs.pop("record").wait()
             r.rcs["record (killed)"] = -9
         elif cell.process == "world_restart":
             r.start("launch", launch + ["--only", "record,agent:1,agent:2"])
             world = ["world", str(cfg), "--listen", ep, "--wait-for", "agents,record", "--run", run, "--expect", net[3], *sets]
             r.start("world", world)
-            if not _at_tick(ep, run, fault_tick, 300, lambda: r.signal("world", signal.SIGKILL)):
-                notes.append(f"the world never reached tick {fault_tick} in 300 s: injected then")
+            _at_tick(ep, run, fault_tick, lambda: r.signal("world", signal.SIGKILL), notes)
             r.procs.pop("world").wait()
             r.rcs["world (killed)"] = -9
             notes.append(f"world killed at tick {fault_tick}, restarted after 3 s")
