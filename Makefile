@@ -19,11 +19,11 @@ $(STAMP): requirements.lock pyproject.toml
 demo: $(STAMP)
 	$(BIN)/standoff launch configs/s3_occlusion.toml --check-sim
 
-# Two workers, one test file each at a time (a file's process runs share ports and fixtures);
-# then, alone, the few tests that assert on wall-clock timing (real-time runs, lease detection).
+# The computing tests on two workers (one test file each at a time: a file's process runs share ports
+# and fixtures) at nice +10, and beside them, at normal priority, the tests that run on the wall clock
+# (real-time runs, leases, SITL); tests/suite.py says why. ARGS go to both halves (e.g. ARGS="-x").
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "not serial" --durations=25
-	$(BIN)/python -m pytest -q -m serial --durations=10
+	$(BIN)/python tests/suite.py $(ARGS)
 
 protocol-doc: $(STAMP)
 	$(BIN)/standoff protocol-doc -o docs/PROTOCOL.md
