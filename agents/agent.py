@@ -17,7 +17,7 @@ from agents.decision.targets import TargetStore
 from agents.estimation import FilteredTarget, FilterParams, wind_measurement, wind_update
 from agents.geometry import dead_reckon
 from agents.guidance import GuidanceInput, GuidanceParams, guidance_step
-from agents.guidance import phasing
+from agents.guidance import phasing, scalar
 from agents.guidance.phasing import PhasingParams
 from agents.timing import StepTiming
 from protocol.messages import (
@@ -67,7 +67,7 @@ class Agent:
         self.targets: TargetStore | FilteredTarget = (
             FilteredTarget(cfg.uav_id, cfg.target_filter) if cfg.target_filter.filtered else TargetStore())
         self.neighbours = set(self.peers if cfg.neighbours is None else cfg.neighbours)
-        self.integral = np.array(0.0)  # [m s] PI state of the guidance law
+        self.integral = 0.0  # [m s] PI state of the guidance law
         self.pub_every = max(1, round(cfg.decision.t_pub / cfg.dt))
         self.slot = -1  # decision slot (tick // pub_every) of the last decision tick
         self.timing = StepTiming(cfg.dt)
@@ -120,27 +120,33 @@ class Agent:
         else:
             if due:
                 self._choose_phasing(t, pose, est.x, est.y, est.speed, est.heading)
-            peer_theta, peer_a, peer_offset = self._peer_phase(t, est.x, est.y)
-            gi = GuidanceInput(
-                position=np.array([pose.x, pose.y]),
-                heading=np.array(pose.heading),
-                speed=np.array(pose.speed),
-                target_position=np.array([est.x, est.y]),
-                target_velocity=np.array([est.speed * math.cos(est.heading), est.speed * math.sin(est.heading)]),
-                peer_theta=peer_theta,
-                peer_adjacency=peer_a,
-                peer_offset=peer_offset,
-                integral=self.integral,
-                wind=self.wind if windy else None,
-                air_heading=np.array(pose.yaw) if windy else None,
-                airspeed=np.array(pose.airspeed) if windy else None,
-                approach=self.approach,
-                peers_blind=np.array(self._peers_blind(t)) if self.approach is not None and self.approach.holds() else None,
-            )
-            out = guidance_step(gi, g, self.cfg.dt)
-            self.integral = out.integral
-            v_cmd, w_cmd = float(out.speed_cmd), float(out.yaw_rate_cmd)
-            e, theta = float(out.range_error), float(out.theta)
+            peer_theta, peer_offset = self._peer_phase(t, est.x, est.y)
+            vtx, vty = est.speed * math.cos(est.heading), est.speed * math.sin(est.heading)  # [m/s, world frame]
+            if scalar.eligible(g, math.hypot(vtx, vty), windy, self.approach):  # the common case, on floats
+                v_cmd, w_cmd, self.integral, e, theta = scalar.vvf_step(
+                    pose.x, pose.y, pose.heading, pose.speed, est.x, est.y, vtx, vty, peer_theta, peer_offset,
+                    self.integral, g, self.cfg.dt)
+            else:
+                gi = GuidanceInput(
+                    position=np.array([pose.x, pose.y]),
+                    heading=np.array(pose.heading),
+                    speed=np.array(pose.speed),
+                    target_position=np.array([est.x, est.y]),
+                    target_velocity=np.array([vtx, vty]),
+                    peer_theta=np.array(peer_theta),
+                    peer_adjacency=np.ones(len(peer_theta)),
+                    peer_offset=np.array(peer_offset),
+                    integral=np.array(self.integral),
+                    wind=self.wind if windy else None,
+                    air_heading=np.array(pose.yaw) if windy else None,
+                    airspeed=np.array(pose.airspeed) if windy else None,
+                    approach=self.approach,
+                    peers_blind=np.array(self._peers_blind(t)) if self.approach is not None and self.approach.holds() else None,
+                )
+                out = guidance_step(gi, g, self.cfg.dt)
+                self.integral = float(out.integral)
+                v_cmd, w_cmd = float(out.speed_cmd), float(out.yaw_rate_cmd)
+                e, theta = float(out.range_error), float(out.theta)
 
         cmd = Command(self.cfg.uav_id, tick, t, v_cmd, w_cmd)
         c = dec.counters
@@ -219,7 +225,8 @@ class Agent:
             out[j] = math.atan2(yt - yj, xt - xj)
         return out
 
-    def _peer_phase(self, t: float, xt: float, yt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The consensus's peers: theta_j of every neighbour of the configured graph that is heard (a_ij = 1)."""
+    def _peer_phase(self, t: float, xt: float, yt: float) -> tuple[list[float], list[float]]:
+        """The consensus's peers: theta_j [rad] and Delta_ij [rad] of every neighbour of the configured graph that is
+        heard (a_ij = 1 for each)."""
         heard = [(th, self.offsets[j]) for j, th in self._peer_thetas(t, xt, yt).items() if j in self.neighbours]
-        return np.array([h[0] for h in heard]), np.ones(len(heard)), np.array([h[1] for h in heard])
+        return [h[0] for h in heard], [h[1] for h in heard]

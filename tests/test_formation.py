@@ -55,9 +55,9 @@ def test_consensus_uses_only_the_graph_neighbours() -> None:
     agent = Agent(agent_config(sc, 1))
     inbox = [StateTuple(j, 1, 0.0, 1, 1, 100.0 * j, 0.0, 0.0, 15.0, 3) for j in (2, 3, 4)]
     agent.step(0, 0.0, Pose(1, 0, 0.0, 0.0, 0.0, 0.0, 15.0), SensorReading(1, 0, TargetState(0.0, 500.0, 0.0, 0.0, 0.0, 1)), inbox)
-    theta, adj, offset = agent._peer_phase(0.0, 500.0, 0.0)
-    assert len(theta) == 2 and adj.tolist() == [1.0, 1.0]
-    assert offset.tolist() == pytest.approx([(1 - 2) * math.pi / 2, (1 - 4) * math.pi / 2])
+    theta, offset = agent._peer_phase(0.0, 500.0, 0.0)  # a_ij = 1 for each of them
+    assert len(theta) == 2
+    assert offset == pytest.approx([(1 - 2) * math.pi / 2, (1 - 4) * math.pi / 2])
 
 
 @pytest.mark.parametrize(("name", "spacing_deg"), [("s6_three_uavs", 120.0), ("s7_four_uavs_ring", 90.0)])

@@ -155,3 +155,56 @@ def test_fast_target_stations_are_distinct_and_match_the_consensus_offsets() -> 
         s2, _ = station(np.array(th2), vel, np.array([th1]), np.ones(1), np.array([np.pi]), p)
         assert abs(np.cos(s1 - s2) + 1.0) < 1e-9  # 180 deg apart
         assert max(abs(np.sin(s1 - chi)), abs(np.sin(s2 - chi))) < 1e-9  # both on the target's track (behind, ahead)
+
+
+@pytest.mark.parametrize("peers", [0, 1, 3])
+def test_the_agents_float_path_computes_what_guidance_step_does(peers: int) -> None:
+    """agents/guidance/scalar.py is the VVF's tick on floats; it must agree with the law's definition over numpy
+    wherever `eligible` sends the agent to it: on and off the circle, inside it, near the integral band, with
+    saturating turns, target speeds up to the fast-target switch, 0-3 heard neighbours."""
+    from agents.guidance import scalar
+
+    rng = np.random.default_rng(7)
+    p = GuidanceParams()
+    worst = np.zeros(5)
+    n_sat = n_int = 0
+    for k in range(3000):
+        band = k % 3  # a third near the circle (the integral band), a third within 60 m, a third anywhere
+        r = p.radius + (rng.uniform(-1.5, 1.5) if band == 0 else rng.uniform(-60, 60) if band == 1 else rng.uniform(-190, 900))
+        a = rng.uniform(-math.pi, math.pi)
+        xt, yt = rng.uniform(-2000, 2000, 2)
+        w, chi = rng.uniform(0.0, p.fast_lo), rng.uniform(-math.pi, math.pi)
+        vt = (w * math.cos(chi), w * math.sin(chi))
+        x, y = xt + r * math.cos(a), yt + r * math.sin(a)
+        psi, v = rng.uniform(-math.pi, math.pi), rng.uniform(7.0, 23.0)
+        if band == 0:  # on the circle, flying along it (CCW): the integral runs where nothing saturates
+            los = math.atan2(yt - y, xt - x)
+            psi, v, vt = math.atan2(-math.cos(los), math.sin(los)) + rng.normal(0.0, 0.02), rng.uniform(14.0, 16.0), (0.0, 0.0)
+        th = list(rng.uniform(-math.pi, math.pi, peers))
+        dl = list(rng.uniform(-math.pi, math.pi, peers))
+        integral = rng.uniform(-400.0, 400.0)
+        assert scalar.eligible(p, math.hypot(*vt), False, None)
+        got = scalar.vvf_step(x, y, psi, v, xt, yt, vt[0], vt[1], th, dl, integral, p, DT)
+        ref = guidance_step(GuidanceInput(np.array([x, y]), np.array(psi), np.array(v), np.array([xt, yt]), np.array(vt),
+                                          np.array(th), np.ones(peers), np.array(dl), np.array(integral)), p, DT)
+        want = [float(ref.speed_cmd), float(ref.yaw_rate_cmd), float(ref.integral), float(ref.range_error), float(ref.theta)]
+        worst = np.maximum(worst, np.abs(np.array(got) - want))
+        n_sat += bool(ref.saturated)
+        n_int += want[2] != integral
+    assert n_sat > 300 and n_int > 300  # both branches of the integral and of the limits were exercised
+    # [m/s, rad/s, m s, m, rad]: libm's and numpy's sin/cos/atan2/exp may differ in the last bit, and the field's
+    # central difference (a difference of near-equal angles over dt) amplifies that: 8.8e-12 m/s worst seen
+    assert np.all(worst <= [1e-9, 1e-12, 1e-9, 1e-9, 1e-12]), worst
+
+
+def test_the_float_path_is_not_taken_where_the_law_does_more() -> None:
+    from agents.guidance import scalar
+    from agents.guidance.phasing import Approach, PhasingParams
+
+    p = GuidanceParams()
+    assert scalar.eligible(p, p.fast_lo, False, None)
+    assert not scalar.eligible(p, p.fast_lo + 1e-6, False, None)  # stations and weaving
+    assert not scalar.eligible(p, 2.0, True, None)  # airspeed and heading-rate commands in wind
+    assert not scalar.eligible(p.with_law("lvf"), 2.0, False, None)
+    ap = Approach.of(replace(PhasingParams(), mode="occlusion_aware"), np.zeros((1, 2)), np.ones(1))
+    assert ap is not None and not scalar.eligible(p, 2.0, False, ap)
