@@ -28,7 +28,6 @@ import argparse
 import logging
 import time
 from collections import defaultdict
-from dataclasses import replace
 from typing import Any
 
 import zenoh
@@ -40,7 +39,7 @@ from agents.timing import PeerClocks, SourceClock
 from configs.scenario import Scenario
 from protocol.codec import encode
 from protocol.keys import Keys
-from protocol.messages import Clock, PeerMessage, StateTuple, TargetShare
+from protocol.messages import Clock, PeerMessage, StateTuple, TargetShare, evolve
 from runtime.health import HealthSampler
 from runtime.inbox import Inbox, Received
 from runtime.lifecycle import stop_event
@@ -141,7 +140,7 @@ class AgentNode:
                 src = self.vehicle_clock if r.key == "mavlink" else self.world_clock
                 rx = self.own_time(r.rx)
                 src.observe(b.t, rx)
-                self.inputs.add_pose(replace(b, t=b.t + src.offset))
+                self.inputs.add_pose(evolve(b, t=b.t + src.offset))
         elif r.kind == "sensor" and r.uav == self.i:
             if not rt:
                 self.sensor_ticks.add(b.tick)
@@ -149,7 +148,7 @@ class AgentNode:
             elif self.epoch is not None:
                 rx = self.own_time(r.rx)
                 self.world_clock.observe(b.target.t, rx)
-                self.inputs.add_sensor(replace(b, target=replace(b.target, t=b.target.t + self.world_clock.offset)))
+                self.inputs.add_sensor(evolve(b, target=evolve(b.target, t=b.target.t + self.world_clock.offset)))
         elif r.kind in ("tuple", "target") and r.uav is not None and r.uav != self.i:
             if rt:
                 if self.epoch is not None:
@@ -249,7 +248,7 @@ class AgentNode:
         for n, msg in enumerate(out.outbox):
             if isinstance(msg, StateTuple):
                 if echo is not None:
-                    msg = replace(msg, echo_uav=echo[0], echo_t_send=echo[1], echo_t_rx=echo[2])
+                    msg = evolve(msg, echo_uav=echo[0], echo_t_send=echo[1], echo_t_rx=echo[2])
                 pubs["tuple"].put(encode(msg, tick, n))
             else:
                 pubs["target"].put(encode(msg, tick, n))
@@ -263,7 +262,7 @@ class AgentNode:
         if self.adapter is not None:  # the vehicle takes it first; in lockstep, confirmed before the barrier closes
             c = out.command
             self.adapter.command(c.t, c.speed, c.yaw_rate, heading, confirm=not rt)
-        pubs["cmd"].put(encode(replace(out.command, peer_sent=len(out.outbox)), tick))
+        pubs["cmd"].put(encode(evolve(out.command, peer_sent=len(out.outbox)), tick))
 
     def _drain(self, block: float) -> None:
         r = self.inbox.get(block)
@@ -300,9 +299,9 @@ class AgentNode:
             if self.correct_clocks:
                 off = self.peer_clocks.offset(m.uav)
                 if isinstance(m, StateTuple):
-                    m = replace(m, t_send=m.t_send - off)
+                    m = evolve(m, t_send=m.t_send - off)
                 elif isinstance(m, TargetShare):
-                    m = replace(m, t_send=m.t_send - off, target=replace(m.target, t=m.target.t - off))
+                    m = evolve(m, t_send=m.t_send - off, target=evolve(m.target, t=m.target.t - off))
             out.append(m)
         return out
 

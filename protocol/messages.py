@@ -7,6 +7,9 @@ Times are the *sender's* clock [s]; positions are world frame (x east, y north) 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, TypeVar
+
+M = TypeVar("M")
 
 # Observation / role vocabularies, shared by agents, metrics and reports.
 ROLE_NONE, ROLE_MASTER, ROLE_SLAVE = "none", "master", "slave"
@@ -235,3 +238,20 @@ class Health:
     work_ms_p50: float  # [ms] wall time of one loop iteration's work (step, publish, write), median over the last interval
     work_ms_max: float  # [ms] its maximum over the interval
     iterations: int  # loop iterations with work in the interval
+
+
+def evolve(msg: M, **changes: Any) -> M:
+    """dataclasses.replace for these messages: a copy of `msg` with `changes`, for the per-tick paths.
+
+    replace re-runs __init__ through the fields' introspection (~15 us for a Status under cProfile); the
+    messages are frozen dataclasses with no __post_init__ and no InitVar, so a copy of the instance's
+    fields with some overwritten is the same object, in ~1 us. An unknown field is a TypeError, as in replace.
+    """
+    fields = type(msg).__dataclass_fields__  # type: ignore[attr-defined]
+    for k in changes:
+        if k not in fields:
+            raise TypeError(f"{type(msg).__name__} has no field {k!r}")
+    new = object.__new__(type(msg))
+    new.__dict__.update(msg.__dict__)
+    new.__dict__.update(changes)
+    return new

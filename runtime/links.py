@@ -8,10 +8,10 @@ run and the in-process runner make identical decisions for identical traffic.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
-from protocol.messages import Status
+from protocol.messages import Status, evolve
 
 from runtime.rng import STREAM_LINK, stream
 
@@ -83,6 +83,6 @@ def link_emulators(links: Mapping[tuple[int, int], LinkParams], ids: Sequence[in
 def with_link_counters(status: Status, links_in: dict[int, LinkEmulator], **more: Any) -> Status:
     """The status with the counters of the links into that UAV (the transport, not the agent, knows them), and
     any `more` fields the process knows, in one copy (a Status has ~40 fields: ~24 us a copy, under cProfile)."""
-    return replace(status, link_offered=sum(e.counters.sent for e in links_in.values()),
+    return evolve(status, link_offered=sum(e.counters.sent for e in links_in.values()),
                    link_dropped=sum(e.counters.dropped for e in links_in.values()),
                    link_delayed=sum(e.counters.delayed for e in links_in.values()), **more)

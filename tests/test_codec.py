@@ -146,3 +146,22 @@ def test_replayed_messages_are_rejected_as_stale() -> None:
         inbox.on_sample(Sample(key, payload))
     assert inbox.q.qsize() == 4 and inbox.rejected == {"stale": 3}  # the three exact repeats
     assert inbox.rejected_total == 3
+
+
+@pytest.mark.parametrize("msg", SAMPLES, ids=lambda m: type(m).__name__)
+def test_evolve_makes_what_dataclasses_replace_makes(msg) -> None:
+    """The per-tick copy-with-changes (messages.evolve) against dataclasses.replace, field by field."""
+    import dataclasses
+
+    from protocol.messages import evolve
+
+    assert not hasattr(type(msg), "__post_init__")  # what evolve relies on
+    first = dataclasses.fields(msg)[-1]
+    value = getattr(msg, first.name)
+    other = value + 1 if isinstance(value, (int, float)) and not isinstance(value, bool) else value
+    a, b = evolve(msg, **{first.name: other}), dataclasses.replace(msg, **{first.name: other})
+    assert a == b and type(a) is type(b) and a is not msg and getattr(msg, first.name) == value
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        setattr(a, first.name, value)  # still frozen
+    with pytest.raises(TypeError, match="no field 'nope'"):
+        evolve(msg, nope=1)

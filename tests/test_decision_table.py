@@ -195,3 +195,22 @@ def test_two_uavs_agree_on_the_master_despite_tuple_latency(lag_ticks: int) -> N
         worst = max(worst, disagree_run)
     assert worst <= lag_ticks + 1
     assert a.master == b.master == 2  # UAV 1 lost sight, UAV 2 took over and keeps it (D = 0 after)
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_the_agents_one_decision_equals_the_vectorised_rule_on_every_state(n: int) -> None:
+    """priority.arbitrate_one (the agent's decision tick, on ints) against arbitrate, over every (s(t), s(t-1)) of
+    every UAV, every Master held (none, or any of them) and streaks with ties and without."""
+    from agents.decision.priority import arbitrate_one
+
+    ids = list(range(1, n + 1))
+    seen = set()
+    for bits in itertools.product([0, 1], repeat=2 * n):
+        s_now, s_prev = list(bits[:n]), list(bits[n:])
+        for streak in itertools.product([0, 3, 7], repeat=n):
+            for master in [0, *ids]:
+                want = int(arbitrate(s_now, s_prev, list(streak), ids, [True] * n, master))
+                assert arbitrate_one(s_now, s_prev, list(streak), ids, master) == want, (s_now, s_prev, streak, master)
+                seen.add(want)
+    assert seen == {-1, 0, *ids}  # every outcome occurred
+    assert arbitrate_one([1], [1], [4], [1], 1) == -1  # alone: nothing to arbitrate, as arbitrate says

@@ -63,6 +63,27 @@ def arbitrate(s_now: ArrayLike, s_prev: ArrayLike, streak: ArrayLike, ids: Array
     return np.where(sum_last(h) >= 2, d, INVALID).astype(np.int64)
 
 
+def arbitrate_one(s_now: list[int], s_prev: list[int], streak: list[int], ids: list[int], master: int) -> int:
+    """arbitrate for one decision, every UAV in `ids` heard, on Python ints: the agent's decision tick (numpy's
+    per-call overhead made arbitrate ~30 us of a ~40 us step). The same rule; tests/test_decision_table.py checks
+    both agree on every state of two and three UAVs."""
+    if len(ids) < 2:
+        return INVALID
+    cont = [i for i, a, b in zip(ids, s_now, s_prev) if a == 1 and b == 1]
+    score = {i: k * 1024 - i for i, k in zip(ids, streak)}  # as _best: the streak, then the lowest id
+
+    def best(members: list[int]) -> int:
+        return max(members, key=score.__getitem__)
+
+    if len(cont) == 1:
+        return cont[0]
+    if len(cont) >= 2:
+        return KEEP if (master in cont or master == 0) else best(cont)
+    acq = [i for i, a, b in zip(ids, s_now, s_prev) if a == 1 and b != 1]
+    lost = any(a != 1 and b == 1 for a, b in zip(s_now, s_prev))
+    return best(acq) if acq and lost else INVALID
+
+
 def next_streak(streak: ArrayLike, s_now: ArrayLike) -> IntArray:
     """Streak after a decision tick with observability s_now: +1 while seeing, 0 otherwise."""
     return np.where(np.asarray(s_now) == 1, np.asarray(streak, dtype=np.int64) + 1, 0)

@@ -27,7 +27,7 @@ import math
 from collections import deque
 from dataclasses import dataclass, field
 
-from agents.decision.priority import INVALID, KEEP, arbitrate
+from agents.decision.priority import INVALID, KEEP, arbitrate_one
 from agents.decision.table import bootstrap_master
 from protocol.messages import (
     MODE_DUAL,
@@ -162,7 +162,7 @@ class DecisionLayer:
         s_now = [mine[0], *(tp.s_now for tp in tups)]
         s_prev = [mine[1], *(tp.s_prev for tp in tups)]
         streak = [mine[2], *(tp.streak for tp in tups)]
-        return int(arbitrate(s_now, s_prev, streak, ids, [True] * len(ids), self.master))
+        return arbitrate_one(s_now, s_prev, streak, ids, self.master)
 
     def _own_at(self, t: float) -> tuple[int, int, int]:
         """Own (s(t), s(t-1), streak) of the decision tick a peer's tuple sent at t belongs with: the newest not

@@ -2,17 +2,17 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 from agents.geometry import dead_reckon
 from agents.timing import age
-from protocol.messages import SOURCE_NONE, SOURCE_OWN, SOURCE_PREDICTED, SOURCE_SHARED, TargetState
+from protocol.messages import SOURCE_NONE, SOURCE_OWN, SOURCE_PREDICTED, SOURCE_SHARED, TargetState, evolve
 
 
 def predict_target(ts: TargetState, t: float) -> TargetState:
     """Constant-velocity prediction of a target state to time t [s] (SPEC: the Slave predicts by age)."""
     x, y = dead_reckon(ts.x, ts.y, ts.speed, ts.heading, age(t, ts.t))
-    return replace(ts, t=t, x=x, y=y)
+    return evolve(ts, t=t, x=x, y=y)
 
 
 @dataclass
