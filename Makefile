@@ -21,7 +21,7 @@ demo: $(STAMP)
 
 # The computing tests on two workers (one test file each at a time: a file's process runs share ports
 # and fixtures) at nice +10, and beside them, at normal priority, the tests that run on the wall clock
-# (real-time runs, leases, SITL); tests/suite.py says why. ARGS go to both halves (e.g. ARGS="-x").
+# (real-time runs, leases, SITL); tests/suite.py says why. ARGS go to every stream (e.g. ARGS="-x").
 test: $(STAMP)
 	$(BIN)/python tests/suite.py $(ARGS)
 

@@ -1,15 +1,18 @@
-"""`make test`: the whole suite, its two halves at once.
+"""`make test`: the whole suite, in three streams at once.
 
 The wall-clock tests (marker `serial`: real-time runs, leases, SITL autopilots) mostly wait on
 the clock; the rest mostly compute. Run one after the other they took ~8 + ~9 min on 2 cores.
-Here the computing half runs on two pytest workers at a lower CPU priority (nice +10) while the
-clock half runs beside it at normal priority, so a real-time process that wakes gets its core
-at once: the clock half sees a loaded machine, which its bounds are set for (they hold with one
-busy process per core at *normal* priority, docs/REALTIME.md), and neither waits for the other.
+Here the computing tests run on two pytest workers at a lower CPU priority (nice +10) while the
+wall-clock tests run beside them at normal priority, so a real-time process that wakes gets its
+core at once: they see a loaded machine, which their bounds are set for (they hold with one busy
+process per core at *normal* priority, docs/REALTIME.md), and nobody waits for anyone.
+The wall-clock tests are two streams: the SITL autopilots, then the lockstep fault test (it
+computes on both cores for a minute, so it comes after the autopilots' flight, not beside it);
+and every other wall-clock test. Each stream is one pytest process, its tests one at a time.
 
-The clock half's output goes to a log file, printed once the computing half is done. Ctrl-C or
-SIGTERM stops both halves and every process they started (each half in its own session).
-Exit status: 0 only if both halves pass.
+The wall-clock streams' output goes to log files, printed once the computing tests are done.
+Ctrl-C or SIGTERM stops every stream and every process they started (each in its own session).
+Exit status: 0 only if every stream passes (with ARGS, a stream they leave empty counts as passing).
 """
 from __future__ import annotations
 
@@ -24,8 +27,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 PYTEST = [sys.executable, "-m", "pytest", "-q"]
 COMPUTE = PYTEST + ["-n", "2", "--dist", "loadfile", "-m", "not serial", "--durations=25"]
-CLOCK = PYTEST + ["-m", "serial", "--durations=10"]
-NICE = 10  # [-] niceness of the computing half (CFS weight 110 against 1024 at 0)
+AUTOPILOTS = ["tests/test_sitl.py", "tests/test_faults.py"]  # in this order: the fault test after the flight
+CLOCK = {"autopilots + faults": PYTEST + ["-m", "serial", "--durations=10", *AUTOPILOTS],
+         "real time": PYTEST + ["-m", "serial", "--durations=10", *(f"--ignore={f}" for f in AUTOPILOTS)]}
+NICE = 10  # [-] niceness of the computing tests (CFS weight 110 against 1024 at 0)
+NO_TESTS = 5  # pytest's exit status when nothing was selected
 
 
 def _stop(procs: list[subprocess.Popen[bytes]]) -> None:
@@ -45,35 +51,40 @@ def _stop(procs: list[subprocess.Popen[bytes]]) -> None:
 
 
 def main(argv: list[str]) -> int:
-    extra = argv  # passed to both halves (e.g. -x, -k EXPR)
-    with tempfile.NamedTemporaryFile(prefix="standoff-clock-tests-", suffix=".log", delete=False) as log:
-        log_path = Path(log.name)
+    extra = argv  # passed to every stream (e.g. -x, -k EXPR)
     t0 = time.monotonic()
-    with open(log_path, "wb") as out:
-        clock = subprocess.Popen(CLOCK + extra, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT,
-                                 stdin=subprocess.DEVNULL, start_new_session=True)
-        compute = subprocess.Popen(COMPUTE + extra, cwd=ROOT, stdin=subprocess.DEVNULL, start_new_session=True,
-                                   preexec_fn=lambda: os.nice(NICE))
-        procs = [compute, clock]
+    logs = {name: Path(tempfile.mkstemp(prefix="standoff-tests-", suffix=".log")[1]) for name in CLOCK}
+    outs = {name: open(path, "wb") for name, path in logs.items()}
+    clock = {name: subprocess.Popen(argv0 + extra, cwd=ROOT, stdout=outs[name], stderr=subprocess.STDOUT,
+                                    stdin=subprocess.DEVNULL, start_new_session=True) for name, argv0 in CLOCK.items()}
+    compute = subprocess.Popen(COMPUTE + extra, cwd=ROOT, stdin=subprocess.DEVNULL, start_new_session=True,
+                               preexec_fn=lambda: os.nice(NICE))
+    procs = [compute, *clock.values()]
 
-        def on_signal(signum: int, _frame: object) -> None:
-            _stop(procs)
-            sys.exit(128 + signum)
+    def on_signal(signum: int, _frame: object) -> None:
+        _stop(procs)
+        sys.exit(128 + signum)
 
-        signal.signal(signal.SIGINT, on_signal)
-        signal.signal(signal.SIGTERM, on_signal)
-        try:
-            rc_compute = compute.wait()
-            t_compute = time.monotonic() - t0
-            print(f"\n== computing half: exit {rc_compute} after {t_compute:.1f} s; the wall-clock half "
-                  f"({'still running' if clock.poll() is None else 'done'}) logs to {log_path} ==", flush=True)
-            rc_clock = clock.wait()
-        finally:
-            _stop(procs)
-    sys.stdout.write(log_path.read_text(errors="replace"))
-    print(f"== wall-clock half: exit {rc_clock}; whole suite {time.monotonic() - t0:.1f} s ==", flush=True)
-    log_path.unlink(missing_ok=True)
-    return 0 if rc_compute == 0 and rc_clock == 0 else (rc_compute or rc_clock)
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    rcs: dict[str, int] = {}
+    try:
+        rcs["computing"] = compute.wait()
+        print(f"\n== computing tests: exit {rcs['computing']} after {time.monotonic() - t0:.1f} s ==", flush=True)
+        for name, p in clock.items():
+            rcs[name] = p.wait()
+            outs[name].close()
+            print(f"\n== wall-clock tests, {name}: exit {rcs[name]} after {time.monotonic() - t0:.1f} s ==", flush=True)
+            sys.stdout.write(logs[name].read_text(errors="replace"))
+            logs[name].unlink(missing_ok=True)
+    finally:
+        _stop(procs)
+    print(f"== whole suite: {time.monotonic() - t0:.1f} s; "
+          + ", ".join(f"{k} exit {v}" + (" (nothing selected)" if v == NO_TESTS else "") for k, v in rcs.items())
+          + " ==", flush=True)
+    if extra:  # a selection (-k, -m, a path) may leave a stream nothing to run: pytest's 5, not a failure
+        rcs = {k: 0 if v == NO_TESTS else v for k, v in rcs.items()}
+    return 0 if all(v == 0 for v in rcs.values()) else next(v for v in rcs.values() if v != 0)
 
 
 if __name__ == "__main__":
