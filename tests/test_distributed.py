@@ -167,7 +167,7 @@ def test_malformed_payloads_on_every_key_change_nothing_but_the_counters(tmp_pat
     assert all("stale" in procs.log(n) for n in ("agent1", "agent2"))  # the replays were seen and refused by name
 
 
-@pytest.mark.serial  # wall-clock timing: run alone, after the parallel phase
+@pytest.mark.serial  # wall-clock timing: at normal priority, beside the niced computing tests (tests/suite.py)
 def test_realtime_clock_offset_is_measured_and_correction_lets_tuples_through(tmp_path: Path) -> None:
     short = {"duration = 100.0": "duration = 12.0"}
     base = with_text(ROLES, tmp_path / "rt.toml", short)
@@ -190,7 +190,7 @@ def test_realtime_clock_offset_is_measured_and_correction_lets_tuples_through(tm
     assert all(m["counters"]["decisions_invalid"] < 20 for m in s2["uav"].values())
 
 
-@pytest.mark.serial  # wall-clock timing: run alone, after the parallel phase
+@pytest.mark.serial  # wall-clock timing: at normal priority, beside the niced computing tests (tests/suite.py)
 def test_a_hung_agent_is_declared_gone_within_the_lease_and_the_run_goes_on(tmp_path: Path, procs: Procs) -> None:
     import signal
 

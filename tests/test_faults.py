@@ -17,7 +17,7 @@ from standoff.runner import run_scenario
 ROLES = ROOT / "tests" / "data" / "roles.toml"
 
 
-@pytest.mark.serial  # faults injected at wall-clock moments: run alone, after the parallel phase
+@pytest.mark.serial  # the restart is timed by the wall clock (1 s, then start-up): at normal priority, after the SITL flight (tests/suite.py)
 def test_agent_restart_and_world_restart_recover(tmp_path: Path) -> None:
     r = subprocess.run(CLI + ["faults", str(ROLES), "--duration", "300", "--only", "agent_restart,world_restart",
                               "--workdir", str(tmp_path), "--json", "-o", str(tmp_path / "FAULTS.md")],

@@ -331,7 +331,7 @@ def test_s3_flown_over_mavlink_tracks_like_the_zenoh_run(command: str, tmp_path:
     assert np.max(np.abs(tz.pos - tm.pos)) < 1.0  # float32 commands: the same flight to well under a metre
 
 
-@pytest.mark.serial  # wall-clock timing: run alone, after the parallel phase
+@pytest.mark.serial  # wall-clock timing: at normal priority, beside the niced computing tests (tests/suite.py)
 def test_realtime_mavlink_flight_tracks_like_the_inprocess_run(tmp_path: Path) -> None:
     """130 s of S3 in real time, pose over MAVLink (another socket than the sensor): nothing lost, same roles."""
     from standoff.metrics import summarize

@@ -295,7 +295,7 @@ def test_recorder_stopped_by_signal_writes_a_complete_indexed_file(sig: signal.S
     assert 1.0 < tr.t[-1] < 300.0
 
 
-@pytest.mark.serial  # wall-clock timing: run alone, after the parallel phase
+@pytest.mark.serial  # wall-clock timing: at normal priority, beside the niced computing tests (tests/suite.py)
 def test_live_server_advertises_the_channels_and_streams_messages(tmp_path: Path) -> None:
     from websockets.sync.client import connect
 
