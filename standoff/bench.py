@@ -167,10 +167,15 @@ def bench_lockstep(n_uavs: int = 2, seconds: float = 200.0, config: str = "s3_oc
                               ",".join(only), "--run", f"bench{n_uavs}",
                               "-o", str(Path(d) / "b.mcap")], capture_output=True, text=True, timeout=1200)
         log = (Path(d) / "b.logs" / "world.log").read_text()
+        agent_log = (Path(d) / "b.logs" / "agent1.log").read_text()
     m = re.search(r"in ([0-9.]+) s wall: ([0-9.]+) x real time", log)
     if out.returncode != 0 or m is None:
         raise RuntimeError(f"lockstep bench failed: {out.stderr[-2000:]}")
-    return {"wall_s": float(m.group(1)), "speed_factor": float(m.group(2)), "tick_ms": 1000 * float(m.group(1)) / (seconds / sc.dt)}
+    ticks = seconds / sc.dt
+    # where agent 1's wall time went (its "run over" log line, agents/node.py), per tick [ms]
+    spent = {k: 1000.0 * float(v) / ticks for k, v in re.findall(r"(\w+)_s ([0-9.]+)", agent_log.split("wall time:")[-1])}
+    return {"wall_s": float(m.group(1)), "speed_factor": float(m.group(2)), "tick_ms": 1000 * float(m.group(1)) / ticks,
+            "agent1_ms_per_tick": spent}
 
 
 def _with_graph(text: str, graph: str) -> str:
@@ -204,6 +209,7 @@ def main(args: argparse.Namespace) -> int:
         **runner,
         "lockstep_speed_factor": s3["speed_factor"],
         "lockstep_tick_ms": s3["tick_ms"],
+        "lockstep_agent1_ms_per_tick": s3["agent1_ms_per_tick"],
         "lockstep_speed_factor_recorded": s3_recorded["speed_factor"],
         "lockstep_tick_ms_recorded": s3_recorded["tick_ms"],
         "lockstep_speed_factor_n16": n16["speed_factor"],
@@ -246,9 +252,13 @@ def main(args: argparse.Namespace) -> int:
         "| agents | x real time | ms per tick |\n|---|---|---|\n"
         + "".join(f"| {n} | {v['speed_factor']:.1f} | {v['tick_ms']:.2f} |\n" for n, v in res["lockstep_scaling"].items())
         + f"| 16 (ring graph) | {res['lockstep_speed_factor_n16']:.1f} | {res['lockstep_tick_ms_n16']:.2f} |\n"
-        + "\nAll processes share the machine's 2 cores; each agent costs a Python process doing ~0.2 ms of\n"
-        "guidance per tick plus message encoding, and the world waits for the slowest agent every tick.\n"
-        "\n## Monte Carlo batch runner (`standoff montecarlo`, standoff/batch.py)\n\n"
+        + "\nAll processes share the machine's 2 cores, and the world waits for the slowest agent every tick. Where agent 1's\n"
+        "wall time goes, per tick (its `run over` log line; S3, 2 agents, 200 s, the first row of this file):\n\n"
+        "| waiting for the world's clock | clock to all inputs in | agent work | of which Agent.step | of which publishing |\n"
+        "|---|---|---|---|---|\n"
+        + "| {wait_world:.3f} ms | {wait_inputs:.3f} ms | {compute:.3f} ms | {step:.3f} ms | {publish:.3f} ms |\n".format(
+            **res["lockstep_agent1_ms_per_tick"])
+        + "\n## Monte Carlo batch runner (`standoff montecarlo`, standoff/batch.py)\n\n"
         "Whole runs: world (target, LOS, sensor noise), decision, guidance and vehicle vectorised over runs x UAVs, "
         "plus the per-run metrics; one worker process per core, an even share of the runs each. Goals: >= 1e6 "
         "UAV-steps/s, 1000 runs of S3 in < 120 s.\n\n"
