@@ -15,11 +15,24 @@ from standoff.recording import load_recording
 from standoff.runner import run_scenario
 
 ROLES = ROOT / "tests" / "data" / "roles.toml"
+RESTART_WALL_S = 8.0  # [s] kill -> the restarted agent's first command, wall clock (measured 2.2 idle, 3.4 loaded)
+
+
+def _receipt_times(path: Path, kind: str, uav: int) -> dict[int, float]:
+    """tick -> when the recorder received uav's `kind` message of that tick [s, wall clock] (MCAP publish_time)."""
+    from mcap.reader import make_reader
+
+    from protocol.keys import Keys
+    from standoff.recording import scenario_of
+
+    topic = Keys(scenario_of(path)[1]["run"]).uav(uav, kind)
+    with open(path, "rb") as f:
+        return {json.loads(m.data)["tick"]: m.publish_time / 1e9 for _, _, m in make_reader(f).iter_messages(topics=[topic])}
 
 
 @pytest.mark.serial  # the restart is timed by the wall clock (1 s, then start-up): at normal priority, after the SITL flight (tests/suite.py)
 def test_agent_restart_and_world_restart_recover(tmp_path: Path) -> None:
-    r = subprocess.run(CLI + ["faults", str(ROLES), "--duration", "300", "--only", "agent_restart,world_restart",
+    r = subprocess.run(CLI + ["faults", str(ROLES), "--duration", "600", "--only", "agent_restart,world_restart",
                               "--workdir", str(tmp_path), "--json", "-o", str(tmp_path / "FAULTS.md")],
                        cwd=ROOT, capture_output=True, text=True, timeout=480, start_new_session=True)
     assert r.returncode == 0, r.stderr[-3000:]
@@ -32,15 +45,20 @@ def test_agent_restart_and_world_restart_recover(tmp_path: Path) -> None:
     ref = run_scenario(sc)
     assert tw.pos.shape == ref.pos.shape and np.max(np.abs(tw.pos - ref.pos)) <= 1e-9
     # the restarted agent commands its UAV again and brings it back to the circle. In lockstep the world goes on
-    # without a dead agent, so the gap's length in sim time is the restart's wall time times the world's speed
-    # (57 s here, more on a loaded machine): measure it, and bound the return by what the airframe can fly.
+    # without a dead agent, so the gap's length in sim time is the restart's wall time times the world's speed:
+    # 77 s at 35x idle, 103 s at 30x in a loaded `make test` (2026-12-17), and it grows as the world gets faster.
+    # So the restart is bounded in wall time, where it happens (the recorder's receipt times of agent 2's last
+    # command before the kill and first after it: 2.2 s idle, 3.4 s loaded, of which 1 s is the fault runner's
+    # wait), and the run is long enough (600 s, the kill at 180 s) to see the return after such a gap.
     sc2, tr = load_recording(tmp_path / "agent_restart.mcap")
     k, dt = len(tr.t), sc2.dt
     gap = np.flatnonzero(np.isnan(tr.cmd_speed[1]))
     assert gap.size and abs(gap[0] - int(0.3 * k)) <= 40, gap[:3]  # uncommanded from the kill (the fault at 30 %) ...
     assert gap[-1] - gap[0] + 1 == gap.size  # ... in one stretch ...
     back = gap[-1] + 1
-    assert back < int(0.6 * k), f"agent 2 rejoined only at {back * dt:.1f} s"  # ... ending long before the run does
+    rx = _receipt_times(tmp_path / "agent_restart.mcap", "cmd", 2)
+    wall_gap = rx[back] - rx[gap[0] - 1]  # [s] from its last command before the kill to its first after the restart
+    assert wall_gap <= RESTART_WALL_S, f"agent 2 commanded again {wall_gap:.1f} s (wall) after its kill"  # ... soon
     r2 = tr.range_and_los()[0][1]
     err = np.abs(r2 - 200.0)  # [m]
     u, lim = sc2.uavs[1].guidance, sc2.uavs[1].limits
