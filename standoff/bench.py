@@ -122,6 +122,48 @@ def echo(endpoint: str, n: int) -> None:
         del sub, tok
 
 
+def sink(endpoint: str, seconds: float) -> None:
+    """Child process of bench_put: a subscriber to bench/sink/** that does nothing with what it gets."""
+    with zenoh.open(zenoh_config("peer", ["tcp/127.0.0.1:0"], [endpoint])) as s:
+        sub = s.declare_subscriber("bench/sink/**", lambda smp: None)
+        tok = s.liveliness().declare_token("bench/sink")
+        time.sleep(seconds)
+        del sub, tok
+
+
+def bench_put(bursts: int = 2000) -> dict[str, float]:
+    """Wall time of one Zenoh put [us] to a subscriber in another process, as a lockstep tick makes them: bursts of
+    6 puts (the world's per tick) every 1.5 ms, 120 B each; express (what the processes use: the caller writes to the
+    socket) and batched (express=False: Zenoh's transmit thread writes)."""
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    seen: queue.SimpleQueue[int] = queue.SimpleQueue()
+    out: dict[str, float] = {}
+    with zenoh.open(zenoh_config("peer", [ep], [])) as s:
+        live = s.liveliness().declare_subscriber("bench/sink", lambda smp: seen.put(1), history=True)
+        child = subprocess.Popen([sys.executable, "-c", f"from standoff.bench import sink; sink({ep!r}, 60.0)"])
+        try:
+            seen.get(timeout=30)
+            time.sleep(0.3)  # let the child's subscription reach us
+            for express in (True, False):
+                pubs = [s.declare_publisher(f"bench/sink/{i}", express=express,
+                                            congestion_control=zenoh.CongestionControl.BLOCK) for i in range(6)]
+                per_put = []
+                for _ in range(bursts):
+                    t0 = time.perf_counter()
+                    for pb in pubs:
+                        pb.put(b"x" * 120)
+                    per_put.append((time.perf_counter() - t0) / len(pubs))
+                    time.sleep(0.0015)
+                out["put_express_us" if express else "put_batched_us"] = float(np.median(per_put)) * 1e6
+                for pb in pubs:
+                    pb.undeclare()
+        finally:
+            child.kill()
+            child.wait()
+        del live
+    return out
+
+
 def bench_latency(n: int = 2000) -> dict[str, float]:
     """Round trip of a 100-byte message between two processes (Zenoh, loopback TCP, our callback->queue path)."""
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"
@@ -196,6 +238,7 @@ def _n_uav_text(sc: Any, text: str) -> str:
 def main(args: argparse.Namespace) -> int:
     runner = bench_runner()
     lat = bench_latency()
+    put = bench_put()
     s3 = bench_lockstep(2, 200.0)
     s3_jsbsim = bench_lockstep(2, 200.0, "s3_jsbsim.toml")
     s3_recorded = bench_lockstep(2, 200.0, record=True)
@@ -217,6 +260,7 @@ def main(args: argparse.Namespace) -> int:
         "lockstep_speed_factor_jsbsim": s3_jsbsim["speed_factor"],
         "lockstep_tick_ms_jsbsim": s3_jsbsim["tick_ms"],
         **lat,
+        **put,
         "agent_tick_us": bench_agent_tick(),
         "decode_us": bench_decode(),
         "batch_uav_steps_per_s": bench_batch(),
@@ -243,6 +287,8 @@ def main(args: argparse.Namespace) -> int:
         f"{res['lockstep_speed_factor_jsbsim']:.1f} x real time ({res['lockstep_tick_ms_jsbsim']:.2f} ms per tick; goal 10 x) |\n"
         f"| inter-process message latency, one way (half the round trip, 100 B, loopback TCP) | "
         f"p50 {res['latency_p50_us']:.0f} us, p99 {res['latency_p99_us']:.0f} us |\n"
+        f"| one Zenoh put to a subscriber in another process, in bursts of 6 every 1.5 ms (median) | "
+        f"express (as the processes publish) {res['put_express_us']:.1f} us, batched {res['put_batched_us']:.1f} us |\n"
         f"| in-process runner, S3 (2 UAVs, 20 Hz), simulated s per wall s | {res['inprocess_speed_factor']:.1f} x real time "
         f"({res['simulated_s']:.0f} s in {res['inprocess_wall_s']:.2f} s) |\n"
         f"| one agent tick (decision + guidance, Agent.step) | {res['agent_tick_us']:.0f} us |\n"
