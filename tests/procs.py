@@ -36,22 +36,28 @@ class Procs:
         return p.wait(timeout=timeout)
 
     def close(self) -> None:
-        for _, p in self.children:
-            if p.poll() is None:
-                try:
-                    os.killpg(p.pid, signal.SIGINT)
-                except ProcessLookupError:
-                    pass
-        deadline = time.monotonic() + 5
-        for _, p in self.children:
+        stop_groups([p for _, p in self.children], grace=5.0)
+
+
+def stop_groups(procs: list[subprocess.Popen[bytes]], grace: float) -> None:
+    """Stop processes each started in a session of its own: SIGINT to each group (a Python child, pytest among
+    them, unwinds and stops what it started), then SIGKILL to the groups still there after `grace` [s]."""
+    for p in procs:
+        if p.poll() is None:
             try:
-                p.wait(timeout=max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                try:
-                    os.killpg(p.pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
-                p.wait()
+                os.killpg(p.pid, signal.SIGINT)
+            except ProcessLookupError:
+                pass
+    deadline = time.monotonic() + grace
+    for p in procs:
+        try:
+            p.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            p.wait()
 
 
 def launch(config: Path | str, out: Path, *extra: str, timeout: float = 300) -> dict[str, Any]:

@@ -11,7 +11,9 @@ computes on both cores for a minute, so it comes after the autopilots' flight, n
 and every other wall-clock test. Each stream is one pytest process, its tests one at a time.
 
 The wall-clock streams' output goes to log files, printed once the computing tests are done.
-Ctrl-C or SIGTERM stops every stream and every process they started (each in its own session).
+Ctrl-C or SIGTERM sends each stream SIGINT: pytest unwinds, and its tests' finalizers stop the
+processes they started (each in a session of its own). A stream still there after GRACE is killed;
+what its running test had started may then outlive it.
 Exit status: 0 only if every stream passes (with ARGS, a stream they leave empty counts as passing).
 """
 from __future__ import annotations
@@ -24,7 +26,8 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from procs import ROOT, stop_groups  # tests/ is on the path: this file runs as `python tests/suite.py`
+
 PYTEST = [sys.executable, "-m", "pytest", "-q"]
 COMPUTE = PYTEST + ["-n", "2", "--dist", "loadfile", "-m", "not serial", "--durations=25"]
 AUTOPILOTS = ["tests/test_sitl.py", "tests/test_faults.py"]  # in this order: the fault test after the flight
@@ -32,53 +35,51 @@ CLOCK = {"autopilots + faults": PYTEST + ["-m", "serial", "--durations=10", *AUT
          "real time": PYTEST + ["-m", "serial", "--durations=10", *(f"--ignore={f}" for f in AUTOPILOTS)]}
 NICE = 10  # [-] niceness of the computing tests (CFS weight 110 against 1024 at 0)
 NO_TESTS = 5  # pytest's exit status when nothing was selected
-
-
-def _stop(procs: list[subprocess.Popen[bytes]]) -> None:
-    for p in procs:
-        if p.poll() is None:
-            try:
-                os.killpg(p.pid, signal.SIGTERM)
-            except ProcessLookupError:
-                pass
-    deadline = time.monotonic() + 20.0
-    for p in procs:
-        try:
-            p.wait(max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.wait()
+GRACE = 30.0  # [s] for a stream to unwind on SIGINT (its tests' finalizers stop their processes) before SIGKILL
+POLL = 0.2  # [s] how often the streams are looked at
 
 
 def main(argv: list[str]) -> int:
     extra = argv  # passed to every stream (e.g. -x, -k EXPR)
     t0 = time.monotonic()
-    logs = {name: Path(tempfile.mkstemp(prefix="standoff-tests-", suffix=".log")[1]) for name in CLOCK}
-    outs = {name: open(path, "wb") for name, path in logs.items()}
+    outs = {name: tempfile.NamedTemporaryFile(prefix="standoff-tests-", suffix=".log", delete=False) for name in CLOCK}
     clock = {name: subprocess.Popen(argv0 + extra, cwd=ROOT, stdout=outs[name], stderr=subprocess.STDOUT,
                                     stdin=subprocess.DEVNULL, start_new_session=True) for name, argv0 in CLOCK.items()}
     compute = subprocess.Popen(COMPUTE + extra, cwd=ROOT, stdin=subprocess.DEVNULL, start_new_session=True,
                                preexec_fn=lambda: os.nice(NICE))
     procs = [compute, *clock.values()]
+    # The handler only notes the signal: stopping the streams waits on them, and a wait inside a handler that
+    # interrupted another wait on the same process deadlocks on Popen's own lock.
+    signals: list[int] = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, _frame: signals.append(signum))
 
-    def on_signal(signum: int, _frame: object) -> None:
-        _stop(procs)
-        sys.exit(128 + signum)
+    def finished(p: subprocess.Popen[bytes]) -> bool:
+        while p.poll() is None and not signals:
+            time.sleep(POLL)
+        return not signals
 
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
     rcs: dict[str, int] = {}
     try:
-        rcs["computing"] = compute.wait()
-        print(f"\n== computing tests: exit {rcs['computing']} after {time.monotonic() - t0:.1f} s ==", flush=True)
+        if finished(compute):
+            rcs["computing"] = compute.returncode
+            print(f"\n== computing tests: exit {rcs['computing']} after {time.monotonic() - t0:.1f} s ==", flush=True)
         for name, p in clock.items():
-            rcs[name] = p.wait()
+            if not finished(p):
+                break
+            rcs[name] = p.returncode
             outs[name].close()
             print(f"\n== wall-clock tests, {name}: exit {rcs[name]} after {time.monotonic() - t0:.1f} s ==", flush=True)
-            sys.stdout.write(logs[name].read_text(errors="replace"))
-            logs[name].unlink(missing_ok=True)
+            log = Path(outs[name].name)
+            sys.stdout.write(log.read_text(errors="replace"))
+            log.unlink()
     finally:
-        _stop(procs)
+        stop_groups(procs, GRACE)  # SIGINT first, not SIGTERM: a terminated pytest skips the finalizers that stop its children
+    if signals:
+        logs = ", ".join(o.name for o in outs.values() if os.path.exists(o.name))
+        print(f"== stopped by signal {signals[0]} after {time.monotonic() - t0:.1f} s; wall-clock logs: {logs or 'none'} ==",
+              flush=True)
+        return 128 + signals[0]
     print(f"== whole suite: {time.monotonic() - t0:.1f} s; "
           + ", ".join(f"{k} exit {v}" + (" (nothing selected)" if v == NO_TESTS else "") for k, v in rcs.items())
           + " ==", flush=True)
