@@ -7,6 +7,7 @@ assertions (shared machines are noisy).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime as _dt
 import json
 import os
@@ -19,7 +20,7 @@ import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 import zenoh
@@ -131,36 +132,44 @@ def sink(endpoint: str, seconds: float) -> None:
         del sub, tok
 
 
+@contextlib.contextmanager
+def _peer_child(session: Any, endpoint: str, token: str, call: str) -> Iterator[None]:
+    """A child process running `call` (a function of this module, e.g. "echo(ep, 100)") as a Zenoh peer of
+    `session` at `endpoint`: entered once its liveliness `token` is seen and its subscriptions have had time to
+    reach us; killed on the way out (it may have finished already)."""
+    seen: queue.SimpleQueue[int] = queue.SimpleQueue()
+    live = session.liveliness().declare_subscriber(token, lambda smp: seen.put(1), history=True)
+    child = subprocess.Popen([sys.executable, "-c", f"from standoff.bench import {call.split('(')[0]}; {call}"])
+    try:
+        seen.get(timeout=30)
+        time.sleep(0.3)  # let the child's subscription reach us
+        yield
+    finally:
+        child.kill()
+        child.wait()
+        del live
+
+
 def bench_put(bursts: int = 2000) -> dict[str, float]:
     """Wall time of one Zenoh put [us] to a subscriber in another process, as a lockstep tick makes them: bursts of
     6 puts (the world's per tick) every 1.5 ms, 120 B each; express (what the processes use: the caller writes to the
     socket) and batched (express=False: Zenoh's transmit thread writes)."""
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"
-    seen: queue.SimpleQueue[int] = queue.SimpleQueue()
     out: dict[str, float] = {}
-    with zenoh.open(zenoh_config("peer", [ep], [])) as s:
-        live = s.liveliness().declare_subscriber("bench/sink", lambda smp: seen.put(1), history=True)
-        child = subprocess.Popen([sys.executable, "-c", f"from standoff.bench import sink; sink({ep!r}, 60.0)"])
-        try:
-            seen.get(timeout=30)
-            time.sleep(0.3)  # let the child's subscription reach us
-            for express in (True, False):
-                pubs = [s.declare_publisher(f"bench/sink/{i}", express=express,
-                                            congestion_control=zenoh.CongestionControl.BLOCK) for i in range(6)]
-                per_put = []
-                for _ in range(bursts):
-                    t0 = time.perf_counter()
-                    for pb in pubs:
-                        pb.put(b"x" * 120)
-                    per_put.append((time.perf_counter() - t0) / len(pubs))
-                    time.sleep(0.0015)
-                out["put_express_us" if express else "put_batched_us"] = float(np.median(per_put)) * 1e6
+    with zenoh.open(zenoh_config("peer", [ep], [])) as s, _peer_child(s, ep, "bench/sink", f"sink({ep!r}, 60.0)"):
+        for express in (True, False):
+            pubs = [s.declare_publisher(f"bench/sink/{i}", express=express,
+                                        congestion_control=zenoh.CongestionControl.BLOCK) for i in range(6)]
+            per_put = []
+            for _ in range(bursts):
+                t0 = time.perf_counter()
                 for pb in pubs:
-                    pb.undeclare()
-        finally:
-            child.kill()
-            child.wait()
-        del live
+                    pb.put(b"x" * 120)
+                per_put.append((time.perf_counter() - t0) / len(pubs))
+                time.sleep(0.0015)
+            out["put_express_us" if express else "put_batched_us"] = float(np.median(per_put)) * 1e6
+            for pb in pubs:
+                pb.undeclare()
     return out
 
 
@@ -168,24 +177,17 @@ def bench_latency(n: int = 2000) -> dict[str, float]:
     """Round trip of a 100-byte message between two processes (Zenoh, loopback TCP, our callback->queue path)."""
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"
     q: queue.Queue[bytes] = queue.Queue()
-    seen: queue.Queue[int] = queue.Queue()
     with zenoh.open(zenoh_config("peer", [ep], [])) as s:
         sub = s.declare_subscriber("bench/pong", lambda smp: q.put(smp.payload.to_bytes()))
-        live = s.liveliness().declare_subscriber("bench/echo", lambda smp: seen.put(1), history=True)
         pub = s.declare_publisher("bench/ping", express=True, congestion_control=zenoh.CongestionControl.BLOCK)
-        child = subprocess.Popen([sys.executable, "-c", f"from standoff.bench import echo; echo({ep!r}, {n})"])
-        try:
-            seen.get(timeout=30)
-            time.sleep(0.3)  # let the child's subscription reach us
+        with _peer_child(s, ep, "bench/echo", f"echo({ep!r}, {n})"):
             rtt = []
             for _ in range(n + 1):
                 t0 = time.perf_counter()
                 pub.put(b"x" * 100)
                 q.get(timeout=10)
                 rtt.append(time.perf_counter() - t0)
-        finally:
-            child.wait(timeout=30)
-        del sub, live
+        del sub
     r = np.sort(np.array(rtt[1:])) * 1e6
     return {"latency_p50_us": float(np.percentile(r, 50)) / 2, "latency_p99_us": float(np.percentile(r, 99)) / 2,
             "rtt_p50_us": float(np.percentile(r, 50)), "rtt_p99_us": float(np.percentile(r, 99))}
@@ -208,11 +210,10 @@ def bench_lockstep(n_uavs: int = 2, seconds: float = 200.0, config: str = "s3_oc
         out = subprocess.run([sys.executable, "-m", "standoff.cli", "-v", "launch", str(cfg), "--only",
                               ",".join(only), "--run", f"bench{n_uavs}",
                               "-o", str(Path(d) / "b.mcap")], capture_output=True, text=True, timeout=1200)
-        log = (Path(d) / "b.logs" / "world.log").read_text()
+        m = re.search(r"in ([0-9.]+) s wall: ([0-9.]+) x real time", (Path(d) / "b.logs" / "world.log").read_text())
+        if out.returncode != 0 or m is None:
+            raise RuntimeError(f"lockstep bench failed: {out.stderr[-2000:]}")
         agent_log = (Path(d) / "b.logs" / "agent1.log").read_text()
-    m = re.search(r"in ([0-9.]+) s wall: ([0-9.]+) x real time", log)
-    if out.returncode != 0 or m is None:
-        raise RuntimeError(f"lockstep bench failed: {out.stderr[-2000:]}")
     ticks = seconds / sc.dt
     # where agent 1's wall time went (its "run over" log line, agents/node.py), per tick [ms]
     spent = {k: 1000.0 * float(v) / ticks for k, v in re.findall(r"(\w+)_s ([0-9.]+)", agent_log.split("wall time:")[-1])}
