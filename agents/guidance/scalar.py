@@ -1,8 +1,8 @@
 """The VVF's guidance tick for one UAV on Python floats: the agent's hot path.
 
 `laws.guidance_step` over numpy arrays is the law's definition (and what the batch runner flies).
-On one UAV each of its ~150 numpy calls costs ~1 us of Python-level overhead for one multiply's
-worth of arithmetic, so the agent's step paid ~100 us for guidance alone. This module is the same
+On one UAV a numpy operation costs ~1.9 us against ~36 ns on floats (timeit, docs/DESIGN.md), and
+guidance_step was ~65 % of the agent's 135 us step (cProfile of bench_agent_tick). This module is the same
 arithmetic, in the same order, with `math` on floats, for the case every scenario's agents fly
 most: the VVF, no wind estimate in the commands, no occlusion-aware approach, a target slower than
 the fast-target switch. `eligible` says when it applies; the agent falls back to guidance_step
@@ -64,10 +64,9 @@ def vvf_velocity(rx: float, ry: float, vtx: float, vty: float, integral: float, 
         v_e = lam * v_circ + (1.0 - lam) * (s * R / r_safe)
     else:
         v_a, v_e = v_pi, lam * v_circ
-    acc = 0.0  # consensus_omega: -sum_j sin(theta - theta_j - Delta_j), summed left to right as sum_last does
-    for j, (th, dl) in enumerate(zip(peer_theta, peer_offset)):
-        term = math.sin(theta - th - dl)
-        acc = term if j == 0 else acc + term
+    acc = 0.0  # consensus_omega: -sum_j sin(theta - theta_j - Delta_j), left to right as sum_last adds (not sum():
+    for th, dl in zip(peer_theta, peer_offset):  # from Python 3.12 it compensates, a different rounding)
+        acc += math.sin(theta - th - dl)
     w_c = -acc
     v_c = p.vc_max * math.tanh(p.direction * p.k_coord * lam * w_c * r / p.vc_max)
     w = v_e + v_c
