@@ -243,9 +243,10 @@ class Health:
 def evolve(msg: M, **changes: Any) -> M:
     """dataclasses.replace for these messages: a copy of `msg` with `changes`, for the per-tick paths.
 
-    replace re-runs __init__ through the fields' introspection (~15 us for a Status under cProfile); the
-    messages are frozen dataclasses with no __post_init__ and no InitVar, so a copy of the instance's
-    fields with some overwritten is the same object, in ~1 us. An unknown field is a TypeError, as in replace.
+    replace re-runs __init__ through the fields' introspection (16 us a call under cProfile of 100 s of S3
+    in-process, TargetStates and Statuses); the messages are frozen dataclasses with no __post_init__ and no
+    InitVar, so a copy of the instance's fields with some overwritten is the same object (3 us a call in the
+    same profile). An unknown field is a TypeError, as in replace.
     """
     fields = type(msg).__dataclass_fields__  # type: ignore[attr-defined]
     for k in changes:

@@ -82,7 +82,7 @@ def link_emulators(links: Mapping[tuple[int, int], LinkParams], ids: Sequence[in
 
 def with_link_counters(status: Status, links_in: dict[int, LinkEmulator], **more: Any) -> Status:
     """The status with the counters of the links into that UAV (the transport, not the agent, knows them), and
-    any `more` fields the process knows, in one copy (a Status has ~40 fields: ~24 us a copy, under cProfile)."""
+    any `more` fields the process knows, in one copy (messages.evolve)."""
     return evolve(status, link_offered=sum(e.counters.sent for e in links_in.values()),
                    link_dropped=sum(e.counters.dropped for e in links_in.values()),
                    link_delayed=sum(e.counters.delayed for e in links_in.values()), **more)

@@ -64,9 +64,9 @@ def arbitrate(s_now: ArrayLike, s_prev: ArrayLike, streak: ArrayLike, ids: Array
 
 
 def arbitrate_one(s_now: list[int], s_prev: list[int], streak: list[int], ids: list[int], master: int) -> int:
-    """arbitrate for one decision, every UAV in `ids` heard, on Python ints: the agent's decision tick (numpy's
-    per-call overhead made arbitrate ~30 us of a ~40 us step). The same rule; tests/test_decision_table.py checks
-    both agree on every state of two and three UAVs."""
+    """arbitrate for one decision, every UAV in `ids` heard, on Python ints: the agent's decision tick (on numpy,
+    arbitrate was 22 % of the agents' step time in a cProfile of 100 s of S3 in-process). The same rule;
+    tests/test_decision_table.py checks both agree on every state of two and three UAVs."""
     if len(ids) < 2:
         return INVALID
     cont = [i for i, a, b in zip(ids, s_now, s_prev) if a == 1 and b == 1]
