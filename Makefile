@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed-stamp
 MPLBACKEND ?= Agg
 export MPLBACKEND
 
-.PHONY: install demo test bench reproduce faults faults-realtime soak bound protocol-doc clean
+.PHONY: install demo test bench reproduce faults faults-realtime soak bound orbits protocol-doc clean
 
 install: $(STAMP)
 
@@ -37,6 +37,11 @@ faults: $(STAMP)
 bound: $(STAMP) requirements-bound.lock
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements-bound.lock
 	$(BIN)/python -m standoff.bound -o agents/guidance/data/bound.json
+
+# The orbits the VVF follows between the holdable speed and v_min (standoff/orbit_library.py), ~15 min
+orbits: $(STAMP) requirements-bound.lock
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements-bound.lock
+	$(BIN)/python -m standoff.orbit_library -o agents/guidance/data/orbits.json
 
 faults-realtime: $(STAMP)
 	$(BIN)/standoff faults configs/s3_occlusion.toml --realtime -o docs/FAULTS.md

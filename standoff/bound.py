@@ -67,18 +67,26 @@ def rk4(state: np.ndarray, omega: float, a: float, w: float, h: float) -> np.nda
     return state + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
-def reintegrate(p: Problem, x0: np.ndarray, controls: np.ndarray, T: float, fine: int = FINE) -> dict[str, Any]:
-    """Fly the controls from x0 on a fine grid: closure, limits and the error of the motion actually flown."""
+def fly(p: Problem, x0: np.ndarray, controls: np.ndarray, T: float, fine: int = FINE) -> np.ndarray:
+    """(N fine + 1, 6) the motion the controls fly from x0 on a fine grid: x, y [m], psi [rad], v [m/s] (target
+    frame) and the controls omega [rad/s], a [m/s^2] held from each point to the next (the last row repeats)."""
     N = len(controls)
     h = T / N / fine
     s = np.array(x0, dtype=float)
-    rs, vs = [], []
+    rows = []
     for om, a in controls:
         for _ in range(fine):
-            rs.append(math.hypot(s[0], s[1]))
-            vs.append(s[3])
+            rows.append([*s, om, a])
             s = rk4(s, float(om), float(a), p.w, h)
-    rs, vs = np.array(rs), np.array(vs)
+    rows.append([*s, *controls[-1]])
+    return np.array(rows, dtype=float)
+
+
+def reintegrate(p: Problem, x0: np.ndarray, controls: np.ndarray, T: float, fine: int = FINE) -> dict[str, Any]:
+    """Fly the controls from x0 on a fine grid: closure, limits and the error of the motion actually flown."""
+    path = fly(p, x0, controls, T, fine)
+    s = path[-1, :4]
+    rs, vs = np.hypot(path[:-1, 0], path[:-1, 1]), path[:-1, 3]
     err = np.abs(rs - p.R)
     closure = float(np.max(np.abs([s[0] - x0[0], s[1] - x0[1], s[3] - x0[3]])))
     heading_turns = (s[2] - x0[2]) / (2 * math.pi)
@@ -87,7 +95,8 @@ def reintegrate(p: Problem, x0: np.ndarray, controls: np.ndarray, T: float, fine
             "omega_abs_max": float(np.max(np.abs(controls[:, 0]))), "a_abs_max": float(np.max(np.abs(controls[:, 1])))}
 
 
-def _solve(p: Problem, objective: str, k: int, guess: dict[str, np.ndarray | float], N: int) -> dict[str, Any] | None:
+def _solve(p: Problem, objective: str, k: int, guess: dict[str, np.ndarray | float], N: int,
+           t_max: float = T_MAX) -> dict[str, Any] | None:
     try:
         import casadi as ca
     except ImportError as e:  # an optional optimiser, not in requirements.lock
@@ -116,7 +125,7 @@ def _solve(p: Problem, objective: str, k: int, guess: dict[str, np.ndarray | flo
     opti.subject_to(opti.bounded(p.v_min, X[3, :], p.v_max))
     opti.subject_to(opti.bounded(-p.omega_max, U[0, :], p.omega_max))
     opti.subject_to(opti.bounded(-p.a_max, U[1, :], p.a_max))
-    opti.subject_to(opti.bounded(T_MIN, T, T_MAX))
+    opti.subject_to(opti.bounded(T_MIN, T, t_max))
     opti.subject_to(X[1, 0] >= 0.0)  # breaks the symmetry y -> -y (mirror images are equally good)
     r = ca.sqrt(X[0, :N] ** 2 + X[1, :N] ** 2 + 1e-9)
     if objective == "mean":
@@ -141,7 +150,7 @@ def _solve(p: Problem, objective: str, k: int, guess: dict[str, np.ndarray | flo
     except RuntimeError:
         return None  # not converged: a last iterate proves nothing
     Xs, Us, Ts = np.array(sol.value(X)), np.array(sol.value(U)).T, float(sol.value(T))
-    if not T_MIN - 1e-6 <= Ts <= T_MAX + 1e-6:
+    if not T_MIN - 1e-6 <= Ts <= t_max + 1e-6:
         return None
     check = reintegrate(p, Xs[:, 0], Us, Ts)
     feasible = (check["closure_m"] < 1.0 and check["v_range"][0] >= p.v_min - 1e-3 and check["v_range"][1] <= p.v_max + 1e-3
