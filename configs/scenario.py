@@ -434,6 +434,7 @@ def _guidance(t: _Table, base: GuidanceParams, limits: Limits) -> GuidanceParams
         fast_lo=t.num("fast_lo", base.fast_lo, lo=0.0),
         fast_hi=t.num("fast_hi", base.fast_hi, lo=0.0),
         station_band=t.num("station_band", base.station_band, lo=0.0, lo_open=True, hi=math.pi),
+        fast_orbits=t.bool_("fast_orbits", base.fast_orbits),
         lvf_v0=t.num("lvf_v0", base.lvf_v0, lo=0.0, lo_open=True),
         lvf_k=t.num("lvf_k", base.lvf_k, lo=0.0),
         lvf_c=t.num("lvf_c", base.lvf_c, lo=0.0, lo_open=True),

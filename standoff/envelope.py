@@ -12,6 +12,7 @@ flagged.
 from __future__ import annotations
 
 import json
+import math
 import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
@@ -49,7 +50,28 @@ def steady(sc: Scenario, law: str, w: float, duration: float, settle: float, sen
            "in_range": bool(np.all(r[:, keep] <= sensor_range))}
     if len(tr.uav_ids) >= 2:
         out["spacing_deg"] = float(np.degrees(np.mean(np.abs(spacing_error(theta, tr.uav_ids)[keep]))))
+        rule, err = spacing_rule(s, law, w, theta[:, keep])
+        out["spacing_rule"], out["spacing_rule_err_deg"] = rule, err
     return out
+
+
+def spacing_rule(sc: Scenario, law: str, w: float, theta: np.ndarray) -> tuple[str, float]:
+    """The spacing the law keeps at target speed w [m/s] and the mean error against it [deg] of two UAVs whose
+    LOS angles [rad] are `theta` (2, T). The VVF following a circling orbit (guidance.orbits) keeps its UAVs half a
+    period apart (the error in degrees of a period); everywhere else the rule is 180 deg of LOS angle (which,
+    around a target too fast to circle, is one UAV behind it and one ahead)."""
+    from agents.guidance import orbits
+    from standoff.metrics import phase_error
+
+    g = sc.uavs[0].guidance
+    lib = orbits.library_for(g) if law == "vvf" else ()
+    if lib and float(orbits.speed_weight(w, lib, g.limits.v_min)) >= 1.0:
+        o = min(lib, key=lambda o: abs(o.w - w))
+        if o.family == 1:
+            chi = np.full(theta.shape[1], math.radians(sc.target.heading0_deg))  # the target moves straight
+            ph = orbits.phase_of_bearing(orbits.dir_bearing(theta.T, chi, g.direction), o)  # (T, 2) [-]
+            return "half a period", float(360.0 * np.mean(np.abs(np.mod(ph[:, 0] - ph[:, 1], 1.0) - 0.5)))
+    return "180 deg", float(np.degrees(np.mean(np.abs(phase_error(theta[0], theta[1], math.pi)))))
 
 
 def load_bound(path: Path = BOUND_FILE) -> dict[float, dict[str, Any]]:
@@ -85,6 +107,8 @@ def rows_of(results: Sequence[dict[str, Any]], speeds: Sequence[float], laws: Se
                 rec[f"{law}_in_range"] = r["in_range"]
                 if "spacing_deg" in r:
                     rec[f"{law}_spacing_deg"] = round(r["spacing_deg"], 3)
+                    rec[f"{law}_spacing_rule"] = r["spacing_rule"]
+                    rec[f"{law}_spacing_rule_err_deg"] = round(r["spacing_rule_err_deg"], 3)
         b = bound.get(float(w), {})
         rec["bound_mean_m"], rec["bound_max_m"] = b.get("mean_m"), b.get("max_m")
         below = [f"{law} {k}" for law in laws for k in ("mean", "max")

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.guidance import orbits
 from standoff import envelope, figures
 from standoff.bound import DEFAULT_SPEEDS
 from configs.scenario import load_scenario
@@ -370,13 +371,20 @@ def main(args: argparse.Namespace) -> int:
       "starts per speed in the circling and non-circling families, plus the exact escort) found; every solution is re-flown on a "
       "20x finer grid and those figures are what it holds. The laws fly `standoff envelope` (S2's limits, gains and "
       "starts, a target moving straight from t = 0, 900 s, error after 400 s, the worse UAV):\n")
-    w("| target speed [m/s] | VVF mean / max [m] | Frew mean / max [m] | bound mean / max [m] | VVF spacing error [deg] |")
-    w("|---|---|---|---|---|")
+    w("| target speed [m/s] | VVF mean / max [m] | Frew mean / max [m] | bound mean / max [m] | VVF spacing rule | "
+      "VVF spacing error [deg] |")
+    w("|---|---|---|---|---|---|")
     for r in env_rows:
         b = "—" if r["bound_mean_m"] is None else f"{r['bound_mean_m']:.2f} / {r['bound_max_m']:.2f}"
         w(f"| {r['target_speed_mps']:g} | {r['vvf_mean_m']:.2f} / {r['vvf_max_m']:.2f} | {r['lvf_mean_m']:.2f} / "
-          f"{r['lvf_max_m']:.2f} | {b} | {r.get('vvf_spacing_deg', 0.0):.1f} |")
+          f"{r['lvf_max_m']:.2f} | {b} | {r.get('vvf_spacing_rule', '—')} | {r.get('vvf_spacing_rule_err_deg', 0.0):.1f} |")
     w("")
+    lib = orbits.library_for(g0)
+    if lib:
+        w(f"From {lib[0].w:g} to {lib[-1].w + orbits.RAMP:g} m/s the VVF follows the bound's orbits (`make orbits`, "
+          "agents/guidance/orbits.py, solved with the VVF's turn margin): it crawls along the circle at v_min where it moves "
+          "with the target and loops round the rest at the yaw limit, two UAVs half a period apart (the spacing error there "
+          "is in degrees of a period). Outside that range, as before.\n")
     w(f"Up to {g0.fast_lo:g} m/s the VVF circles (at the relative speed the yaw limit can hold, `holdable_circling_speed`; "
       "beyond the holdable speed it loops out a little on the side where it flies against the target). From there it "
       "stops circling: the UAVs keep stations on the target's track, one behind and one ahead (180 deg apart, the "

@@ -40,11 +40,15 @@ def test_every_motion_of_the_bound_respects_the_limits_and_closes_its_period() -
 
 
 def test_beyond_the_circle_the_vvf_is_no_worse_than_frew_never_below_the_bound_and_bounded_at_12_mps() -> None:
-    out = subprocess.run([sys.executable, "-m", "standoff.cli", "envelope", "--json", "--speeds", "6,7,12", "--workers", "2"],
+    out = subprocess.run([sys.executable, "-m", "standoff.cli", "envelope", "--json", "--speeds", "4,5,6,7,12", "--workers", "2"],
                          capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     rows = {r["target_speed_mps"]: r for r in json.loads(out.stdout)}
-    assert sorted(rows) == [6.0, 7.0, 12.0]
+    assert sorted(rows) == [4.0, 5.0, 6.0, 7.0, 12.0]
+    for w in (4.0, 5.0, 6.0):  # following the orbits (guidance.orbits): near the bound, two UAVs half a period apart
+        r = rows[w]
+        assert r["vvf_mean_m"] <= 1.5 * r["bound_mean_m"] + 0.5, r
+        assert r["vvf_spacing_rule"] == "half a period" and r["vvf_spacing_rule_err_deg"] < 20.0, r
     for w, r in rows.items():
         assert all(k in r for k in KEYS), r
         assert r["vvf_mean_m"] <= r["lvf_mean_m"] and r["vvf_max_m"] <= r["lvf_max_m"], r

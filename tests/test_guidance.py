@@ -162,7 +162,7 @@ def test_the_agents_float_path_computes_what_guidance_step_does(peers: int) -> N
     """agents/guidance/scalar.py is the VVF's tick on floats; it must agree with the law's definition over numpy
     wherever `eligible` sends the agent to it: on and off the circle, inside it, near the integral band, with
     saturating turns, target speeds up to the fast-target switch, 0-3 heard neighbours."""
-    from agents.guidance import scalar
+    from agents.guidance import orbits, scalar
 
     rng = np.random.default_rng(7)
     p = GuidanceParams()
@@ -173,7 +173,7 @@ def test_the_agents_float_path_computes_what_guidance_step_does(peers: int) -> N
         r = p.radius + (rng.uniform(-1.5, 1.5) if band == 0 else rng.uniform(-60, 60) if band == 1 else rng.uniform(-190, 900))
         a = rng.uniform(-math.pi, math.pi)
         xt, yt = rng.uniform(-2000, 2000, 2)
-        w, chi = rng.uniform(0.0, p.fast_lo), rng.uniform(-math.pi, math.pi)
+        w, chi = rng.uniform(0.0, min(p.fast_lo, orbits.start_speed(p))), rng.uniform(-math.pi, math.pi)
         vt = (w * math.cos(chi), w * math.sin(chi))
         x, y = xt + r * math.cos(a), yt + r * math.sin(a)
         psi, v = rng.uniform(-math.pi, math.pi), rng.uniform(7.0, 23.0)
@@ -202,6 +202,8 @@ def test_the_float_path_is_not_taken_where_the_law_does_more() -> None:
     from agents.guidance.phasing import Approach, PhasingParams
 
     p = GuidanceParams()
+    assert not scalar.eligible(p, 3.76, False, None)  # orbits (tests/test_orbits.py: at the library's first speed)
+    p = replace(p, fast_orbits=False)
     assert scalar.eligible(p, p.fast_lo, False, None)
     assert not scalar.eligible(p, p.fast_lo + 1e-6, False, None)  # stations and weaving
     assert not scalar.eligible(p, 2.0, True, None)  # airspeed and heading-rate commands in wind

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.geometry import Array, clamp, stack_last, wrap
-from agents.guidance import fields
+from agents.guidance import fields, orbits
 from agents.guidance.params import GuidanceParams
 from agents.guidance.phasing import Approach, Shadows, shadow_hold, shadow_push
 
@@ -116,6 +116,7 @@ def guidance_step(g: GuidanceInput, p: GuidanceParams, dt: float) -> GuidanceOut
       the course loop needs none, so a lagging estimate in gusts cannot bias the course.
     """
     lim = p.limits
+    orbiting = None
     rel = g.position - g.target_position
     r = np.hypot(rel[..., 0], rel[..., 1])  # as fields.los_frame, without its unit vectors
     theta = np.arctan2(-rel[..., 1], -rel[..., 0])
@@ -156,6 +157,17 @@ def guidance_step(g: GuidanceInput, p: GuidanceParams, dt: float) -> GuidanceOut
             v_turn = p.turn_margin * lim.omega_max / curvature
         v_raw = np.minimum(v_des, v_turn)
         w_raw = omega_ff + p.k_psi * heading_err
+        lib = orbits.library_for(p)
+        rho = orbits.speed_weight(w_t, lib, lim.v_min) if lib else None
+        if rho is not None and (rho > 0.0).any():  # too fast to circle, too slow to fly beside: follow the orbits
+            o = orbits.follow(rel, g.target_velocity, g.peer_theta, g.peer_adjacency, g.peer_offset, p, dt, lib)
+            rho = rho * orbits.near_weight(o.cross_track)
+            w_orbit = o.omega_ff + p.k_psi * wrap(np.arctan2(o.velocity[..., 1], o.velocity[..., 0]) - g.heading)
+            v_raw = v_raw + rho * (o.speed - v_raw)
+            w_raw = w_raw + rho * (w_orbit - w_raw)
+            V = V + rho[..., None] * (o.velocity - V)
+            psi_d = np.arctan2(V[..., 1], V[..., 0])
+            orbiting = rho > 0.0
     elif p.law == "paper_literal":
         v_raw = v_des
         w_raw = heading_err / dt
@@ -170,7 +182,8 @@ def guidance_step(g: GuidanceInput, p: GuidanceParams, dt: float) -> GuidanceOut
     w_cmd = clamp(w_raw, -lim.omega_max, lim.omega_max)
     saturated = (v_cmd != v_raw) | (w_cmd != w_raw)
 
-    integral = _integral(g.integral, e, saturated, p, dt)
+    # the PI integral is the circle's: frozen while an orbit is followed
+    integral = _integral(g.integral, e, saturated if orbiting is None else saturated | orbiting, p, dt)
 
     return GuidanceOutput(
         speed_cmd=v_cmd,

@@ -41,6 +41,7 @@ class GuidanceParams:
     fast_lo: float = 6.64  # [m/s] target speed from which circling is traded for station keeping ...
     fast_hi: float = 6.65  # [m/s] ... and at which the trade is complete (smoothstep in between)
     station_band: float = 0.5  # [rad] a UAV slows from circling to rest within this angle of its station
+    fast_orbits: bool = True  # between the holdable speed and v_min, follow the bound's orbits (guidance.orbits)
     # --- Frew LVF baseline and the c-parameterised family ---
     lvf_v0: float = 15.0  # [m/s] nominal speed of the LVF
     lvf_k: float = 1.0  # [-] Frew's phase-keeping speed gain

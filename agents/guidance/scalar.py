@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from typing import Sequence
 
+from agents.guidance import orbits
 from agents.guidance.params import GuidanceParams
 
 PI = math.pi
@@ -29,8 +30,10 @@ def wrap(a: float) -> float:
 
 def eligible(p: GuidanceParams, target_speed: float, windy: bool, approach: object | None) -> bool:
     """This path computes what guidance_step would: the VVF, commands without wind, no approach terms, and a
-    target speed [m/s] at which fields.fast_weight is 0 (station keeping and weaving off)."""
-    return p.law == "vvf" and not windy and approach is None and target_speed <= p.fast_lo
+    target speed [m/s] at which fields.fast_weight is 0 (station keeping and weaving off) and no orbit is followed
+    (guidance.orbits)."""
+    return (p.law == "vvf" and not windy and approach is None and target_speed <= p.fast_lo
+            and target_speed <= orbits.start_speed(p))
 
 
 def holdable_circling_speed(w: float, p: GuidanceParams) -> float:

@@ -1,0 +1,244 @@
+"""Following the bound's orbits around targets too fast to circle: the VVF's mode between ~4 m/s and v_min.
+
+Above the speed at which the circle can be held (~4 m/s at the paper's limits) and below v_min, no
+circle and no escort is flyable. The least-mean motion the bound found (standoff.bound) crawls
+along the circle at v_min on the side where the UAV moves with the target (error 0 there) and
+loops round the front and back at the yaw limit (docs/DESIGN.md "Fast targets"). The library
+(standoff.orbit_library, agents/guidance/data/orbits.json) holds such motions for a grid of target
+speeds, solved with a turn margin; this module follows them:
+
+* In the target's frame (x along its velocity, mirrored for clockwise UAVs) the UAV's position is
+  projected on the orbit's path; the reference there gives the ground velocity the orbit flies
+  (v_r, psi_r), its turn rate omega_r and acceleration a_r.
+* The desired ground velocity is the reference's, plus the target's speed beyond the orbit's, plus
+  a cross-track correction toward the path, -k_n e_n n (saturated at n_max); the commands are
+  omega_r + k_psi wrap(psi_d - psi) and |V| + a_r dt (the vehicle reaches a speed command at
+  <= a_max, so this flies the reference's acceleration).
+* Between two library speeds the two orbits' outputs are blended linearly in the target speed.
+* Spacing: UAVs keep fractions of the orbit's period apart (Delta_ij / 2 pi of it; two UAVs half a
+  period, which is 180 deg on a circle), read from the peers' LOS angles through the orbit's
+  bearing (monotonic along it). The UAV behind speeds up, the one ahead slows down, by k_s times
+  the phase error, only where the reference leaves room (see `follow`).
+
+Pure functions over numpy arrays; the library is read once per process.
+"""
+from __future__ import annotations
+
+import functools
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from typing import TYPE_CHECKING
+
+from agents.geometry import Array, clamp, stack_last, sum_last, wrap
+
+if TYPE_CHECKING:
+    from agents.guidance.params import GuidanceParams
+
+ORBIT_FILE = Path(__file__).resolve().parent / "data" / "orbits.json"
+K_N = 0.1  # [1/s] cross-track gain: the path is regained with a ~10 s time constant
+N_MAX = 3.0  # [m/s] largest cross-track correction
+NEAR_FULL, NEAR_NONE = 30.0, 60.0  # [m] the orbit is followed fully within NEAR_FULL of its path, not beyond NEAR_NONE
+RAMP = 0.25  # [m/s] of target speed over which the mode fades in at the library's slowest speed and out at v_min
+K_S = 4.0  # [m/s per period] speed correction for the phase spacing
+S_MAX = 1.5  # [m/s] largest spacing correction
+
+
+@dataclass(frozen=True)
+class Orbit:
+    """One library motion, counter-clockwise in the frame of a target moving along +x at w."""
+
+    w: float  # [m/s] target speed it was solved for
+    T: float  # [s] period
+    a: Array  # (M, 2) segment starts [m, target frame]
+    ab: Array  # (M, 2) segment vectors [m]
+    l2: Array  # (M,) squared segment lengths [m^2]
+    psi: Array  # (M + 1,) ground heading [rad, target frame], unwrapped
+    v: Array  # (M + 1,) ground speed [m/s]
+    omega: Array  # (M,) turn rate held over each segment [rad/s]
+    acc: Array  # (M,) acceleration held over each segment [m/s^2]
+    phase: Array  # (M + 1,) time along the period / T [-], 0 ... 1
+    bearing: Array  # (M + 1,) LOS angle from the target to the UAV [rad], unwrapped (increasing)
+    mean_m: float  # [m] the mean |r - R| of one period of it
+    family: int  # 1: circles the target once a period (the only family the library holds: orbit_library.FAMILIES)
+    problem: dict  # the limits it was solved under (standoff.bound.Problem's fields)
+    margin: float  # [-] fraction of omega_max it uses
+
+
+@functools.lru_cache(maxsize=4)
+def library(path: Path = ORBIT_FILE) -> tuple[Orbit, ...]:
+    """The orbits of the library file, by target speed."""
+    try:
+        doc = json.loads(Path(path).read_text())
+    except FileNotFoundError as e:
+        raise FileNotFoundError(f"orbit library {path} is missing: `make orbits` regenerates it") from e
+    out = []
+    for row in doc["speeds"]:
+        P = np.array(row["path"], dtype=float)
+        t, xy, psi, v, om, acc = P[:, 0], P[:, 1:3], P[:, 3], P[:, 4], P[:, 5], P[:, 6]
+        ab = np.diff(xy, axis=0)
+        out.append(Orbit(w=float(row["w"]), T=float(row["T"]), a=xy[:-1], ab=ab, l2=np.maximum(np.sum(ab * ab, axis=1), 1e-12),
+                         psi=psi, v=v, omega=om[:-1], acc=acc[:-1], phase=t / t[-1],
+                         bearing=np.unwrap(np.arctan2(xy[:, 1], xy[:, 0])), mean_m=float(row["mean_m"]),
+                         family=int(row["family"]), problem=row["problem"],
+                         margin=float(row["margin"])))
+    return tuple(sorted(out, key=lambda o: o.w))
+
+
+@functools.lru_cache(maxsize=64)
+def library_for(p: "GuidanceParams", path: Path = ORBIT_FILE) -> tuple[Orbit, ...]:
+    """The library if it was solved for these limits and radius (and p.fast_orbits is on), else () (the mode off:
+    an orbit solved for another airframe would ask for what this one cannot fly)."""
+    if not p.fast_orbits:
+        return ()
+    lib = library(path)
+    lim = p.limits
+    want = {"R": p.radius, "v_min": lim.v_min, "v_max": lim.v_max, "a_max": lim.a_max}
+    ok = all(all(math.isclose(o.problem[k], v, rel_tol=1e-9) for k, v in want.items())
+             and math.isclose(o.problem["omega_max"], o.margin * lim.omega_max, rel_tol=1e-9) for o in lib)
+    return lib if ok and lib else ()
+
+
+def start_speed(p: "GuidanceParams") -> float:
+    """[m/s] The target speed up to which the orbits play no part (inf where the mode is off)."""
+    lib = library_for(p)
+    return lib[0].w if lib else math.inf
+
+
+def speed_weight(target_speed: Array, lib: tuple[Orbit, ...], v_min: float) -> Array:
+    """rho(w) in [0, 1]: how far the orbits replace the VVF at target speed w [m/s]: a ramp of RAMP in at the
+    library's slowest speed, full to its fastest, and a ramp of RAMP out from there (to the VVF's circling, and
+    from fast_lo its stations)."""
+    w = np.asarray(target_speed, dtype=float)
+    up = clamp((w - lib[0].w) / RAMP, 0.0, 1.0)
+    down = clamp((lib[-1].w + RAMP - w) / RAMP, 0.0, 1.0)
+    x = up * down
+    return x * x * (3.0 - 2.0 * x)
+
+
+@dataclass(frozen=True)
+class Reference:
+    """The orbit at the UAV's projection on it (target frame, counter-clockwise)."""
+
+    ground_velocity: Array  # (..., 2) [m/s] what the orbit flies there
+    omega: Array  # (...) [rad/s]
+    acc: Array  # (...) [m/s^2]
+    cross_track: Array  # (..., 2) [m] from the path to the UAV
+    normal: Array  # (..., 2) unit normal of the path, to its left
+    phase: Array  # (...) [-] fraction of the period
+    room_up: Array  # (...) bool: the orbit could fly faster here (below v_max, turn below the margin)
+    room_down: Array  # (...) bool: ... slower (above v_min)
+
+
+def project(q: Array, o: Orbit) -> Reference:
+    """The reference at the point of the path nearest to q (..., 2) [m, target frame]."""
+    d = q[..., None, :] - o.a  # (..., M, 2)
+    t = np.clip(np.sum(d * o.ab, axis=-1) / o.l2, 0.0, 1.0)
+    foot = d - t[..., None] * o.ab
+    k = np.argmin(np.sum(foot * foot, axis=-1), axis=-1)
+    tk = np.take_along_axis(t, k[..., None], axis=-1)[..., 0]
+    off = np.take_along_axis(foot, k[..., None, None], axis=-2)[..., 0, :]
+    psi = o.psi[k] + tk * (o.psi[k + 1] - o.psi[k])
+    v = o.v[k] + tk * (o.v[k + 1] - o.v[k])
+    ab = o.ab[k]
+    tau = ab / np.sqrt(o.l2[k])[..., None]
+    om = o.omega[k]
+    return Reference(ground_velocity=stack_last(v * np.cos(psi), v * np.sin(psi)), omega=om, acc=o.acc[k], cross_track=off,
+                     normal=stack_last(-tau[..., 1], tau[..., 0]), phase=o.phase[k] + tk * (o.phase[k + 1] - o.phase[k]),
+                     room_up=(v < o.v.max() - 0.5) & (np.abs(om) < 0.9 * np.abs(o.omega).max()), room_down=v > o.v.min() + 0.5)
+
+
+def phase_of_bearing(bearing: Array, o: Orbit) -> Array:
+    """[-] The orbit's phase where its LOS angle is `bearing` [rad, target frame] (a peer seen by its LOS angle)."""
+    b0 = o.bearing[0]
+    b = b0 + np.mod(np.asarray(bearing) - b0, 2.0 * math.pi)
+    return np.interp(b, o.bearing, o.phase)
+
+
+@dataclass(frozen=True)
+class Commands:
+    velocity: Array  # (..., 2) desired ground velocity [m/s, world frame]
+    omega_ff: Array  # (...) [rad/s, world frame sign]
+    speed: Array  # (...) [m/s] |velocity| + acc dt: the speed command before the limits
+    cross_track: Array  # (...) [m] distance from the path
+    phase_error: Array  # (...) [-] fraction of a period ahead of where the spacing wants this UAV
+
+
+def _one(q: Array, theta: Array, chi: Array, w: Array, theta_peers: Array, adj: Array, delta: Array,
+         p: "GuidanceParams", o: Orbit) -> tuple[Array, Array, Array, Array, Array]:
+    """Following one orbit (mirrored target frame): ground velocity (..., 2) [m/s], omega_ff [rad/s], acc
+    [m/s^2], |cross track| [m], phase error [-]."""
+    d = p.direction
+    ref = project(q, o)
+    en = np.sum(ref.cross_track * ref.normal, axis=-1)
+    corr = -N_MAX * np.tanh(K_N * en / N_MAX)
+    rv = ref.ground_velocity - np.array([o.w, 0.0])  # the orbit's velocity relative to the target
+    e_s = np.zeros(w.shape)
+    if theta_peers.shape[-1] > 0:
+        # phase spacing: the fraction of a period this UAV is ahead of where its neighbours put it, all read
+        # from LOS angles (the peers' phases on the orbit are known only through them)
+        own = phase_of_bearing(dir_bearing(theta[..., None], chi, d)[..., 0], o)
+        peers = phase_of_bearing(dir_bearing(theta_peers, chi, d), o)
+        e_ph = np.mod(own[..., None] - peers - d * delta / (2.0 * math.pi) + 0.5, 1.0) - 0.5
+        deg = sum_last(adj)
+        e_s = np.where(deg > 0, sum_last(adj * e_ph) / np.maximum(deg, 1e-12), 0.0)
+        ds = -clamp(K_S * e_s, -S_MAX, S_MAX)  # [m/s] along the path, relative to the target
+        ds = np.where(ds > 0, ds * ref.room_up, ds * ref.room_down)
+        rs = np.hypot(rv[..., 0], rv[..., 1])
+        rv = rv * (np.maximum(rs + ds, 0.0) / np.maximum(rs, 1e-9))[..., None]
+    gv = rv + w[..., None] * np.array([1.0, 0.0]) + corr[..., None] * ref.normal
+    return gv, ref.omega, ref.acc, np.abs(en), e_s
+
+
+def follow(rel: Array, vel_t: Array, theta_peers: Array, adj: Array, delta: Array, p: "GuidanceParams", dt: float,
+           lib: tuple[Orbit, ...]) -> Commands:
+    """What following the library's orbits asks for, a UAV at rel = own - target (..., 2) [m, world frame]
+    around a target moving at vel_t (..., 2) [m/s, world frame]: blended between the two orbits whose
+    target speeds bracket |vel_t| (the nearest one outside the library's range)."""
+    d = p.direction
+    w = np.hypot(vel_t[..., 0], vel_t[..., 1])
+    chi = np.arctan2(vel_t[..., 1], vel_t[..., 0])
+    theta = np.arctan2(-rel[..., 1], -rel[..., 0])
+    c, s = np.cos(chi), np.sin(chi)
+    q = stack_last(c * rel[..., 0] + s * rel[..., 1], d * (-s * rel[..., 0] + c * rel[..., 1]))
+    speeds = np.array([o.w for o in lib])
+    j = np.clip(np.searchsorted(speeds, w, side="right") - 1, 0, len(lib) - 1)
+    V = np.zeros(q.shape)
+    om = np.zeros(w.shape)
+    acc = np.zeros(w.shape)
+    dist = np.zeros(w.shape)
+    perr = np.zeros(w.shape)
+    for jj in np.unique(j):  # a few distinct pairs per batch: one projection per orbit used
+        lo, hi = lib[jj], lib[min(jj + 1, len(lib) - 1)]
+        beta = clamp((w - lo.w) / max(hi.w - lo.w, 1e-9), 0.0, 1.0) if hi is not lo else np.zeros(w.shape)
+        sel = j == jj
+        for o, wt in ((lo, 1.0 - beta), (hi, beta)):
+            m = sel * wt
+            if not (m > 0).any():
+                continue
+            gv, o_om, o_acc, o_dist, o_e = _one(q, theta, chi, w, theta_peers, adj, delta, p, o)
+            V = V + m[..., None] * gv
+            om = om + m * o_om
+            acc = acc + m * o_acc
+            dist = dist + m * o_dist
+            perr = perr + m * o_e
+    # back to the world frame (and the clockwise mirror)
+    Vx, Vy = V[..., 0], d * V[..., 1]
+    Vw = stack_last(c * Vx - s * Vy, s * Vx + c * Vy)
+    return Commands(velocity=Vw, omega_ff=d * om, speed=np.hypot(Vw[..., 0], Vw[..., 1]) + acc * dt,
+                    cross_track=dist, phase_error=perr)
+
+
+def dir_bearing(theta_peers: Array, chi: Array, direction: int) -> Array:
+    """Peers' LOS angles [rad] (from UAV to target, world frame) as bearings of the UAV from the target in the
+    (mirrored) target frame."""
+    return direction * wrap(theta_peers + math.pi - chi[..., None])
+
+
+def near_weight(cross_track: Array) -> Array:
+    """1 within NEAR_FULL [m] of the path, 0 beyond NEAR_NONE: farther out the VVF's approach brings the UAV in."""
+    return clamp((NEAR_NONE - np.asarray(cross_track)) / (NEAR_NONE - NEAR_FULL), 0.0, 1.0)
