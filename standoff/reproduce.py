@@ -388,7 +388,7 @@ def main(args: argparse.Namespace) -> int:
     w(f"Up to {g0.fast_lo:g} m/s the VVF circles (at the relative speed the yaw limit can hold, `holdable_circling_speed`; "
       "beyond the holdable speed it loops out a little on the side where it flies against the target). From there it "
       "stops circling: the UAVs keep stations on the target's track, one behind and one ahead (180 deg apart, the "
-      "consensus offsets); slower than v_min they weave across the track there, from v_min on they fly beside the target "
+      "consensus offsets); up to v_min they weave across the track there, from v_min + 0.2 m/s on they fly beside the target "
       "where they are.\n")
     below = [f"{r['target_speed_mps']:g} m/s: {', '.join(r['below_bound'])}" for r in env_rows if r["below_bound"]]
     w("A law below the bound would mean the search missed a motion: " + ("none is, at any speed.\n" if not below

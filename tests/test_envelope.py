@@ -45,14 +45,14 @@ def test_beyond_the_circle_the_vvf_is_no_worse_than_frew_never_below_the_bound_a
     assert out.returncode == 0, out.stderr[-2000:]
     rows = {r["target_speed_mps"]: r for r in json.loads(out.stdout)}
     assert sorted(rows) == [4.0, 5.0, 6.0, 7.0, 12.0]
-    for w in (4.0, 5.0, 6.0):  # following the orbits (guidance.orbits): near the bound, two UAVs half a period apart
-        r = rows[w]
-        assert r["vvf_mean_m"] <= 1.5 * r["bound_mean_m"] + 0.5, r
-        assert r["vvf_spacing_rule"] == "half a period" and r["vvf_spacing_rule_err_deg"] < 20.0, r
+    for w in (4.0, 5.0, 6.0, 7.0):  # near the bound: following its orbits (4-6 m/s); at v_min a station and a weave
+        assert rows[w]["vvf_mean_m"] <= 1.5 * rows[w]["bound_mean_m"] + 0.5, rows[w]
+    for w in (4.0, 5.0, 6.0):  # two UAVs on an orbit keep half a period apart
+        assert rows[w]["vvf_spacing_rule"] == "half a period" and rows[w]["vvf_spacing_rule_err_deg"] < 20.0, rows[w]
     for w, r in rows.items():
         assert all(k in r for k in KEYS), r
         assert r["vvf_mean_m"] <= r["lvf_mean_m"] and r["vvf_max_m"] <= r["lvf_max_m"], r
         assert r["below_bound"] == [], r  # a law under the floor would mean the search for the bound missed a motion
         assert r["vvf_in_range"], r
     assert rows[12.0]["vvf_max_m"] < 1.0  # flies beside the target: no loop-outs
-    assert rows[7.0]["vvf_max_m"] < 10.0
+    assert rows[7.0]["vvf_max_m"] < 1.0 and rows[7.0]["vvf_spacing_rule_err_deg"] < 5.0  # one behind, one ahead

@@ -86,15 +86,17 @@ def fast_weight(target_speed: Array, p: GuidanceParams) -> Array:
 
 
 def below_v_min(target_speed: Array, p: GuidanceParams) -> Array:
-    """1 while a target is slower than the UAV can fly (it cannot just fly beside it), 0 from v_min on
-    (a linear ramp over the last 0.2 m/s)."""
-    return 1.0 - clamp((np.asarray(target_speed, dtype=float) - (p.limits.v_min - 0.2)) / 0.2, 0.0, 1.0)
+    """1 while a UAV beside the target has no speed to spare to correct its range with: a target slower than v_min
+    (the UAV cannot just fly beside it) and up to v_min itself (it can, but only as fast as the target: a UAV ahead
+    of it could never fall back); 0 from v_min + 0.2 m/s on, where it can fly slower than the target (a linear
+    ramp in between)."""
+    return 1.0 - clamp((np.asarray(target_speed, dtype=float) - p.limits.v_min) / 0.2, 0.0, 1.0)
 
 
 def station_weight(target_speed: Array, p: GuidanceParams) -> Array:
     """How far a UAV holds a station (and weaves there) rather than circles: fast_weight while the target is
-    slower than v_min; 0 from v_min on, where it flies beside the target where it is. The field and guidance_step
-    both take it from here."""
+    not faster than v_min; 0 from v_min + 0.2 m/s on, where it flies beside the target where it is. The field
+    and guidance_step both take it from here."""
     return fast_weight(target_speed, p) * below_v_min(target_speed, p)
 
 
