@@ -17,7 +17,7 @@ from agents.decision.targets import TargetStore
 from agents.estimation import FilteredTarget, FilterParams, wind_measurement, wind_update
 from agents.geometry import dead_reckon
 from agents.guidance import GuidanceInput, GuidanceParams, guidance_step
-from agents.guidance import phasing, scalar
+from agents.guidance import orbits, phasing, scalar
 from agents.guidance.phasing import PhasingParams
 from agents.timing import StepTiming
 from protocol.messages import (
@@ -68,6 +68,7 @@ class Agent:
             FilteredTarget(cfg.uav_id, cfg.target_filter) if cfg.target_filter.filtered else TargetStore())
         self.neighbours = set(self.peers if cfg.neighbours is None else cfg.neighbours)
         self.integral = 0.0  # [m s] PI state of the guidance law
+        self.mode_speed = math.nan  # [m/s] the target speed that picks the orbits (orbits.smooth_speed); nan: none yet
         self.pub_every = max(1, round(cfg.decision.t_pub / cfg.dt))
         self.slot = -1  # decision slot (tick // pub_every) of the last decision tick
         self.timing = StepTiming(cfg.dt)
@@ -122,7 +123,9 @@ class Agent:
                 self._choose_phasing(t, pose, est.x, est.y, est.speed, est.heading)
             peer_theta, peer_offset = self._peer_phase(t, est.x, est.y)
             vtx, vty = est.speed * math.cos(est.heading), est.speed * math.sin(est.heading)  # [m/s, world frame]
-            if scalar.eligible(g, math.hypot(vtx, vty), windy, self.approach):  # the common case, on floats
+            w_t = math.hypot(vtx, vty)
+            self.mode_speed = orbits.smooth_speed(self.mode_speed, w_t, self.cfg.dt)
+            if scalar.eligible(g, w_t, windy, self.approach, self.mode_speed):  # the common case, on floats
                 v_cmd, w_cmd, self.integral, e, theta = scalar.vvf_step(
                     pose.x, pose.y, pose.heading, pose.speed, est.x, est.y, vtx, vty, peer_theta, peer_offset,
                     self.integral, g, self.cfg.dt)
@@ -142,6 +145,7 @@ class Agent:
                     airspeed=np.array(pose.airspeed) if windy else None,
                     approach=self.approach,
                     peers_blind=np.array(self._peers_blind(t)) if self.approach is not None and self.approach.holds() else None,
+                    mode_speed=np.array(self.mode_speed),
                 )
                 out = guidance_step(gi, g, self.cfg.dt)
                 self.integral = float(out.integral)

@@ -23,7 +23,7 @@ import numpy as np
 
 from agents.decision.priority import INVALID, arbitrate, next_streak
 from agents.estimation import imm
-from agents.guidance import phasing
+from agents.guidance import orbits, phasing
 from agents.estimation.update import fuse_share, own_update
 from agents.estimation.wind import wind_measurement, wind_update
 from agents.geometry import any_last, sum_last, wrap
@@ -150,6 +150,7 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
     last_own = np.full((N, n), -np.inf)
     last_shared = np.full((N, n), -np.inf)
     integral = np.zeros((N, n))
+    mode_speed = np.full((N, n), np.nan)  # [m/s] the target speed that picks the orbits (orbits.smooth_speed)
 
     not_self = ~np.eye(n, dtype=bool)  # (n, n) receiver x sender
     nbr = np.ones((n, n), bool) & not_self
@@ -302,10 +303,12 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
             # receiver i flies Delta_ij = (i - j) 2 pi / n + b(i)_i - b(i)_j with its own pattern b(i)
             own_b = np.diagonal(bends, axis1=1, axis2=2)  # (N, n): b(i)_i
             delta_run = delta[None] + own_b[:, :, None] - bends
+        mode_speed = np.where(has, orbits.smooth_speed(mode_speed, np.hypot(est_v[..., 0], est_v[..., 1]), dt), mode_speed)
         gi = GuidanceInput(veh.position, course, gspeed, np.where(has[..., None], est_p, 0.0),
                            np.where(has[..., None], est_v, 0.0), th_peer, adj, delta_run, integral,
                            *((w_est, veh.heading, veh.speed) if compensate else (None, None, None)), approach,
-                           peers_blind=any_last(alive_rs) & ~any_last(peer_sees) if holds else None)
+                           peers_blind=any_last(alive_rs) & ~any_last(peer_sees) if holds else None,
+                           mode_speed=np.where(has, mode_speed, 0.0))
         go = guidance_step(gi, g, dt)
         v_cmd = np.where(has, go.speed_cmd, g.v_cruise)
         w_cmd = np.where(has, go.yaw_rate_cmd, g.direction * g.v_cruise / g.radius)

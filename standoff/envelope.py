@@ -65,7 +65,7 @@ def spacing_rule(sc: Scenario, law: str, w: float, theta: np.ndarray) -> tuple[s
 
     g = sc.uavs[0].guidance
     lib = orbits.library_for(g) if law == "vvf" else ()
-    if lib and float(orbits.speed_weight(w, lib, g.limits.v_min)) >= 1.0:
+    if lib and float(orbits.speed_weight(w, lib, g)) >= 1.0:
         o = min(lib, key=lambda o: abs(o.w - w))
         if o.family == 1:
             chi = np.full(theta.shape[1], math.radians(sc.target.heading0_deg))  # the target moves straight

@@ -32,7 +32,7 @@ import numpy as np
 from standoff.bound import Problem, _guesses, _solve, fly
 
 ORBIT_FILE = Path(__file__).resolve().parent.parent / "agents" / "guidance" / "data" / "orbits.json"
-DEFAULT_SPEEDS = tuple(3.75 + 0.25 * k for k in range(10))  # 3.75 ... 6.0 m/s
+DEFAULT_SPEEDS = tuple(3.75 + 0.25 * k for k in range(12))  # 3.75 ... 6.5 m/s (flown up to fast_hi, 6.65 m/s)
 NODES = 160  # shooting intervals per period
 # Only orbits that circle the target (k = 1). The weaves (k = 0) are better from ~6.25 m/s (1.25 / 0.59 / 0.16 /
 # 0.03 m mean at 6.25 / 6.5 / 6.75 / 6.9 m/s, against 1.78 / 2.11 / 2.39 m circling), but following them failed:

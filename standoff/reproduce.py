@@ -381,7 +381,7 @@ def main(args: argparse.Namespace) -> int:
     w("")
     lib = orbits.library_for(g0)
     if lib:
-        w(f"From {lib[0].w:g} to {lib[-1].w + orbits.RAMP:g} m/s the VVF follows the bound's orbits (`make orbits`, "
+        w(f"From {lib[0].w:g} to {g0.fast_hi:g} m/s the VVF follows the bound's orbits (`make orbits`, "
           "agents/guidance/orbits.py, solved with the VVF's turn margin): it crawls along the circle at v_min where it moves "
           "with the target and loops round the rest at the yaw limit, two UAVs half a period apart (the spacing error there "
           "is in degrees of a period). Outside that range, as before.\n")

@@ -29,8 +29,10 @@ def test_every_orbit_respects_the_limits_with_its_margin_closes_and_holds_the_er
         start, end = np.append(o.a[0], o.v[0]), np.append(o.a[-1] + o.ab[-1], o.v[-1])
         assert np.max(np.abs(end - start)) < 1.0, o.w  # the period closes
         assert o.psi[-1] - o.psi[0] == pytest.approx(2 * math.pi * o.family, abs=1e-3), o.w  # circles (1) or not (0)
-        if o.family == 1:
-            assert np.all(np.diff(o.bearing) > -1e-9), o.w  # the spacing reads phases from bearings: monotonic
+        # the spacing reads phases from bearings: they must go round once, sliding back nowhere by more than 3 deg
+        raw = np.unwrap(np.arctan2(np.append(o.a[:, 1], o.a[-1, 1] + o.ab[-1, 1]), np.append(o.a[:, 0], o.a[-1, 0] + o.ab[-1, 0])))
+        assert np.max(o.bearing - raw) < math.radians(3.0), o.w
+        assert o.bearing[-1] - o.bearing[0] == pytest.approx(2 * math.pi, abs=1e-2), o.w
     speeds = [o.w for o in LIB]
     assert speeds[0] <= B.holdable_limit(B.Problem(0.0, omega_max=P.turn_margin * lim.omega_max)) + 1e-9
     assert speeds[-1] < lim.v_min
@@ -79,10 +81,10 @@ def test_a_uav_started_on_an_orbit_flies_it(w: float) -> None:
 def test_the_orbits_take_over_only_where_the_circle_cannot_be_held() -> None:
     lim = P.limits
     hold = B.holdable_limit(B.Problem(0.0, omega_max=P.turn_margin * lim.omega_max))  # 3.77 m/s
-    top = LIB[-1].w
-    rho = orbits.speed_weight(np.array([0.0, 2.5, LIB[0].w, hold + orbits.RAMP, 5.0, top, top + orbits.RAMP, lim.v_min, 10.0]),
-                              LIB, lim.v_min)
-    assert list(rho) == [0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0]  # S1-S3's targets (<= 2.5 m/s) never see them
+    rho = orbits.speed_weight(np.array([0.0, 2.5, LIB[0].w, hold + orbits.RAMP, 5.0, LIB[-1].w, P.fast_lo, P.fast_hi,
+                                        lim.v_min, 10.0]), LIB, P)
+    # S1-S3's targets (<= 2.5 m/s) never see them; from fast_hi the VVF's stations take over
+    assert list(rho) == [0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0]
     # the agent's float path is the VVF without orbits: it must not be taken where they play a part
     assert scalar.eligible(P, LIB[0].w, False, None) and not scalar.eligible(P, LIB[0].w + 1e-6, False, None)
 
@@ -97,3 +99,19 @@ def test_another_airframe_or_fast_orbits_off_turns_the_mode_off() -> None:
 def test_a_missing_library_file_says_how_to_make_it(tmp_path) -> None:
     with pytest.raises(FileNotFoundError, match="make orbits"):
         orbits.library(tmp_path / "orbits.json")
+
+
+def test_noisy_target_speeds_do_not_flip_the_law_into_the_orbits() -> None:
+    """S4's raw sensor speeds (sigma 1 m/s) read a 2 m/s target above the orbits' first speed on ~4 % of
+    ticks; the speed that picks the mode is low-passed, and the float and array forms agree."""
+    rng = np.random.default_rng(3)
+    w = 2.0 + rng.normal(0.0, 1.0, 20000)
+    assert np.mean(w > LIB[0].w) > 0.02  # the raw speed alone would switch
+    ms, arr, seen = math.nan, np.full(3, np.nan), []
+    for x in w:
+        ms = orbits.smooth_speed(ms, float(x), 0.05)
+        arr = orbits.smooth_speed(arr, np.full(3, x), 0.05)
+        seen.append(ms)
+    assert max(seen[200:]) < LIB[0].w - 0.5  # after 10 s: never near it
+    assert np.allclose(arr, ms, rtol=0.0, atol=1e-12)
+    assert orbits.smooth_speed(math.nan, 5.0, 0.05) == 5.0  # the first estimate starts it

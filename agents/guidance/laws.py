@@ -35,6 +35,8 @@ class GuidanceInput:
     # Occlusion-aware approach (phasing.Approach): out of the obstacles' shadows, spread before the circle.
     approach: Approach | None = None
     peers_blind: Array | None = None  # (...) bool: every peer heard reports no line of sight (tuples' s_now = 0); None: unknown
+    # The target speed that picks the orbits (orbits.smooth_speed: |target_velocity| low-passed) [m/s]; None: |target_velocity|
+    mode_speed: Array | None = None
 
 
 @dataclass(frozen=True)
@@ -158,7 +160,7 @@ def guidance_step(g: GuidanceInput, p: GuidanceParams, dt: float) -> GuidanceOut
         v_raw = np.minimum(v_des, v_turn)
         w_raw = omega_ff + p.k_psi * heading_err
         lib = orbits.library_for(p)
-        rho = orbits.speed_weight(w_t, lib, lim.v_min) if lib else None
+        rho = orbits.speed_weight(w_t if g.mode_speed is None else g.mode_speed, lib, p) if lib else None
         if rho is not None and (rho > 0.0).any():  # too fast to circle, too slow to fly beside: follow the orbits
             o = orbits.follow(rel, g.target_velocity, g.peer_theta, g.peer_adjacency, g.peer_offset, p, dt, lib)
             rho = rho * orbits.near_weight(o.cross_track)

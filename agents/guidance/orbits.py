@@ -43,9 +43,10 @@ ORBIT_FILE = Path(__file__).resolve().parent / "data" / "orbits.json"
 K_N = 0.1  # [1/s] cross-track gain: the path is regained with a ~10 s time constant
 N_MAX = 3.0  # [m/s] largest cross-track correction
 NEAR_FULL, NEAR_NONE = 30.0, 60.0  # [m] the orbit is followed fully within NEAR_FULL of its path, not beyond NEAR_NONE
-RAMP = 0.25  # [m/s] of target speed over which the mode fades in at the library's slowest speed and out at v_min
+RAMP = 0.25  # [m/s] of target speed over which the mode fades in at the library's slowest speed
 K_S = 4.0  # [m/s per period] speed correction for the phase spacing
 S_MAX = 1.5  # [m/s] largest spacing correction
+MODE_TAU = 5.0  # [s] time constant of the target speed that picks the mode (smooth_speed)
 
 
 @dataclass(frozen=True)
@@ -62,7 +63,8 @@ class Orbit:
     omega: Array  # (M,) turn rate held over each segment [rad/s]
     acc: Array  # (M,) acceleration held over each segment [m/s^2]
     phase: Array  # (M + 1,) time along the period / T [-], 0 ... 1
-    bearing: Array  # (M + 1,) LOS angle from the target to the UAV [rad], unwrapped (increasing)
+    bearing: Array  # (M + 1,) LOS angle from the target to the UAV [rad], unwrapped, made non-decreasing (near v_min
+    #   the crawl can slide back ~2 deg: there a phase read from a bearing is approximate)
     mean_m: float  # [m] the mean |r - R| of one period of it
     family: int  # 1: circles the target once a period (the only family the library holds: orbit_library.FAMILIES)
     problem: dict  # the limits it was solved under (standoff.bound.Problem's fields)
@@ -83,7 +85,7 @@ def library(path: Path = ORBIT_FILE) -> tuple[Orbit, ...]:
         ab = np.diff(xy, axis=0)
         out.append(Orbit(w=float(row["w"]), T=float(row["T"]), a=xy[:-1], ab=ab, l2=np.maximum(np.sum(ab * ab, axis=1), 1e-12),
                          psi=psi, v=v, omega=om[:-1], acc=acc[:-1], phase=t / t[-1],
-                         bearing=np.unwrap(np.arctan2(xy[:, 1], xy[:, 0])), mean_m=float(row["mean_m"]),
+                         bearing=np.maximum.accumulate(np.unwrap(np.arctan2(xy[:, 1], xy[:, 0]))), mean_m=float(row["mean_m"]),
                          family=int(row["family"]), problem=row["problem"],
                          margin=float(row["margin"])))
     return tuple(sorted(out, key=lambda o: o.w))
@@ -109,13 +111,25 @@ def start_speed(p: "GuidanceParams") -> float:
     return lib[0].w if lib else math.inf
 
 
-def speed_weight(target_speed: Array, lib: tuple[Orbit, ...], v_min: float) -> Array:
+def smooth_speed(prev: Array | float, w: Array | float, dt: float) -> Array | float:
+    """The target speed [m/s] that picks the orbits: |target velocity| w low-passed (MODE_TAU), from prev (nan: none
+    yet, start at w). Raw sensor speeds are noisy (S4: sigma 1 m/s, so a 2 m/s target reads above the orbits' 3.75
+    m/s on ~4 % of readings); each such reading flipped the law for a tick (S4 raw, 800-1000 s: 11.9 -> 13.4 m)."""
+    a = min(dt / MODE_TAU, 1.0)
+    if isinstance(prev, float):  # the agent's one UAV, on floats (its hot path)
+        return w if math.isnan(prev) else prev + a * (w - prev)
+    return np.where(np.isnan(prev), w, prev + a * (np.asarray(w) - prev))
+
+
+def speed_weight(target_speed: Array, lib: tuple[Orbit, ...], p: "GuidanceParams") -> Array:
     """rho(w) in [0, 1]: how far the orbits replace the VVF at target speed w [m/s]: a ramp of RAMP in at the
-    library's slowest speed, full to its fastest, and a ramp of RAMP out from there (to the VVF's circling, and
-    from fast_lo its stations)."""
+    library's slowest speed, and all of it up to fast_hi, where the VVF's stations take over (a step). Beyond
+    the library's fastest orbit its path is flown around the faster target (the target speed's excess added).
+    Blends with the VVF's stations loop out: a ramp over 6.5-6.75 m/s gave 58 m mean, 420 m max at 6.65 m/s,
+    and one over [fast_lo, fast_hi] 78 m mean, 297 m max at 6.645 m/s."""
     w = np.asarray(target_speed, dtype=float)
     up = clamp((w - lib[0].w) / RAMP, 0.0, 1.0)
-    down = clamp((lib[-1].w + RAMP - w) / RAMP, 0.0, 1.0)
+    down = np.where(w < p.fast_hi, 1.0, 0.0)
     x = up * down
     return x * x * (3.0 - 2.0 * x)
 

@@ -28,12 +28,13 @@ def wrap(a: float) -> float:
     return PI if w == -PI else w
 
 
-def eligible(p: GuidanceParams, target_speed: float, windy: bool, approach: object | None) -> bool:
-    """This path computes what guidance_step would: the VVF, commands without wind, no approach terms, and a
-    target speed [m/s] at which fields.fast_weight is 0 (station keeping and weaving off) and no orbit is followed
-    (guidance.orbits)."""
+def eligible(p: GuidanceParams, target_speed: float, windy: bool, approach: object | None,
+             mode_speed: float | None = None) -> bool:
+    """This path computes what guidance_step would: the VVF, commands without wind, no approach terms, a target
+    speed [m/s] at which fields.fast_weight is 0 (station keeping and weaving off), and no orbit followed
+    (guidance.orbits: by mode_speed, GuidanceInput's; None: target_speed)."""
     return (p.law == "vvf" and not windy and approach is None and target_speed <= p.fast_lo
-            and target_speed <= orbits.start_speed(p))
+            and (target_speed if mode_speed is None else mode_speed) <= orbits.start_speed(p))
 
 
 def holdable_circling_speed(w: float, p: GuidanceParams) -> float:
