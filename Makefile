@@ -38,7 +38,7 @@ bound: $(STAMP) requirements-bound.lock
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements-bound.lock
 	$(BIN)/python -m standoff.bound -o agents/guidance/data/bound.json
 
-# The orbits the VVF follows between the holdable speed and v_min (standoff/orbit_library.py), ~15 min
+# The orbits the VVF follows between the holdable speed and fast_hi (standoff/orbit_library.py), ~6 min
 orbits: $(STAMP) requirements-bound.lock
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements-bound.lock
 	$(BIN)/python -m standoff.orbit_library -o agents/guidance/data/orbits.json
