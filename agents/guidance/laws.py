@@ -123,7 +123,21 @@ def guidance_step(g: GuidanceInput, p: GuidanceParams, dt: float) -> GuidanceOut
     r = np.hypot(rel[..., 0], rel[..., 1])  # as fields.los_frame, without its unit vectors
     theta = np.arctan2(-rel[..., 1], -rel[..., 0])
     e = r - p.radius
+    o = rho = None
+    full = False  # every UAV of the batch on an orbit: the VVF's field is not needed
     if p.law == "vvf":
+        w_t = np.hypot(g.target_velocity[..., 0], g.target_velocity[..., 1])
+        lib = orbits.library_for(p)
+        rho = orbits.speed_weight(w_t if g.mode_speed is None else g.mode_speed, lib, p) if lib else None
+        if rho is not None and (rho > 0.0).any():  # too fast to circle, too slow to fly beside: follow the orbits
+            o = orbits.follow(rel, g.target_velocity, g.peer_theta, g.peer_adjacency, g.peer_offset, p, dt, lib)
+            rho = rho * orbits.near_weight(o.cross_track)
+            w_orbit = o.omega_ff + p.k_psi * wrap(np.arctan2(o.velocity[..., 1], o.velocity[..., 0]) - g.heading)
+            orbiting = rho > 0.0
+            full = bool(np.all(rho >= 1.0))
+    if full:
+        V = o.velocity
+    elif p.law == "vvf":
         # Field turn rate seen by the UAV moving with its actual velocity relative to the target,
         # by a central difference on the field (a one-sided step leaves the circle to second order,
         # where the field already points back in, and over-states the turn rate: a ~omega dt / 2
@@ -132,7 +146,6 @@ def guidance_step(g: GuidanceInput, p: GuidanceParams, dt: float) -> GuidanceOut
         step = 0.5 * dt * (own_vel - g.target_velocity)
         V3 = _velocity_field(np.array([rel, rel + step, rel - step]), g, p, theta)  # np.stack, cheaper
         V, V_fwd, V_bwd = V3[0], V3[1], V3[2]
-        w_t = np.hypot(g.target_velocity[..., 0], g.target_velocity[..., 1])
         sigma = fields.station_weight(w_t, p)
         if (sigma > 0.0).any():  # a target slower than v_min, held at a station: near it, weave
             Vw = fields.weave_velocity(V, theta, g.target_velocity, p)
@@ -147,7 +160,9 @@ def guidance_step(g: GuidanceInput, p: GuidanceParams, dt: float) -> GuidanceOut
     if windy:  # the course rate the law asks for is flown as a heading rate: psi' = chi' v_g / (v_a cos(chi - psi))
         crab_cos = np.maximum(np.cos(g.heading - g.air_heading), 0.3)  # (|crab| < 73 deg in any flyable wind)
         to_heading_rate = g.speed / (np.maximum(g.airspeed, 1.0) * crab_cos)
-    if p.law == "vvf":
+    if full:
+        v_raw, w_raw = o.speed, w_orbit
+    elif p.law == "vvf":
         omega_ff = wrap(np.arctan2(V_fwd[..., 1], V_fwd[..., 0]) - np.arctan2(V_bwd[..., 1], V_bwd[..., 0])) / dt
         curvature = np.maximum(np.abs(omega_ff) / np.maximum(g.speed, 1.0), 1e-9)  # [1/m] of the path the field asks for
         if windy:  # heading rate kappa v_g^2 / (v_a cos) with v_a ~ v_g - w_along, solved for v_g (still air: below)
@@ -159,17 +174,11 @@ def guidance_step(g: GuidanceInput, p: GuidanceParams, dt: float) -> GuidanceOut
             v_turn = p.turn_margin * lim.omega_max / curvature
         v_raw = np.minimum(v_des, v_turn)
         w_raw = omega_ff + p.k_psi * heading_err
-        lib = orbits.library_for(p)
-        rho = orbits.speed_weight(w_t if g.mode_speed is None else g.mode_speed, lib, p) if lib else None
-        if rho is not None and (rho > 0.0).any():  # too fast to circle, too slow to fly beside: follow the orbits
-            o = orbits.follow(rel, g.target_velocity, g.peer_theta, g.peer_adjacency, g.peer_offset, p, dt, lib)
-            rho = rho * orbits.near_weight(o.cross_track)
-            w_orbit = o.omega_ff + p.k_psi * wrap(np.arctan2(o.velocity[..., 1], o.velocity[..., 0]) - g.heading)
+        if o is not None:  # part orbit, part VVF (fading in, or out near the path's edge)
             v_raw = v_raw + rho * (o.speed - v_raw)
             w_raw = w_raw + rho * (w_orbit - w_raw)
             V = V + rho[..., None] * (o.velocity - V)
             psi_d = np.arctan2(V[..., 1], V[..., 0])
-            orbiting = rho > 0.0
     elif p.law == "paper_literal":
         v_raw = v_des
         w_raw = heading_err / dt
