@@ -69,6 +69,7 @@ class Agent:
         self.neighbours = set(self.peers if cfg.neighbours is None else cfg.neighbours)
         self.integral = 0.0  # [m s] PI state of the guidance law
         self.mode_speed = math.nan  # [m/s] the target speed that picks the orbits (orbits.smooth_speed); nan: none yet
+        self.orbit_start = orbits.start_speed(cfg.guidance)  # [m/s] below it no orbit is followed (inf: the mode off)
         self.pub_every = max(1, round(cfg.decision.t_pub / cfg.dt))
         self.slot = -1  # decision slot (tick // pub_every) of the last decision tick
         self.timing = StepTiming(cfg.dt)
@@ -125,7 +126,7 @@ class Agent:
             vtx, vty = est.speed * math.cos(est.heading), est.speed * math.sin(est.heading)  # [m/s, world frame]
             w_t = math.hypot(vtx, vty)
             self.mode_speed = orbits.smooth_speed(self.mode_speed, w_t, self.cfg.dt)
-            if scalar.eligible(g, w_t, windy, self.approach, self.mode_speed):  # the common case, on floats
+            if scalar.eligible(g, w_t, windy, self.approach, self.mode_speed, self.orbit_start):  # the common case, on floats
                 v_cmd, w_cmd, self.integral, e, theta = scalar.vvf_step(
                     pose.x, pose.y, pose.heading, pose.speed, est.x, est.y, vtx, vty, peer_theta, peer_offset,
                     self.integral, g, self.cfg.dt)

@@ -29,12 +29,14 @@ def wrap(a: float) -> float:
 
 
 def eligible(p: GuidanceParams, target_speed: float, windy: bool, approach: object | None,
-             mode_speed: float | None = None) -> bool:
+             mode_speed: float | None = None, orbit_start: float | None = None) -> bool:
     """This path computes what guidance_step would: the VVF, commands without wind, no approach terms, a target
     speed [m/s] at which fields.fast_weight is 0 (station keeping and weaving off), and no orbit followed
-    (guidance.orbits: by mode_speed, GuidanceInput's; None: target_speed)."""
+    (guidance.orbits: by mode_speed, GuidanceInput's; None: target_speed). orbit_start: orbits.start_speed(p),
+    if the caller keeps it (the agent does: looking it up costs ~2 us, its cache hashes all of p)."""
     return (p.law == "vvf" and not windy and approach is None and target_speed <= p.fast_lo
-            and (target_speed if mode_speed is None else mode_speed) <= orbits.start_speed(p))
+            and (target_speed if mode_speed is None else mode_speed)
+            <= (orbits.start_speed(p) if orbit_start is None else orbit_start))
 
 
 def holdable_circling_speed(w: float, p: GuidanceParams) -> float:
