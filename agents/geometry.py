@@ -47,6 +47,11 @@ def clamp(x: ArrayLike, lo: ArrayLike, hi: ArrayLike) -> Array:
     return np.minimum(np.maximum(x, lo), hi)
 
 
+def smoothstep(x: ArrayLike) -> Array:
+    """3 x^2 - 2 x^3 of x in [0, 1]: 0 and 1 at the ends, flat there."""
+    return x * x * (3.0 - 2.0 * x)
+
+
 def stack_last(*parts: ArrayLike) -> Array:
     """np.stack(parts, axis=-1) for parts of one shape."""
     return np.concatenate([np.asarray(p)[..., None] for p in parts], axis=-1)

@@ -21,9 +21,10 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from agents.guidance import orbits
 from standoff.bound import BOUND_FILE, DEFAULT_SPEEDS
 from configs.scenario import Scenario, load_scenario
-from standoff.metrics import spacing_error
+from standoff.metrics import phase_error, spacing_error
 from standoff.runner import run_scenario
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "s2_manoeuvring.toml"
@@ -60,17 +61,13 @@ def spacing_rule(sc: Scenario, law: str, w: float, theta: np.ndarray) -> tuple[s
     LOS angles [rad] are `theta` (2, T). The VVF following a circling orbit (guidance.orbits) keeps its UAVs half a
     period apart (the error in degrees of a period); everywhere else the rule is 180 deg of LOS angle (which,
     around a target too fast to circle, is one UAV behind it and one ahead)."""
-    from agents.guidance import orbits
-    from standoff.metrics import phase_error
-
     g = sc.uavs[0].guidance
     lib = orbits.library_for(g) if law == "vvf" else ()
     if lib and float(orbits.speed_weight(w, lib, g)) >= 1.0:
         o = min(lib, key=lambda o: abs(o.w - w))
-        if o.family == 1:
-            chi = np.full(theta.shape[1], math.radians(sc.target.heading0_deg))  # the target moves straight
-            ph = orbits.phase_of_bearing(orbits.dir_bearing(theta.T, chi, g.direction), o)  # (T, 2) [-]
-            return "half a period", float(360.0 * np.mean(np.abs(np.mod(ph[:, 0] - ph[:, 1], 1.0) - 0.5)))
+        chi = np.full(theta.shape[1], math.radians(sc.target.heading0_deg))  # the target moves straight
+        ph = orbits.phase_of_bearing(orbits.dir_bearing(theta.T, chi, g.direction), o)  # (T, 2) [-]
+        return "half a period", float(360.0 * np.mean(np.abs(np.mod(ph[:, 0] - ph[:, 1], 1.0) - 0.5)))
     return "180 deg", float(np.degrees(np.mean(np.abs(phase_error(theta[0], theta[1], math.pi)))))
 
 

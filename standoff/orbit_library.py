@@ -29,15 +29,17 @@ from typing import Any
 
 import numpy as np
 
-from standoff.bound import Problem, _guesses, _solve, fly
+from agents.guidance.params import GuidanceParams
+from standoff.bound import FINE, Problem, _guesses, _solve, fly
 
 ORBIT_FILE = Path(__file__).resolve().parent.parent / "agents" / "guidance" / "data" / "orbits.json"
 DEFAULT_SPEEDS = tuple(3.75 + 0.25 * k for k in range(12))  # 3.75 ... 6.5 m/s (flown up to fast_hi, 6.65 m/s)
 NODES = 160  # shooting intervals per period
-# Only orbits that circle the target (k = 1). The weaves (k = 0) are better from ~6.25 m/s (1.25 / 0.59 / 0.16 /
-# 0.03 m mean at 6.25 / 6.5 / 6.75 / 6.9 m/s, against 1.78 / 2.11 / 2.39 m circling), but following them failed:
-# both sit ahead of the target (or, reflected, behind), and a UAV sent to the other one cannot get there (docs/DESIGN.md).
-FAMILIES = (1,)
+# Only orbits that circle the target (family k = 1). The weaves (k = 0) are better from ~6.25 m/s (1.25 / 0.59 /
+# 0.16 / 0.03 m mean at 6.25 / 6.5 / 6.75 / 6.9 m/s, against 1.78 / 2.11 / 2.39 m circling), but following them
+# failed: both sit ahead of the target (or, reflected, behind), and a UAV sent to the other one cannot get there
+# (docs/DESIGN.md). guidance.orbits refuses a library with any other family.
+FAMILY = 1
 SAMPLE = 4  # fine re-integration substeps per stored path point (bound.FINE = 20 substeps per interval)
 
 
@@ -52,12 +54,12 @@ def _resampled(sol: dict[str, Any], n: int) -> dict[str, np.ndarray]:
     return {"X": Xn, "U": Un, "T": sol["T"]}
 
 
-def orbit_at(p: Problem, k: int, nodes: int, t_max: float, warm: dict[str, Any] | None) -> dict[str, Any] | None:
-    """The least-mean periodic motion found in family k (1: circles the target once; 0: does not)."""
-    guesses = _guesses(p, k, nodes) + ([_resampled(warm, nodes)] if warm else [])
+def orbit_at(p: Problem, nodes: int, t_max: float, warm: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The least-mean periodic motion found that circles the target once a period."""
+    guesses = _guesses(p, FAMILY, nodes) + ([_resampled(warm, nodes)] if warm else [])
     best = None
     for g in guesses:
-        res = _solve(p, "mean", k, g, nodes, t_max=t_max)
+        res = _solve(p, "mean", FAMILY, g, nodes, t_max=t_max)
         if res is not None and (best is None or res["mean_m"] < best["mean_m"]):
             best = res
     return best
@@ -78,29 +80,30 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m standoff.orbit_library", description=__doc__.splitlines()[0])
     ap.add_argument("-o", "--output", default=str(ORBIT_FILE), help="orbit file (JSON) to write")
     ap.add_argument("--speeds", default=",".join(f"{w:g}" for w in DEFAULT_SPEEDS), help="target speeds [m/s], comma list")
-    ap.add_argument("--margin", type=float, default=0.95, help="fraction of omega_max the orbits may use")
+    ap.add_argument("--margin", type=float, default=GuidanceParams().turn_margin,
+                    help="fraction of omega_max the orbits may use (default the VVF's turn_margin)")
     ap.add_argument("--nodes", type=int, default=NODES, help="shooting intervals per period")
     ap.add_argument("--t-max", type=float, default=2400.0, help="longest period searched [s]")
     a = ap.parse_args(argv)
     if not 0.0 < a.margin <= 1.0:
         raise SystemExit(f"--margin must be in (0, 1], got {a.margin}")
+    if a.nodes < 1 or a.nodes * FINE % SAMPLE:
+        raise SystemExit(f"--nodes x {FINE} fine steps must be a multiple of {SAMPLE} (the stored path keeps every "
+                         f"{SAMPLE}th, ending on the period's last point), got --nodes {a.nodes}")
     base = Problem(0.0)
     t0 = time.monotonic()
     rows: list[dict[str, Any]] = []
-    warm: dict[int, dict[str, Any] | None] = {1: None, 0: None}
+    warm: dict[str, Any] | None = None
     for w in sorted(float(x) for x in a.speeds.split(",") if x.strip()):
         p = replace(base, w=w, omega_max=a.margin * base.omega_max)
-        found = {k: orbit_at(p, k, a.nodes, a.t_max, warm[k]) for k in FAMILIES}
-        for k, sol in found.items():
-            warm[k] = sol or warm[k]
-            if sol:
-                print(f"w = {w:5.2f} m/s, family {k}: mean {sol['mean_m']:.3f} m, max {sol['max_m']:.3f} m, "
-                      f"period {sol['T']:.0f} s ({time.monotonic() - t0:.0f} s)", file=sys.stderr, flush=True)
-        best = min((s for s in found.values() if s), key=lambda s: s["mean_m"], default=None)
-        if best is None:
+        sol = orbit_at(p, a.nodes, a.t_max, warm)
+        if sol is None:
             print(f"w = {w:5.2f} m/s: no orbit found", file=sys.stderr, flush=True)
             continue
-        rows.append(record(p, best, a.margin))
+        warm = sol
+        print(f"w = {w:5.2f} m/s, family {FAMILY}: mean {sol['mean_m']:.3f} m, max {sol['max_m']:.3f} m, "
+              f"period {sol['T']:.0f} s ({time.monotonic() - t0:.0f} s)", file=sys.stderr, flush=True)
+        rows.append(record(p, sol, a.margin))
     doc = {"about": "standoff.orbit_library: the orbits guidance.orbits follows (target frame, x along the target's "
                     "velocity, counter-clockwise); see the module docstring",
            "margin": a.margin, "nodes": a.nodes, "seconds": round(time.monotonic() - t0, 1), "speeds": rows}

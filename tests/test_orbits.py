@@ -1,6 +1,7 @@
 """The orbits the VVF follows around targets too fast to circle: the library, the follower, the hand-over."""
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import replace
 
@@ -15,7 +16,7 @@ from standoff import bound as B
 
 P = GuidanceParams()
 LIB = orbits.library_for(P)
-BOUND = {float(r["w"]): r for r in __import__("json").loads(B.BOUND_FILE.read_text())["speeds"]}
+BOUND = {float(r["w"]): r for r in json.loads(B.BOUND_FILE.read_text())["speeds"]}
 
 
 def test_every_orbit_respects_the_limits_with_its_margin_closes_and_holds_the_error_it_states() -> None:
@@ -28,7 +29,7 @@ def test_every_orbit_respects_the_limits_with_its_margin_closes_and_holds_the_er
         assert lim.v_min - 1e-3 <= o.v.min() and o.v.max() <= lim.v_max + 1e-3, o.w
         start, end = np.append(o.a[0], o.v[0]), np.append(o.a[-1] + o.ab[-1], o.v[-1])
         assert np.max(np.abs(end - start)) < 1.0, o.w  # the period closes
-        assert o.psi[-1] - o.psi[0] == pytest.approx(2 * math.pi * o.family, abs=1e-3), o.w  # circles (1) or not (0)
+        assert o.psi[-1] - o.psi[0] == pytest.approx(2 * math.pi, abs=1e-3), o.w  # circles the target once
         # the spacing reads phases from bearings: they must go round once, sliding back nowhere by more than 3 deg
         raw = np.unwrap(np.arctan2(np.append(o.a[:, 1], o.a[-1, 1] + o.ab[-1, 1]), np.append(o.a[:, 0], o.a[-1, 0] + o.ab[-1, 0])))
         assert np.max(o.bearing - raw) < math.radians(3.0), o.w
@@ -101,9 +102,18 @@ def test_a_missing_library_file_says_how_to_make_it(tmp_path) -> None:
         orbits.library(tmp_path / "orbits.json")
 
 
+def test_a_library_with_an_orbit_that_does_not_circle_is_refused_and_named(tmp_path) -> None:
+    doc = json.loads(orbits.ORBIT_FILE.read_text())
+    doc["speeds"][3]["family"] = 0  # a weave: its bearing does not go round, so no phase can be read from it
+    bad = tmp_path / "orbits.json"
+    bad.write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match=f"{doc['speeds'][3]['w']} m/s does not circle"):
+        orbits.library(bad)
+
+
 def test_noisy_target_speeds_do_not_flip_the_law_into_the_orbits() -> None:
-    """S4's raw sensor speeds (sigma 1 m/s) read a 2 m/s target above the orbits' first speed on ~4 % of
-    ticks; the speed that picks the mode is low-passed, and the float and array forms agree."""
+    """S4's raw sensor speeds (sigma 1 m/s) read a 2 m/s target above the orbits' first speed with probability
+    ~4 %; the speed that picks the mode is low-passed, and the float and array forms agree."""
     rng = np.random.default_rng(3)
     w = 2.0 + rng.normal(0.0, 1.0, 20000)
     assert np.mean(w > LIB[0].w) > 0.02  # the raw speed alone would switch

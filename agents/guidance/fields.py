@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.geometry import Array, clamp, stack_last, sum_last, wrap
+from agents.geometry import Array, clamp, smoothstep, stack_last, sum_last, wrap
 from agents.guidance.params import GuidanceParams
 
 
@@ -82,7 +82,7 @@ def fast_weight(target_speed: Array, p: GuidanceParams) -> Array:
     """sigma(w) in [0, 1]: how far the VVF has traded circling for station keeping (smoothstep over
     [fast_lo, fast_hi] of the target speed w [m/s]; 0 below, 1 above)."""
     x = clamp((np.asarray(target_speed, dtype=float) - p.fast_lo) / max(p.fast_hi - p.fast_lo, 1e-9), 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
+    return smoothstep(x)
 
 
 def below_v_min(target_speed: Array, p: GuidanceParams) -> Array:

@@ -29,12 +29,11 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from typing import TYPE_CHECKING
-
-from agents.geometry import Array, clamp, stack_last, sum_last, wrap
+from agents.geometry import Array, clamp, smoothstep, stack_last, sum_last, wrap
 
 if TYPE_CHECKING:
     from agents.guidance.params import GuidanceParams
@@ -66,7 +65,9 @@ class Orbit:
     bearing: Array  # (M + 1,) LOS angle from the target to the UAV [rad], unwrapped, made non-decreasing (near v_min
     #   the crawl can slide back ~2 deg: there a phase read from a bearing is approximate)
     mean_m: float  # [m] the mean |r - R| of one period of it
-    family: int  # 1: circles the target once a period (the only family the library holds: orbit_library.FAMILIES)
+    v_lo: float  # [m/s] its slowest ...
+    v_hi: float  # [m/s] ... and fastest ground speed
+    omega_hi: float  # [rad/s] its largest |turn rate|
     problem: dict  # the limits it was solved under (standoff.bound.Problem's fields)
     margin: float  # [-] fraction of omega_max it uses
 
@@ -80,13 +81,16 @@ def library(path: Path = ORBIT_FILE) -> tuple[Orbit, ...]:
         raise FileNotFoundError(f"orbit library {path} is missing: `make orbits` regenerates it") from e
     out = []
     for row in doc["speeds"]:
+        if row["family"] != 1:  # the follower reads phases from bearings: it needs a motion that goes round once
+            raise ValueError(f"orbit library {path}: the orbit for {row['w']} m/s does not circle the target "
+                             f"(family {row['family']}); only circling orbits can be followed")
         P = np.array(row["path"], dtype=float)
         t, xy, psi, v, om, acc = P[:, 0], P[:, 1:3], P[:, 3], P[:, 4], P[:, 5], P[:, 6]
         ab = np.diff(xy, axis=0)
         out.append(Orbit(w=float(row["w"]), T=float(row["T"]), a=xy[:-1], ab=ab, l2=np.maximum(np.sum(ab * ab, axis=1), 1e-12),
                          psi=psi, v=v, omega=om[:-1], acc=acc[:-1], phase=t / t[-1],
                          bearing=np.maximum.accumulate(np.unwrap(np.arctan2(xy[:, 1], xy[:, 0]))), mean_m=float(row["mean_m"]),
-                         family=int(row["family"]), problem=row["problem"],
+                         v_lo=float(v.min()), v_hi=float(v.max()), omega_hi=float(np.max(np.abs(om[:-1]))), problem=row["problem"],
                          margin=float(row["margin"])))
     return tuple(sorted(out, key=lambda o: o.w))
 
@@ -114,7 +118,8 @@ def start_speed(p: "GuidanceParams") -> float:
 def smooth_speed(prev: Array | float, w: Array | float, dt: float) -> Array | float:
     """The target speed [m/s] that picks the orbits: |target velocity| w low-passed (MODE_TAU), from prev (nan: none
     yet, start at w). Raw sensor speeds are noisy (S4: sigma 1 m/s, so a 2 m/s target reads above the orbits' 3.75
-    m/s on ~4 % of readings); each such reading flipped the law for a tick (S4 raw, 800-1000 s: 11.9 -> 13.4 m)."""
+    m/s with probability P(z > 1.75) = 4 %); each such reading flipped the law for a tick (S4 raw, 800-1000 s:
+    11.9 -> 13.4 m)."""
     a = min(dt / MODE_TAU, 1.0)
     if isinstance(prev, float):  # the agent's one UAV, on floats (its hot path)
         return w if math.isnan(prev) else prev + a * (w - prev)
@@ -130,8 +135,7 @@ def speed_weight(target_speed: Array, lib: tuple[Orbit, ...], p: "GuidanceParams
     w = np.asarray(target_speed, dtype=float)
     up = clamp((w - lib[0].w) / RAMP, 0.0, 1.0)
     down = np.where(w < p.fast_hi, 1.0, 0.0)
-    x = up * down
-    return x * x * (3.0 - 2.0 * x)
+    return smoothstep(up * down)
 
 
 @dataclass(frozen=True)
@@ -143,7 +147,6 @@ class Reference:
     acc: Array  # (...) [m/s^2]
     cross_track: Array  # (..., 2) [m] from the path to the UAV
     normal: Array  # (..., 2) unit normal of the path, to its left
-    phase: Array  # (...) [-] fraction of the period
     room_up: Array  # (...) bool: the orbit could fly faster here (below v_max, turn below the margin)
     room_down: Array  # (...) bool: ... slower (above v_min)
 
@@ -151,7 +154,7 @@ class Reference:
 def project(q: Array, o: Orbit) -> Reference:
     """The reference at the point of the path nearest to q (..., 2) [m, target frame]."""
     d = q[..., None, :] - o.a  # (..., M, 2)
-    t = np.clip(np.sum(d * o.ab, axis=-1) / o.l2, 0.0, 1.0)
+    t = clamp(np.sum(d * o.ab, axis=-1) / o.l2, 0.0, 1.0)
     foot = d - t[..., None] * o.ab
     k = np.argmin(np.sum(foot * foot, axis=-1), axis=-1)
     tk = np.take_along_axis(t, k[..., None], axis=-1)[..., 0]
@@ -162,8 +165,8 @@ def project(q: Array, o: Orbit) -> Reference:
     tau = ab / np.sqrt(o.l2[k])[..., None]
     om = o.omega[k]
     return Reference(ground_velocity=stack_last(v * np.cos(psi), v * np.sin(psi)), omega=om, acc=o.acc[k], cross_track=off,
-                     normal=stack_last(-tau[..., 1], tau[..., 0]), phase=o.phase[k] + tk * (o.phase[k + 1] - o.phase[k]),
-                     room_up=(v < o.v.max() - 0.5) & (np.abs(om) < 0.9 * np.abs(o.omega).max()), room_down=v > o.v.min() + 0.5)
+                     normal=stack_last(-tau[..., 1], tau[..., 0]),
+                     room_up=(v < o.v_hi - 0.5) & (np.abs(om) < 0.9 * o.omega_hi), room_down=v > o.v_lo + 0.5)
 
 
 def phase_of_bearing(bearing: Array, o: Orbit) -> Array:
@@ -179,19 +182,17 @@ class Commands:
     omega_ff: Array  # (...) [rad/s, world frame sign]
     speed: Array  # (...) [m/s] |velocity| + acc dt: the speed command before the limits
     cross_track: Array  # (...) [m] distance from the path
-    phase_error: Array  # (...) [-] fraction of a period ahead of where the spacing wants this UAV
 
 
 def _one(q: Array, theta: Array, chi: Array, w: Array, theta_peers: Array, adj: Array, delta: Array,
-         p: "GuidanceParams", o: Orbit) -> tuple[Array, Array, Array, Array, Array]:
+         p: "GuidanceParams", o: Orbit) -> tuple[Array, Array, Array, Array]:
     """Following one orbit (mirrored target frame): ground velocity (..., 2) [m/s], omega_ff [rad/s], acc
-    [m/s^2], |cross track| [m], phase error [-]."""
+    [m/s^2], |cross track| [m]."""
     d = p.direction
     ref = project(q, o)
     en = np.sum(ref.cross_track * ref.normal, axis=-1)
     corr = -N_MAX * np.tanh(K_N * en / N_MAX)
     rv = ref.ground_velocity - np.array([o.w, 0.0])  # the orbit's velocity relative to the target
-    e_s = np.zeros(w.shape)
     if theta_peers.shape[-1] > 0:
         # phase spacing: the fraction of a period this UAV is ahead of where its neighbours put it, all read
         # from LOS angles (the peers' phases on the orbit are known only through them)
@@ -205,7 +206,7 @@ def _one(q: Array, theta: Array, chi: Array, w: Array, theta_peers: Array, adj: 
         rs = np.hypot(rv[..., 0], rv[..., 1])
         rv = rv * (np.maximum(rs + ds, 0.0) / np.maximum(rs, 1e-9))[..., None]
     gv = rv + w[..., None] * np.array([1.0, 0.0]) + corr[..., None] * ref.normal
-    return gv, ref.omega, ref.acc, np.abs(en), e_s
+    return gv, ref.omega, ref.acc, np.abs(en)
 
 
 def follow(rel: Array, vel_t: Array, theta_peers: Array, adj: Array, delta: Array, p: "GuidanceParams", dt: float,
@@ -225,7 +226,6 @@ def follow(rel: Array, vel_t: Array, theta_peers: Array, adj: Array, delta: Arra
     om = np.zeros(w.shape)
     acc = np.zeros(w.shape)
     dist = np.zeros(w.shape)
-    perr = np.zeros(w.shape)
     for jj in np.unique(j):  # a few distinct pairs per batch: one projection per orbit used
         lo, hi = lib[jj], lib[min(jj + 1, len(lib) - 1)]
         beta = clamp((w - lo.w) / max(hi.w - lo.w, 1e-9), 0.0, 1.0) if hi is not lo else np.zeros(w.shape)
@@ -234,17 +234,16 @@ def follow(rel: Array, vel_t: Array, theta_peers: Array, adj: Array, delta: Arra
             m = sel * wt
             if not (m > 0).any():
                 continue
-            gv, o_om, o_acc, o_dist, o_e = _one(q, theta, chi, w, theta_peers, adj, delta, p, o)
+            gv, o_om, o_acc, o_dist = _one(q, theta, chi, w, theta_peers, adj, delta, p, o)
             V = V + m[..., None] * gv
             om = om + m * o_om
             acc = acc + m * o_acc
             dist = dist + m * o_dist
-            perr = perr + m * o_e
     # back to the world frame (and the clockwise mirror)
     Vx, Vy = V[..., 0], d * V[..., 1]
     Vw = stack_last(c * Vx - s * Vy, s * Vx + c * Vy)
     return Commands(velocity=Vw, omega_ff=d * om, speed=np.hypot(Vw[..., 0], Vw[..., 1]) + acc * dt,
-                    cross_track=dist, phase_error=perr)
+                    cross_track=dist)
 
 
 def dir_bearing(theta_peers: Array, chi: Array, direction: int) -> Array:
