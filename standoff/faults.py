@@ -125,8 +125,11 @@ class Run:
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
         self.rcs: dict[str, int] = {}
 
+    def log(self, who: str) -> Path:
+        return self.folder / f"{self.name}.{who.replace(':', '').replace(' ', '_')}.log"
+
     def start(self, who: str, argv: list[str]) -> subprocess.Popen[bytes]:
-        logf = open(self.folder / f"{self.name}.{who.replace(':', '').replace(' ', '_')}.log", "wb")
+        logf = open(self.log(who), "wb")
         p = subprocess.Popen(CLI + argv, stdout=logf, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                              start_new_session=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
         self.procs[who] = p
@@ -137,6 +140,15 @@ class Run:
             os.killpg(self.procs[who].pid, sig)
         except ProcessLookupError:
             pass
+
+    def inject(self, who: str, sig: int, notes: list[str]) -> None:
+        """The cell's fault: `sig` to `who`. A process that had already ended by itself is noted, with its exit
+        code and its log's last line, so that the cell does not pass off a death it did not cause as its fault."""
+        rc = self.procs[who].poll()
+        if rc is not None:
+            lines = self.log(who).read_text(errors="replace").strip().splitlines()
+            notes.append(f"{who} had exited by itself (code {rc}) before the fault: {lines[-1] if lines else 'empty log'}")
+        self.signal(who, sig)
 
     def finish(self, timeout: float) -> None:
         deadline = time.monotonic() + timeout
@@ -201,14 +213,14 @@ def run_cell(sc: Scenario, cell: Cell, cfg: Path, folder: Path) -> dict[str, Any
             r.start("launch", launch + ["--only", "world,record,agent:1"])
             r.start("agent:2", ["agent", str(cfg), "--id", "2", "--connect", ep, "--world-timeout", "15", *net])
             hit = signal.SIGKILL if cell.process == "agent_restart" else signal.SIGSTOP
-            _at_tick(ep, run, fault_tick, lambda: r.signal("agent:2", hit), notes)
+            _at_tick(ep, run, fault_tick, lambda: r.inject("agent:2", hit, notes), notes)
             if cell.process == "agent_restart":
-                r.procs["agent:2"].wait()
+                rc = r.procs["agent:2"].wait()
                 notes.append(f"agent 2 killed at tick {fault_tick}")
                 time.sleep(1.0)
                 r.start("agent:2 (restarted)", ["-v", "agent", str(cfg), "--id", "2", "--connect", ep, "--world-timeout", "15", *net])
                 r.procs.pop("agent:2")
-                r.rcs["agent:2 (killed)"] = -9
+                r.rcs["agent:2 (killed)"] = rc  # -9, or its own code if it had died before (then in the notes)
             else:
                 time.sleep(4.0)
                 r.signal("agent:2", signal.SIGCONT)
@@ -216,16 +228,14 @@ def run_cell(sc: Scenario, cell: Cell, cfg: Path, folder: Path) -> dict[str, Any
         elif cell.process == "recorder_kill":
             r.start("launch", launch + ["--only", "world,agent:1,agent:2"])
             r.start("record", ["record", str(cfg), "-o", str(out), "--connect", ep, *net])
-            _at_tick(ep, run, fault_tick, lambda: r.signal("record", signal.SIGKILL), notes)
-            r.procs.pop("record").wait()
-            r.rcs["record (killed)"] = -9
+            _at_tick(ep, run, fault_tick, lambda: r.inject("record", signal.SIGKILL, notes), notes)
+            r.rcs["record (killed)"] = r.procs.pop("record").wait()
         elif cell.process == "world_restart":
             r.start("launch", launch + ["--only", "record,agent:1,agent:2"])
             world = ["world", str(cfg), "--listen", ep, "--wait-for", "agents,record", "--run", run, "--expect", net[3], *sets]
             r.start("world", world)
-            _at_tick(ep, run, fault_tick, lambda: r.signal("world", signal.SIGKILL), notes)
-            r.procs.pop("world").wait()
-            r.rcs["world (killed)"] = -9
+            _at_tick(ep, run, fault_tick, lambda: r.inject("world", signal.SIGKILL, notes), notes)
+            r.rcs["world (killed)"] = r.procs.pop("world").wait()
             notes.append(f"world killed at tick {fault_tick}, restarted after 3 s")
             time.sleep(3.0)
             r.start("world (restarted)", world)

@@ -30,6 +30,13 @@ def _receipt_times(path: Path, kind: str, uav: int) -> dict[int, float]:
         return {json.loads(m.data)["tick"]: m.publish_time / 1e9 for _, _, m in make_reader(f).iter_messages(topics=[topic])}
 
 
+def _warnings(folder: Path, cell: str) -> str:
+    """The warnings and errors every process of `cell` logged: what a failed check shows about the run."""
+    logs = sorted(folder.glob(f"{cell}.*.log")) + sorted((folder / f"{cell}.logs").glob("*.log"))
+    return "\n".join(line for f in logs for line in f.read_text(errors="replace").splitlines()
+                     if " WARNING " in line or " ERROR " in line or "Error" in line)
+
+
 @pytest.mark.serial  # the restart is timed by the wall clock (1 s, then start-up): at normal priority, after the SITL flight (tests/suite.py)
 def test_agent_restart_and_world_restart_recover(tmp_path: Path) -> None:
     r = subprocess.run(CLI + ["faults", str(ROLES), "--duration", "600", "--only", "agent_restart,world_restart",
@@ -37,8 +44,9 @@ def test_agent_restart_and_world_restart_recover(tmp_path: Path) -> None:
                        cwd=ROOT, capture_output=True, text=True, timeout=480, start_new_session=True)
     assert r.returncode == 0, r.stderr[-3000:]
     res = {c["cell"]: c for c in json.loads(r.stdout)}
-    for c in res.values():  # every process ended cleanly, except those the cell killed on purpose
-        assert all(v == 0 or "killed" in k for k, v in c["rcs"].items()), c["rcs"]
+    for c in res.values():  # every process ended cleanly, except those the cell killed on purpose, and by its kill
+        assert all(v == 0 or ("killed" in k and v == -9) for k, v in c["rcs"].items()), (c["rcs"], c["notes"])
+        assert not [n for n in c["notes"] if "by itself" in n], c["notes"]
         assert c["complete"]
     # the agents started over with the new world: the recorded run is the undisturbed one, to the last bit
     sc, tw = load_recording(tmp_path / "world_restart.mcap")
@@ -53,7 +61,8 @@ def test_agent_restart_and_world_restart_recover(tmp_path: Path) -> None:
     sc2, tr = load_recording(tmp_path / "agent_restart.mcap")
     k, dt = len(tr.t), sc2.dt
     gap = np.flatnonzero(np.isnan(tr.cmd_speed[1]))
-    assert gap.size and abs(gap[0] - int(0.3 * k)) <= 40, gap[:3]  # uncommanded from the kill (the fault at 30 %) ...
+    # uncommanded from the kill (the fault at 30 %) ...
+    assert gap.size and abs(gap[0] - int(0.3 * k)) <= 40, (gap[:3], _warnings(tmp_path, "agent_restart"))
     assert gap[-1] - gap[0] + 1 == gap.size  # ... in one stretch ...
     back = gap[-1] + 1
     rx = _receipt_times(tmp_path / "agent_restart.mcap", "cmd", 2)
