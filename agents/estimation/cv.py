@@ -84,7 +84,8 @@ def _inv2(S: Array) -> Array:
     """Inverse of (..., 2, 2) matrices in closed form."""
     a, b, c, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 0], S[..., 1, 1]
     det = a * d - b * c
-    inv = np.stack([np.stack([d, -b], -1), np.stack([-c, a], -1)], -2)
+    inv = np.empty(S.shape)
+    inv[..., 0, 0], inv[..., 0, 1], inv[..., 1, 0], inv[..., 1, 1] = d, -b, -c, a
     return inv / det[..., None, None]
 
 

@@ -64,7 +64,9 @@ def transition(dt: Array, p: FilterParams) -> Array:
     a, b = 1.0 / p.sojourn_cv, 1.0 / p.sojourn_ct  # [1/s] rates cv -> ct, ct -> cv
     e = np.exp(-(a + b) * np.asarray(dt, dtype=float))
     to_ct, to_cv = a / (a + b) * (1.0 - e), b / (a + b) * (1.0 - e)
-    return np.stack([np.stack([1.0 - to_ct, to_ct], -1), np.stack([to_cv, 1.0 - to_cv], -1)], -2)
+    Pi = np.empty(e.shape + (2, 2))
+    Pi[..., 0, 0], Pi[..., 0, 1], Pi[..., 1, 0], Pi[..., 1, 1] = 1.0 - to_ct, to_ct, to_cv, 1.0 - to_cv
+    return Pi
 
 
 def _spread(w: Array, x: Array, P: Array, centre: Array) -> Array:
@@ -77,6 +79,8 @@ def predict(tr: Track, dt: Array, p: FilterParams) -> Track:
     """Mix the modes over dt [s] (IMM only), then predict each by its own model."""
     dt = np.asarray(dt, dtype=float)
     mu, x, P = tr
+    if not dt.any() and np.all(mu > 0.0):
+        return _predict_none(tr, dt, p)
     if len(p.modes) > 1:
         Pi = transition(dt, p)  # (..., i, j)
         joint = mu[..., :, None] * Pi
@@ -87,8 +91,32 @@ def predict(tr: Track, dt: Array, p: FilterParams) -> Track:
         P0 = np.einsum("...ij,...jiab->...jab", cond, P[..., None, :, :, :] + d[..., :, None] * d[..., None, :])
         mu, x, P = c, x0, P0
     out = [_predict_mode(m, x[..., k, :], P[..., k, :, :], dt, p) for k, m in enumerate(p.modes)]
-    return Track(np.broadcast_to(mu, np.broadcast_shapes(mu.shape, dt.shape + (len(p.modes),))),
-                 np.stack([o[0] for o in out], -2), np.stack([o[1] for o in out], -3))
+    if len(out) == 1:
+        xs, Ps = out[0][0][..., None, :], out[0][1][..., None, :, :]
+    else:
+        xs, Ps = np.stack([o[0] for o in out], -2), np.stack([o[1] for o in out], -3)
+    return Track(np.broadcast_to(mu, np.broadcast_shapes(mu.shape, dt.shape + (len(p.modes),))), xs, Ps)
+
+
+def _predict_none(tr: Track, dt: Array, p: FilterParams) -> Track:
+    """predict over dt = 0 everywhere, without the arithmetic: what it gives then, to the bit. The mixing
+    is the identity (no time to switch; with every mode probable, a mode is mixed only with itself), so is
+    each model's step, except that the CV mode of a 5-state sets its turn rate to 0 and its spread to
+    sigma_turn0, uncorrelated, as cv5_predict always does. (An agent asks for its track at the time the
+    track holds three times in five: the estimate it steers on, its uncertainty and its share.)"""
+    mu, x, P = tr
+    lead = np.broadcast_shapes(mu.shape[:-1], dt.shape)
+    if p.dim == 5 and "cv" in p.modes:
+        k = p.modes.index("cv")
+        x, P = x.copy(), P.copy()
+        x[..., k, 4] = 0.0
+        P[..., k, 4, :] = 0.0
+        P[..., k, :, 4] = 0.0
+        P[..., k, 4, 4] = p.sigma_turn0 ** 2
+    if lead != mu.shape[:-1]:
+        x = np.broadcast_to(x, lead + x.shape[-2:]).copy()
+        P = np.broadcast_to(P, lead + P.shape[-3:]).copy()
+    return Track(np.broadcast_to(mu, lead + mu.shape[-1:]), x, P)
 
 
 def combine(tr: Track) -> tuple[Array, Array]:
@@ -133,8 +161,9 @@ def update_velocity(tr: Track, speed: Array, heading: Array, p: FilterParams) ->
     v = np.hypot(vx, vy)
     c, s = np.where(v > 0, vx / np.where(v > 0, v, 1.0), 1.0), np.where(v > 0, vy / np.where(v > 0, v, 1.0), 0.0)
     along, cross = p.sigma_speed ** 2, (np.maximum(v, p.sigma_speed) * p.sigma_heading) ** 2
-    R = np.stack([np.stack([along * c * c + cross * s * s, (along - cross) * c * s], -1),
-                  np.stack([(along - cross) * c * s, along * s * s + cross * c * c], -1)], -2)
+    R = np.empty(c.shape + (2, 2))
+    R[..., 0, 0], R[..., 1, 1] = along * c * c + cross * s * s, along * s * s + cross * c * c
+    R[..., 0, 1] = R[..., 1, 0] = (along - cross) * c * s
     S = P[..., 2:4, 2:4] + R
     Si = _inv2(S)
     innov = z - x[..., 2:4]
@@ -176,6 +205,8 @@ def broadcast_modes(x: Array, P: Array, mu: Array, p: FilterParams) -> Track:
 def where(mask: Array, a: Track, b: Track) -> Track:
     """Element-wise choice of tracks over the leading dims: a where mask, else b."""
     m = np.asarray(mask)
+    if m.ndim == 0 and a.mu.shape == b.mu.shape and a.x.shape == b.x.shape:  # one track (an agent's): a choice
+        return a if m else b
     return Track(np.where(m[..., None], a.mu, b.mu), np.where(m[..., None, None], a.x, b.x),
                  np.where(m[..., None, None, None], a.P, b.P))
 

@@ -22,14 +22,13 @@ def own_update(tr: Track, t_f: Array, ok: Array, t: float, z: Array, speed: Arra
     """Own position measurement z (..., 2) (and, with measure_heading, its speed and heading) at t [s]
     where `ok`: start a track, or predict and update; a measurement outside the gate restarts the track
     there (our own sensor wins). Returns (track, t_f, restarted)."""
-    fresh = imm.start(z, speed, heading, p)
     has = np.isfinite(t_f)
     pred = imm.predict(tr, np.where(has, np.maximum(t - t_f, 0.0), 0.0), p)
     upd, d2 = imm.update_position(pred, z, p)
     if p.uses_heading:
         upd = imm.update_velocity(upd, speed, heading, p)
     restart = ~has | (d2 > p.gate)
-    new = imm.where(restart, fresh, upd)
+    new = imm.where(restart, imm.start(z, speed, heading, p), upd) if restart.any() else upd
     return imm.where(ok, new, tr), np.where(ok, t, t_f), ok & has & restart
 
 
@@ -66,6 +65,7 @@ def fuse_share(tr: Track, t_f: Array, last_own: Array, share: Track, t2: Array, 
     d2 = np.einsum("...i,...ij,...j->...", innov, np.linalg.inv(P1[..., :2, :2] + P2c[..., :2, :2]), innov)
     far = d2 > p.gate
     take = ~has | (far & (tc - last_own > STALE_OWN))
-    new = imm.where(take, theirs, imm.where(far, ours, imm.fuse(ours, theirs)))
+    fused = imm.fuse(ours, theirs) if (~far & ~take).any() else ours  # (where it is not wanted, unused)
+    new = imm.where(take, theirs, imm.where(far, ours, fused))
     use = recv & (take | ~far)
     return imm.where(use, new, tr), np.where(use, tc, t_f), use
