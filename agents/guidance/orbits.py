@@ -157,8 +157,11 @@ def project(q: Array, o: Orbit) -> Reference:
     t = clamp(np.sum(d * o.ab, axis=-1) / o.l2, 0.0, 1.0)
     foot = d - t[..., None] * o.ab
     k = np.argmin(np.sum(foot * foot, axis=-1), axis=-1)
-    tk = np.take_along_axis(t, k[..., None], axis=-1)[..., 0]
-    off = np.take_along_axis(foot, k[..., None, None], axis=-2)[..., 0, :]
+    if q.ndim == 1:  # one UAV (an agent's): plain indexing, the same entries
+        tk, off = t[k], foot[k]
+    else:
+        tk = np.take_along_axis(t, k[..., None], axis=-1)[..., 0]
+        off = np.take_along_axis(foot, k[..., None, None], axis=-2)[..., 0, :]
     psi = o.psi[k] + tk * (o.psi[k + 1] - o.psi[k])
     v = o.v[k] + tk * (o.v[k + 1] - o.v[k])
     ab = o.ab[k]
