@@ -114,3 +114,29 @@ def test_a_cut_that_ends_before_a_uav_reaches_its_circle_says_so_instead_of_a_ma
     first, second = err.split(" / ")
     assert second == "not there" and float(first) == pytest.approx(s["uav"]["1"]["max_error_after_convergence_m"], abs=0.05)
     assert float(first) < 2.0
+
+
+def test_link_cells_run_side_by_side_give_the_results_they_give_alone(tmp_path: Path) -> None:
+    """`--jobs`: lockstep link cells run at once give what each gives alone, to the bit (their own ports, runs
+    and files: nothing crosses between them), and the table says how they ran."""
+    def matrix(jobs: int) -> tuple[dict[str, dict], Path]:
+        d = tmp_path / f"jobs{jobs}"
+        r = subprocess.run(CLI + ["faults", str(ROLES), "--duration", "20", "--only", "baseline,drop_0.3,delay_double",
+                                  "--jobs", str(jobs), "--workdir", str(d), "--json", "-o", str(d / "FAULTS.md")],
+                           cwd=ROOT, capture_output=True, text=True, timeout=300, start_new_session=True)
+        assert r.returncode == 0, r.stderr[-3000:]
+        return {c["cell"]: c for c in json.loads(r.stdout)}, d
+
+    alone, d1 = matrix(1)
+    together, d3 = matrix(3)
+    assert list(together) == ["baseline", "delay_double", "drop_0.3"]  # the matrix's order, whatever finished first
+    for name, c in together.items():
+        assert c["rcs"] == alone[name]["rcs"] and all(v == 0 for v in c["rcs"].values())
+        assert c["summary"] == alone[name]["summary"], name
+        _, a = load_recording(d1 / f"{name}.mcap")
+        _, b = load_recording(d3 / f"{name}.mcap")
+        assert np.array_equal(a.pos, b.pos) and np.array_equal(a.cmd_speed, b.cmd_speed, equal_nan=True), name
+    assert together["drop_0.3"]["summary"]["uav"]["1"]["counters"]["link_dropped"] > 0  # the faults were there
+    assert together["delay_double"]["summary"]["uav"]["1"]["counters"]["tuples_discarded"] > 0
+    assert "the lockstep link cells 3 at a time" in (d3 / "FAULTS.md").read_text()
+    assert "at a time" not in (d1 / "FAULTS.md").read_text()
