@@ -32,6 +32,7 @@ from configs.scenario import ConfigError, Overrides, Scenario, load_scenario, te
 from standoff.metrics import summarize
 from standoff.recording import check_file, load_recording, recover
 from standoff.tables import Progress, table
+from runtime.session_config import LEASE_MS
 from runtime.transport import free_tcp_port
 
 log = logging.getLogger("standoff.faults")
@@ -83,7 +84,8 @@ def _cells(sc: Scenario, duration: float) -> list[Cell]:
              "holds", clock_offset=2.5 * ds, correction=True),
         Cell("agent_restart", f"SIGKILL agent 2 at {100 * FAULT_AT:g} % of the run, restart it", "no guarantee",
              process="agent_restart"),
-        Cell("agent_freeze", "SIGSTOP agent 2 for 4 s (lease 1 s), then SIGCONT", "no guarantee", process="agent_freeze"),
+        Cell("agent_freeze", f"SIGSTOP agent 2 for 4 s (lease {LEASE_MS / 1000:g} s), then SIGCONT", "no guarantee",
+             process="agent_freeze"),
         Cell("recorder_kill", f"SIGKILL the recorder at {100 * FAULT_AT:g} % (file recovered)", "holds", process="recorder_kill"),
         Cell("world_restart", f"SIGKILL the world at {100 * FAULT_AT:g} %, start a new one; agents stay up", "holds",
              process="world_restart"),

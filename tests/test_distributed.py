@@ -205,7 +205,7 @@ def test_a_hung_agent_is_declared_gone_within_the_lease_and_the_run_goes_on(tmp_
     detected = time.monotonic() - t_stop
     time.sleep(1.0)
     a2.send_signal(signal.SIGCONT)
-    assert detected < 4.0, detected  # lease 1 s (plus the 2-core machine's scheduling)
+    assert detected < 4.0, detected  # lease 2 s (plus the 2-core machine's scheduling)
     assert procs.wait(world, 240) == 0
     assert procs.wait(a1, 30) == 0 and procs.wait(rec, 30) == 0
     assert procs.wait(a2, 60) == 0, procs.log("agent2")[-2000:]  # resumed, rejoined, ended with the run
