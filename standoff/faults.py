@@ -252,6 +252,7 @@ def run_cell(sc: Scenario, cell: Cell, cfg: Path, folder: Path) -> dict[str, Any
     r = Run(folder, cell.name)
     fault_tick = int(FAULT_AT * csc.ticks)
     notes: list[str] = []
+    started = time.time()  # [s] wall clock, so that cells run side by side show it
     t0 = time.monotonic()
     try:
         launch = ["launch", str(cfg), "-o", str(out), "--json", "--listen", ep, *realtime, *net]
@@ -308,8 +309,8 @@ def run_cell(sc: Scenario, cell: Cell, cfg: Path, folder: Path) -> dict[str, Any
             summary = summarize(rsc, tr)
         except ConfigError as exc:
             notes.append(f"no metrics: {exc}")
-    return {"cell": cell.name, "what": cell.what, "bound": cell.bound, "rcs": r.rcs, "complete": complete, "wall_s": wall,
-            "mode": "real time" if realtime else "lockstep", "duration_s": csc.duration,
+    return {"cell": cell.name, "what": cell.what, "bound": cell.bound, "rcs": r.rcs, "complete": complete,
+            "started_at": started, "wall_s": wall, "mode": "real time" if realtime else "lockstep", "duration_s": csc.duration,
             "summary": summary, "notes": notes, "logs": str(folder)}
 
 

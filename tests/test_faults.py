@@ -130,6 +130,10 @@ def test_link_cells_run_side_by_side_give_the_results_they_give_alone(tmp_path: 
     alone, d1 = matrix(1)
     together, d3 = matrix(3)
     assert list(together) == ["baseline", "delay_double", "drop_0.3"]  # the matrix's order, whatever finished first
+    spans = [(c["started_at"], c["started_at"] + c["wall_s"]) for c in together.values()]
+    assert max(a for a, _ in spans) < min(b for _, b in spans)  # and they did run at once: all three at one moment
+    spans = sorted((c["started_at"], c["started_at"] + c["wall_s"]) for c in alone.values())
+    assert all(b <= a2 for (_, b), (a2, _) in zip(spans, spans[1:]))  # ... and one after the other with --jobs 1
     for name, c in together.items():
         assert c["rcs"] == alone[name]["rcs"] and all(v == 0 for v in c["rcs"].values())
         assert c["summary"] == alone[name]["summary"], name
