@@ -45,7 +45,7 @@ from runtime.inbox import Inbox, Received
 from runtime.lifecycle import stop_event
 from runtime.links import link_emulators, with_link_counters
 from runtime.roster import Roster, roles_from
-from runtime.transport import DEFAULT_EXPECT, open_session
+from runtime.transport import DEFAULT_EXPECT, open_session, subscribe
 
 log = logging.getLogger("standoff.agent")
 BARRIER_TIMEOUT = 5.0  # [s] wall time to wait for a tick's inputs before going on without the missing ones
@@ -217,7 +217,7 @@ class AgentNode:
             k = self.keys
             peer_keys = [k.uav(j, kind) for j in self.sc.uav_ids if j != self.i for kind in ("tuple", "target")]
             own_pose = [] if self.adapter is not None else [k.uav(self.i, "pose")]  # MAVLink-flown: the pose is the autopilot's
-            subs = [session.declare_subscriber(key, self.inbox.on_sample) for key in (
+            subs = [subscribe(session.declare_subscriber, key, self.inbox.on_sample) for key in (
                 k.clock, *own_pose, k.uav(self.i, "sensor"), *peer_keys)]
             opts: dict[str, Any] = dict(congestion_control=zenoh.CongestionControl.BLOCK, express=True)
             pubs = {kind: session.declare_publisher(k.uav(self.i, kind), **opts) for kind in ("cmd", "tuple", "target", "status")}

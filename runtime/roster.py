@@ -12,6 +12,7 @@ import time
 from typing import Any, Callable, Iterable
 
 from protocol.keys import Keys
+from runtime.transport import subscribe
 
 
 def roles_from(text: str, uav_ids: Iterable[int]) -> set[str]:
@@ -66,7 +67,7 @@ class Roster:
             return role in self.ready and role in self.alive
 
     def subscribe(self, session: Any) -> Any:
-        return session.liveliness().declare_subscriber(f"{self.keys.prefix}/*/**", self.on_sample, history=True)
+        return subscribe(session.liveliness().declare_subscriber, f"{self.keys.prefix}/*/**", self.on_sample, history=True)
 
     def wait(self, which: str, roles: set[str], timeout: float, stop: threading.Event | None = None) -> set[str]:
         """Wait until every role is alive, or ready (= ready *and* alive, as `is_ready`); returns the ones still

@@ -10,7 +10,9 @@ import argparse
 import logging
 import socket
 import sys
+import threading
 from pathlib import Path
+from typing import Any, Callable
 
 import zenoh
 
@@ -56,6 +58,28 @@ def open_session(args: argparse.Namespace, *, is_world: bool = False, user: str 
     connect = args.connect or ([] if is_world else [DEFAULT_WORLD_ENDPOINT])
     log.info("zenoh %s session: listen %s, connect %s", args.mode, listen, connect)
     return zenoh.open(zenoh_config(args.mode, listen, connect))
+
+
+RX_CAPACITY = 200_000  # samples a subscriber holds in Zenoh while its Python is behind (~14 s of a lockstep run at 30x)
+
+
+def subscribe(declare: Callable[..., Any], key: str, on_sample: Callable[[Any], None], **opts: Any) -> Any:
+    """`declare(key, ...)` (a session's or its liveliness' declare_subscriber) with the samples queued in Zenoh
+    (Rust) and handed to `on_sample` on a thread of this subscriber's own. With a Python callback Zenoh's network
+    thread waits for the GIL, stops reading its sockets while it waits, and a process whose Python stalls for
+    longer than the lease loses every link and what was in flight on them (GIL held 2.6 s: 1707 of 6000
+    messages lost with a callback, none through this queue). The thread ends when the subscriber is undeclared."""
+    sub = declare(key, zenoh.handlers.FifoChannel(RX_CAPACITY), **opts)
+
+    def pump() -> None:
+        for sample in sub.handler:  # blocks without the GIL; ends on undeclare
+            try:
+                on_sample(sample)
+            except Exception:  # one bad sample must not end the subscription
+                log.exception("subscriber %s: handling a sample on %s failed", key, sample.key_expr)
+
+    threading.Thread(target=pump, name=f"rx {key}", daemon=True).start()
+    return sub
 
 
 def free_tcp_port(host: str = "127.0.0.1") -> int:

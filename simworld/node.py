@@ -30,7 +30,7 @@ from runtime.inbox import Inbox
 from runtime.lifecycle import stop_event
 from runtime.roster import Roster, roles_from
 from simworld.build import build_world
-from runtime.transport import open_session
+from runtime.transport import open_session, subscribe
 from simworld.autopilot import AutopilotLink
 from simworld.fleet import AutopilotFleet
 from simworld.mavlink_vehicle import MavlinkVehicle
@@ -55,7 +55,7 @@ def main(sc: Scenario, args: argparse.Namespace) -> int:
     try:
         with open_session(args, is_world=True, user="world") as session:
             opts = dict(congestion_control=zenoh.CongestionControl.BLOCK, express=True)
-            subs = [session.declare_subscriber(keys.uav_any("cmd"), inbox.on_sample)]
+            subs = [subscribe(session.declare_subscriber, keys.uav_any("cmd"), inbox.on_sample)]
             p_clock = session.declare_publisher(keys.clock, **opts)
             p_truth = session.declare_publisher(keys.truth, **opts)
             p_pose = {i: session.declare_publisher(keys.uav(i, "pose"), **opts) for i in sc.uav_ids}

@@ -20,6 +20,7 @@ from protocol import codec, messages
 from protocol.keys import UAV_KINDS, Keys
 from runtime.secure import acl_for
 from runtime.session_config import LEASE_MS
+from runtime.transport import RX_CAPACITY
 from runtime.transport import DEFAULT_WORLD_ENDPOINT
 
 RUN = "RUN"  # a placeholder run name, printed as <run>
@@ -174,6 +175,9 @@ def render() -> str:
         "  peers find each other through the world.",
         f"- Transport lease {LEASE_MS} ms: a hung or killed process is declared gone (its liveliness tokens vanish)",
         "  within about that.",
+        f"- Every subscriber queues its samples inside Zenoh (a FIFO of {RX_CAPACITY:,} samples) and hands them to Python",
+        "  on a thread of its own (`runtime.transport.subscribe`): Zenoh's network threads never wait for Python, so a",
+        "  process whose Python stalls past the lease keeps its links and everything sent to it.",
         "- `<run>` is letters, digits, `_` and `-` (it is one key chunk); by default the scenario's name.",
         "",
         "## Key expressions",

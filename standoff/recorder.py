@@ -35,7 +35,7 @@ from configs.scenario import Scenario
 from runtime.health import HealthSampler
 from runtime.lifecycle import stop_event
 from runtime.roster import Roster, roles_from
-from runtime.transport import DEFAULT_EXPECT, open_session
+from runtime.transport import DEFAULT_EXPECT, open_session, subscribe
 from standoff.viz.derive import Derived, Deriver, schema_of
 
 log = logging.getLogger("standoff.record")
@@ -232,6 +232,26 @@ class LastTick:
                 if self.last is None or self.newest.get((kind, i), -1) < self.last]
 
 
+class TruthGaps:
+    """Ticks of the world's truth that never reached the recorder. The world publishes one truth per tick, in
+    order, so a forward jump is a gap (a link lost under load: what was in flight is gone) and a backward jump
+    is a restarted world counting from 0 again (not a gap). Lockstep figures rebuilt from a file with gaps
+    are of a shorter, cut run; the log says so, and where, as it is found."""
+
+    def __init__(self) -> None:
+        self.newest: int | None = None  # newest truth tick of the current world
+
+    def saw(self, env: Envelope) -> tuple[int, int] | None:
+        """The (first, last) missing tick this truth is the first after, if any."""
+        if env.kind != "truth":
+            return None
+        k, prev = env.tick, self.newest
+        self.newest = k  # (k < prev: a restarted world)
+        if prev is not None and k > prev + 1:
+            return prev + 1, k - 1
+        return None
+
+
 def vanishings(presence: list[tuple[str, bool, int]], done_ns: int | None) -> list[str]:
     """One line for each process that vanished before the run ended: (role, present, time.time_ns()) liveliness
     changes as they came, and when the final clock arrived (None: never). Processes leaving at the end are not news."""
@@ -255,9 +275,10 @@ def main(sc: Scenario, out: Path, args: argparse.Namespace) -> int:
     done_ns: int | None = None  # [ns, time.time_ns] when the final clock arrived
     epoch: float | None = None  # [s] the run's, from its first clock
     seen = LastTick()
+    gaps = TruthGaps()
     try:
         with open_session(args, user="record") as session:
-            sub = session.declare_subscriber(keys.all, lambda s: q.put((str(s.key_expr), s.payload.to_bytes(), time.time_ns())))
+            sub = subscribe(session.declare_subscriber, keys.all, lambda s: q.put((str(s.key_expr), s.payload.to_bytes(), time.time_ns())))
             # A link that dies under load takes that process's messages with it, and the figures later miss
             # them: the processes that vanished before the final clock arrived are named when the recording ends.
             presence: list[tuple[str, bool, int]] = []  # (role, present, time.time_ns()), appended on Zenoh's thread
@@ -294,6 +315,9 @@ def main(sc: Scenario, out: Path, args: argparse.Namespace) -> int:
                     health.worked(time.monotonic() - t_work)
                 if env is not None:
                     seen.saw(env)
+                    if (gap := gaps.saw(env)) is not None:
+                        log.warning("world truth of ticks %d-%d never arrived (%d ticks, lost on the way): the figures of this file "
+                                    "miss them", gap[0], gap[1], gap[1] - gap[0] + 1)
                     if env.kind == "clock":
                         epoch = epoch or env.body.epoch
                         if done_at is None and env.body.done:

@@ -99,6 +99,14 @@ def log_tails(logdir: Path, n: int = 12) -> str:
     return "\n".join(parts) or f"(no logs in {logdir})"
 
 
+def warnings_of(*where: Path) -> str:
+    """The warnings and errors in the process logs `where` (log files, or folders of them): what a failed
+    check on a run shows about it (a process that vanished, ticks that never arrived)."""
+    logs = [f for w in where for f in (sorted(w.glob("*.log")) if w.is_dir() else [w])]
+    return "\n".join(f"{f.name}: {line}" for f in logs for line in f.read_text(errors="replace").splitlines()
+                     if " WARNING " in line or " ERROR " in line or "Error" in line) or "(no warnings logged)"
+
+
 def with_text(src: Path, dst: Path, replacements: dict[str, str], append: str = "") -> Path:
     text = src.read_text()
     for a, b in replacements.items():

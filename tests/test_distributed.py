@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from fuzzing import CATEGORIES, mutant
-from procs import ROOT, Procs, launch, start_run, wait_started, with_text
+from procs import ROOT, Procs, launch, start_run, wait_started, warnings_of, with_text
 from configs.scenario import load_scenario
 from standoff.metrics import summarize
 from standoff.recording import iter_messages, load_recording
@@ -78,7 +78,7 @@ def test_delay_above_dt_sync_discards_tuples_and_keeps_the_last_valid_role(tmp_p
     s = launch(cfg, tmp_path / "late.mcap")
     for m in s["uav"].values():
         c = m["counters"]
-        assert c["tuples_received"] > 900 and c["tuples_discarded"] == c["tuples_received"]
+        assert c["tuples_received"] > 900 and c["tuples_discarded"] == c["tuples_received"], (c, warnings_of(tmp_path / "late.logs"))
         assert c["decisions_invalid"] >= 999  # every decision tick: the peer is never heard in time
         assert c["role_changes"] == 0  # D = -1 throughout: each keeps its bootstrap decision
     assert s["tuples_discarded"] == s["tuples_received"]

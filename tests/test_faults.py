@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from procs import CLI, ROOT
+from procs import CLI, ROOT, warnings_of
 from standoff.recording import load_recording
 from standoff.runner import run_scenario
 
@@ -31,10 +31,8 @@ def _receipt_times(path: Path, kind: str, uav: int) -> dict[int, float]:
 
 
 def _warnings(folder: Path, cell: str) -> str:
-    """The warnings and errors every process of `cell` logged: what a failed check shows about the run."""
-    logs = sorted(folder.glob(f"{cell}.*.log")) + sorted((folder / f"{cell}.logs").glob("*.log"))
-    return "\n".join(line for f in logs for line in f.read_text(errors="replace").splitlines()
-                     if " WARNING " in line or " ERROR " in line or "Error" in line)
+    """The warnings and errors every process of `cell` logged."""
+    return warnings_of(*sorted(folder.glob(f"{cell}.*.log")), folder / f"{cell}.logs")
 
 
 @pytest.mark.serial  # the restart is timed by the wall clock (1 s, then start-up): at normal priority, after the SITL flight (tests/suite.py)
@@ -51,7 +49,7 @@ def test_agent_restart_and_world_restart_recover(tmp_path: Path) -> None:
     # the agents started over with the new world: the recorded run is the undisturbed one, to the last bit
     sc, tw = load_recording(tmp_path / "world_restart.mcap")
     ref = run_scenario(sc)
-    assert tw.pos.shape == ref.pos.shape and np.max(np.abs(tw.pos - ref.pos)) <= 1e-9
+    assert tw.pos.shape == ref.pos.shape and np.max(np.abs(tw.pos - ref.pos)) <= 1e-9, _warnings(tmp_path, "world_restart")
     # the restarted agent commands its UAV again and brings it back to the circle. In lockstep the world goes on
     # without a dead agent, so the gap's length in sim time is the restart's wall time times the world's speed:
     # 77 s at 35x idle, 103 s at 30x in a loaded `make test` (2026-12-17), and it grows as the world gets faster.

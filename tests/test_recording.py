@@ -483,3 +483,15 @@ def test_the_recorder_names_a_process_that_vanished_mid_run_and_whether_it_came_
         "agent/1 vanished 30.0 s before the run ended (its liveliness token went: a dead process or a lost link); "
         "what it sent after that is not in the recording"]
     assert len(vanishings(presence, done_ns=None)) == 4  # no final clock: every vanishing is before the end
+
+
+def test_the_recorder_finds_the_world_ticks_that_never_arrived_and_a_restart_is_not_one() -> None:
+    """A link lost under load loses what was in flight: the truths the world sent once per tick, in order, show
+    where. A world that restarts counts from 0 again; that is not a gap."""
+    from protocol.codec import Envelope
+    from standoff.recorder import TruthGaps
+
+    g = TruthGaps()
+    seen = [g.saw(Envelope("truth", k, 0, None)) for k in [0, 1, 2, 6, 7, 7, 3, 4, 9]]
+    assert seen == [None, None, None, (3, 5), None, None, None, None, (5, 8)]
+    assert g.saw(Envelope("clock", 20, 0, None)) is None  # only truths count

@@ -22,7 +22,7 @@ from protocol.keys import Keys
 from configs.scenario import Scenario, load_scenario
 from runtime.lifecycle import stop_event
 from runtime.roster import Roster, roles_from
-from runtime.transport import DEFAULT_EXPECT, open_session
+from runtime.transport import DEFAULT_EXPECT, open_session, subscribe
 from standoff.viz.derive import Derived, Deriver, schema_of
 
 log = logging.getLogger("standoff.view")
@@ -72,7 +72,7 @@ def main(args: argparse.Namespace) -> int:
     deriver = Deriver(sc)
     try:
         with open_session(args, user="view") as session:
-            sub = session.declare_subscriber(keys.all, lambda s: q.put((str(s.key_expr), s.payload.to_bytes(), time.time_ns())))
+            sub = subscribe(session.declare_subscriber, keys.all, lambda s: q.put((str(s.key_expr), s.payload.to_bytes(), time.time_ns())))
             roster = Roster(keys)
             roster_sub = roster.subscribe(session)
             expect = roles_from(args.expect, sc.uav_ids) if args.expect is not None else roles_from(DEFAULT_EXPECT, sc.uav_ids)

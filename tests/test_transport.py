@@ -1,0 +1,69 @@
+"""The subscribers every process declares (runtime.transport.subscribe): real Zenoh sessions, a real publisher
+process."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from procs import ROOT, stop_groups
+from runtime.session_config import LEASE_MS, zenoh_config
+from runtime.transport import free_tcp_port, subscribe
+
+N = 4000  # messages, one a millisecond: the publisher is still sending when the stall ends
+PUBLISHER = f"""
+import sys, time, zenoh
+from runtime.session_config import zenoh_config
+s = zenoh.open(zenoh_config("peer", [sys.argv[1]], []))
+p = s.declare_publisher("t/seq", congestion_control=zenoh.CongestionControl.BLOCK, express=True)
+while not p.matching_status.matching:
+    time.sleep(0.01)
+for i in range({N}):
+    p.put(i.to_bytes(4, "little"))
+    time.sleep(0.001)
+time.sleep(0.5)
+s.close()
+"""
+
+
+def _hold_the_gil(seconds: float) -> float:
+    """Keep this process's GIL for at least `seconds` in one C call (no thread switch can take it): the stall
+    of a process whose Python is starved or stuck. Returns how long it was held [s]."""
+    t = time.monotonic()
+    sum(range(1_000_000))
+    per = max(time.monotonic() - t, 1e-4) / 1_000_000  # [s] per element, as fast as it gets here
+    t = time.monotonic()
+    sum(range(int(seconds / per)))
+    return time.monotonic() - t
+
+
+@pytest.mark.serial  # the lease is wall-clock time
+def test_a_subscriber_keeps_its_link_and_every_message_while_its_python_stalls_past_the_lease(tmp_path: Path) -> None:
+    """A Python callback runs on Zenoh's network thread's say-so: while it waits for the GIL nothing is read,
+    and after a lease without reading the link is closed, with what was in flight (a 2.6 s stall lost 1707 of
+    6000 messages that way). `subscribe` queues in Zenoh instead: the link and every message survive."""
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    pub = subprocess.Popen([sys.executable, "-c", PUBLISHER, ep], cwd=ROOT, start_new_session=True,
+                           stdout=open(tmp_path / "pub.log", "wb"), stderr=subprocess.STDOUT)
+    got: list[int] = []
+    try:
+        with zenoh.open(zenoh_config("peer", [], [ep])) as session:
+            sub = subscribe(session.declare_subscriber, "t/seq", lambda s: got.append(int.from_bytes(s.payload.to_bytes(), "little")))
+            deadline = time.monotonic() + 30.0
+            while not got and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert got, "the publisher never started: " + (tmp_path / "pub.log").read_text(errors="replace")
+            held = _hold_the_gil(1.3 * LEASE_MS / 1000)
+            assert pub.wait(timeout=60) == 0, (tmp_path / "pub.log").read_text(errors="replace")
+            time.sleep(0.5)
+            del sub
+    finally:
+        stop_groups([pub], grace=5.0)
+    assert held > LEASE_MS / 1000
+    missing = sorted(set(range(N)) - set(got))
+    assert not missing and got == list(range(N)), (f"held the GIL {held:.1f} s: {len(missing)} of {N} lost, "
+                                                   f"first {missing[:3]}; {len(got)} received")
