@@ -31,9 +31,12 @@ BOUNDS = {
     "rss_growth_mb": 8.0,  # [MiB] last stretch minus first, median of each
     "rss_slope_mb_per_h": 16.0,  # [MiB/h] least-squares slope over the run after the warm-up
     "fds_growth": 2,  # open descriptors, last stretch's max minus first stretch's min
-    "queued_max": 64,  # messages waiting in a process, at most
+    "queued_last": 16,  # messages waiting in a process, median over the last stretch: a backlog that stays. (The
+    #                     most at any second is reported, not judged: a 2 s stall of a loaded machine queued 110
+    #                     in the recorder, drained the next second; a process that falls behind grows without end.)
     "work_ratio": 1.5,  # median work time per iteration, last stretch over first
 }
+TIMING = ("work_ratio",)  # wall-clock work: it follows the machine's other load, so it is judged on an idle one only
 # A slope in MiB/h fitted to a few minutes is the allocator settling (arenas, caches), not a leak: 0.5 MiB in
 # 100 s reads as 18 MiB/h. Runs shorter than this after the warm-up report the slope but are judged on the rest.
 MIN_SLOPE_SPAN = 600.0  # [s]
@@ -52,8 +55,10 @@ def health_series(path: Path) -> dict[str, dict[str, np.ndarray]]:
     return out
 
 
-def verdicts(series: dict[str, dict[str, np.ndarray]], warmup: float = WARMUP, stretch: float = STRETCH) -> dict[str, dict[str, Any]]:
-    """Growth figures and pass/fail per process (after `warmup` s; first and last `stretch` s compared)."""
+def verdicts(series: dict[str, dict[str, np.ndarray]], warmup: float = WARMUP, stretch: float = STRETCH,
+             timing: bool = True) -> dict[str, dict[str, Any]]:
+    """Growth figures and pass/fail per process (after `warmup` s; first and last `stretch` s compared).
+    timing=False: the TIMING figures are reported but not judged (a run beside other work: `make test`)."""
     out = {}
     for proc, s in sorted(series.items()):
         t = s["t"]
@@ -72,10 +77,11 @@ def verdicts(series: dict[str, dict[str, np.ndarray]], warmup: float = WARMUP, s
             "rss_slope_mb_per_h": round(slope, 2),
             "fds_first": int(np.min(fds[first])), "fds_last": int(np.max(fds[last])),
             "fds_growth": int(np.max(fds[last]) - np.min(fds[first])),
-            "queued_max": int(np.max(q)), "work_ms_first": round(w0, 3), "work_ms_last": round(w1, 3),
+            "queued_max": int(np.max(q)), "queued_last": float(np.median(q[last])), "work_ms_first": round(w0, 3), "work_ms_last": round(w1, 3),
             "work_ratio": round(w1 / w0, 3) if w0 > 0 else 1.0,
         }
-        judged = {k: lim for k, lim in BOUNDS.items() if k != "rss_slope_mb_per_h" or fig["span_s"] >= MIN_SLOPE_SPAN}
+        judged = {k: lim for k, lim in BOUNDS.items() if (k != "rss_slope_mb_per_h" or fig["span_s"] >= MIN_SLOPE_SPAN)
+                  and (timing or k not in TIMING)}
         fails = [k for k, lim in judged.items() if fig[k] > lim]
         fig["ok"], fig["why"] = not fails, ", ".join(f"{k} {fig[k]} > {BOUNDS[k]}" for k in fails)
         out[proc] = fig
@@ -109,14 +115,14 @@ def markdown(res: dict[str, Any], command: str, figure: str) -> str:
          + f"; every process reports its health once a second. After a {WARMUP:g} s warm-up the first and the last "
          f"{STRETCH:g} s are compared. Bounds: " + ", ".join(f"{k} <= {v}" for k, v in BOUNDS.items()) + ".", "",
          "| process | samples | memory first -> last [MiB] | growth [MiB] | slope [MiB/h] | descriptors first -> last | "
-         "queued max | work per iteration first -> last [ms] | flat |",
+         "queued max / last [median] | work per iteration first -> last [ms] | flat |",
          "|---|---|---|---|---|---|---|---|---|"]
     for proc, v in res["processes"].items():
         if "rss_first_mb" not in v:
             L.append(f"| {proc} | {v['samples']} | | | | | | | no ({v['why']}) |")
             continue
         L.append(f"| {proc} | {v['samples']} | {v['rss_first_mb']} -> {v['rss_last_mb']} | {v['rss_growth_mb']} | "
-                 f"{v['rss_slope_mb_per_h']} | {v['fds_first']} -> {v['fds_last']} | {v['queued_max']} | "
+                 f"{v['rss_slope_mb_per_h']} | {v['fds_first']} -> {v['fds_last']} | {v['queued_max']} / {v['queued_last']:g} | "
                  f"{v['work_ms_first']} -> {v['work_ms_last']} | {'yes' if v['ok'] else 'NO: ' + v['why']} |")
     m = res.get("metrics", {})
     if m:
@@ -165,7 +171,7 @@ def main(args: argparse.Namespace) -> int:
     else:
         from standoff.tables import table
 
-        print(table(["process", "samples", "rss growth [MiB]", "slope [MiB/h]", "fds growth", "queued max", "work ratio", "flat"],
-                    [[k, v["samples"], v.get("rss_growth_mb"), v.get("rss_slope_mb_per_h"), v.get("fds_growth"), v.get("queued_max"),
+        print(table(["process", "samples", "rss growth [MiB]", "slope [MiB/h]", "fds growth", "queued max / last", "work ratio", "flat"],
+                    [[k, v["samples"], v.get("rss_growth_mb"), v.get("rss_slope_mb_per_h"), v.get("fds_growth"), f"{v.get('queued_max')} / {v.get('queued_last', 0):g}",
                       v.get("work_ratio"), "yes" if v["ok"] else f"NO: {v['why']}"] for k, v in res["processes"].items()]))
     return 0 if ok else 1

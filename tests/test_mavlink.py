@@ -350,9 +350,11 @@ def test_realtime_mavlink_flight_tracks_like_the_inprocess_run(tmp_path: Path) -
         assert abs(a["max_error_after_convergence_m"] - b["max_error_after_convergence_m"]) <= 1.0, (u, a, b)
         assert a["timing"]["period_ms"]["p50"] == pytest.approx(50.0, abs=5.0)  # it stepped at the pose rate
     assert abs(s["role_changes"] - ref["role_changes"]) <= 2 and s["tau_within_bound"], (s["role_change_times_s"], s["tau_decision_s"])
-    # the short soak of `make test`: every process's health once a second, nothing growing (standoff soak's bounds)
+    # the short soak of `make test`: every process's health once a second, nothing growing (standoff soak's bounds).
+    # Not the work time per iteration: it follows the load of the tests beside this one (1.56x between two
+    # minutes of one run), so `standoff soak` judges it, on an idle machine (docs/SOAK.md)
     from standoff.soak import health_series, verdicts
 
-    v = verdicts(health_series(tmp_path / "rt.mcap"), warmup=30.0, stretch=30.0)
+    v = verdicts(health_series(tmp_path / "rt.mcap"), warmup=30.0, stretch=30.0, timing=False)
     assert set(v) == {"world", "agent1", "agent2", "record"}, set(v)
     assert all(x["ok"] for x in v.values()), {k: x.get("why") for k, x in v.items()}
