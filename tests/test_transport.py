@@ -33,9 +33,14 @@ s.close()
 def _hold_the_gil(seconds: float) -> float:
     """Keep this process's GIL for at least `seconds` in one C call (no thread switch can take it): the stall
     of a process whose Python is starved or stuck. Returns how long it was held [s]."""
-    t = time.monotonic()
-    sum(range(1_000_000))
-    per = max(time.monotonic() - t, 1e-4) / 1_000_000  # [s] per element, as fast as it gets here
+    def once() -> float:
+        t = time.monotonic()
+        sum(range(1_000_000))
+        return time.monotonic() - t
+
+    # [s] per element, the fastest of several: on a loaded machine the long call can only be slower, so it
+    # lasts `seconds` at least (a single calibration, itself slowed, made a 1.1 s hold of a 2.6 s one)
+    per = max(min(once() for _ in range(7)), 1e-4) / 1_000_000
     t = time.monotonic()
     sum(range(int(seconds / per)))
     return time.monotonic() - t
