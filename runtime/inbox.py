@@ -1,7 +1,7 @@
 """Receiving side of every process: validate each sample, queue the good ones, count the rest.
 
-Zenoh callbacks run on Zenoh's threads; they only decode and enqueue, the process loop
-does the work. A rejected payload is counted by reason and logged once per reason.
+The callbacks run on each subscriber's own thread (`runtime.transport.subscribe`); they only decode and
+enqueue, the process loop does the work. A rejected payload is counted by reason and logged once per reason.
 
 Besides the decoder's reasons, a payload that repeats, byte for byte, one accepted on the
 same key among the last REPLAY_WINDOW is a replay and is rejected as "stale" (real traffic

@@ -60,15 +60,16 @@ def open_session(args: argparse.Namespace, *, is_world: bool = False, user: str 
     return zenoh.open(zenoh_config(args.mode, listen, connect))
 
 
-RX_CAPACITY = 200_000  # samples a subscriber holds in Zenoh while its Python is behind (~14 s of a lockstep run at 30x)
+RX_CAPACITY = 200_000  # samples a subscriber holds in Zenoh while its Python is behind: ~30 s of the recorder's
+#                        traffic in lockstep at 30x (S3: 11 raw messages a tick, 600 ticks/s)
 
 
 def subscribe(declare: Callable[..., Any], key: str, on_sample: Callable[[Any], None], **opts: Any) -> Any:
     """`declare(key, ...)` (a session's or its liveliness' declare_subscriber) with the samples queued in Zenoh
     (Rust) and handed to `on_sample` on a thread of this subscriber's own. With a Python callback Zenoh's network
     thread waits for the GIL, stops reading its sockets while it waits, and a process whose Python stalls for
-    longer than the lease loses every link and what was in flight on them (GIL held 2.6 s: 1707 of 6000
-    messages lost with a callback, none through this queue). The thread ends when the subscriber is undeclared."""
+    longer than the lease loses every link and what was in flight on them (GIL held 2.5 s: 1794 of
+    4000 messages lost with a callback, none through this queue: tests/test_transport.py). The thread ends when the subscriber is undeclared."""
     sub = declare(key, zenoh.handlers.FifoChannel(RX_CAPACITY), **opts)
 
     def pump() -> None:

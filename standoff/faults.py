@@ -233,7 +233,7 @@ def run_cells(sc: Scenario, todo: list[Cell], configs: dict[str, Path], folder: 
     progress(0, len(todo))
     together = [c for c in todo if deterministic(c)]
     if together:
-        with ThreadPoolExecutor(max_workers=max(1, jobs), thread_name_prefix="cell") as pool:
+        with ThreadPoolExecutor(max_workers=jobs, thread_name_prefix="cell") as pool:
             list(pool.map(one, together))  # list(): re-raises a cell's exception here
     for c in todo:
         if c.name not in done:
@@ -400,7 +400,7 @@ def main(args: argparse.Namespace) -> int:
     folder.mkdir(parents=True, exist_ok=True)
     configs = {c.name: cell_config(sc, c, min(duration, REALTIME_SPAN) if c.clock_offset else duration, folder) for c in all_cells}
     t0 = time.monotonic()
-    jobs = getattr(args, "jobs", 1) or 1
+    jobs = args.jobs  # >= 1 (the parser checks it)
     results = run_cells(sc, all_cells, configs, folder, jobs, Progress("faults"))
     wall = time.monotonic() - t0
     argv = sys.argv[sys.argv.index("faults") + 1:] if "faults" in sys.argv else []

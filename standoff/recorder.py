@@ -281,7 +281,7 @@ def main(sc: Scenario, out: Path, args: argparse.Namespace) -> int:
             sub = subscribe(session.declare_subscriber, keys.all, lambda s: q.put((str(s.key_expr), s.payload.to_bytes(), time.time_ns())))
             # A link that dies under load takes that process's messages with it, and the figures later miss
             # them: the processes that vanished before the final clock arrived are named when the recording ends.
-            presence: list[tuple[str, bool, int]] = []  # (role, present, time.time_ns()), appended on Zenoh's thread
+            presence: list[tuple[str, bool, int]] = []  # (role, present, time.time_ns()), appended on the roster's subscriber thread
             roster = Roster(keys, on_change=lambda role, present: presence.append((role, present, time.time_ns())))
             roster_sub = roster.subscribe(session)
             tokens = roster.start_up(session, "record", roles_from(args.expect or DEFAULT_EXPECT, sc.uav_ids), 60.0, stop)

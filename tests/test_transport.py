@@ -49,8 +49,8 @@ def _hold_the_gil(seconds: float) -> float:
 @pytest.mark.serial  # the lease is wall-clock time
 def test_a_subscriber_keeps_its_link_and_every_message_while_its_python_stalls_past_the_lease(tmp_path: Path) -> None:
     """A Python callback runs on Zenoh's network thread's say-so: while it waits for the GIL nothing is read,
-    and after a lease without reading the link is closed, with what was in flight (a 2.6 s stall lost 1707 of
-    6000 messages that way). `subscribe` queues in Zenoh instead: the link and every message survive."""
+    and after a lease without reading the link is closed, with what was in flight (a 2.5 s stall lost 1794 of
+    4000 messages that way, this test with a plain callback). `subscribe` queues in Zenoh instead: the link and every message survive."""
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"
     pub = subprocess.Popen([sys.executable, "-c", PUBLISHER, ep], cwd=ROOT, start_new_session=True,
                            stdout=open(tmp_path / "pub.log", "wb"), stderr=subprocess.STDOUT)
