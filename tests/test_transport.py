@@ -2,6 +2,8 @@
 process."""
 from __future__ import annotations
 
+import os
+import signal
 import subprocess
 import sys
 import time
@@ -72,3 +74,44 @@ def test_a_subscriber_keeps_its_link_and_every_message_while_its_python_stalls_p
     missing = sorted(set(range(N)) - set(got))
     assert not missing and got == list(range(N)), (f"held the GIL {held:.1f} s: {len(missing)} of {N} lost, "
                                                    f"first {missing[:3]}; {len(got)} received")
+
+
+TICKER = """
+import sys, time, zenoh
+from runtime.session_config import zenoh_config
+s = zenoh.open(zenoh_config("peer", [sys.argv[1]], []))
+p = s.declare_publisher("t/tick", express=True)
+i = 0
+while True:  # until the test stops it
+    p.put(i.to_bytes(4, "little"))
+    i += 1
+    time.sleep(0.01)
+"""
+
+
+@pytest.mark.serial  # the lease is wall-clock time
+def test_closing_a_session_beside_a_frozen_peer_takes_seconds_not_the_default_handshake_timeout(tmp_path: Path) -> None:
+    """A peer frozen past the lease (SIGSTOP, as a stuck process): our session drops the link and tries it again,
+    and the handshake hangs (the frozen process's kernel accepts, nobody answers). Closing the session waits for
+    that handshake: 9.5 s with Zenoh's default 10 s timeout (this test with the default), which held a stuck run's
+    processes past the launcher's 5 s grace; OPEN_TIMEOUT_MS bounds it."""
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    pub = subprocess.Popen([sys.executable, "-c", TICKER, ep], cwd=ROOT, start_new_session=True,
+                           stdout=open(tmp_path / "pub.log", "wb"), stderr=subprocess.STDOUT)
+    got: list[int] = []
+    try:
+        session = zenoh.open(zenoh_config("peer", [], [ep]))
+        sub = subscribe(session.declare_subscriber, "t/tick", lambda s: got.append(int.from_bytes(s.payload.to_bytes(), "little")))
+        deadline = time.monotonic() + 30.0
+        while len(got) < 20 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert got, "the publisher never started: " + (tmp_path / "pub.log").read_text(errors="replace")
+        os.killpg(pub.pid, signal.SIGSTOP)
+        time.sleep(1.25 * LEASE_MS / 1000)
+        t = time.monotonic()
+        del sub
+        session.close()
+        closed = time.monotonic() - t
+    finally:
+        stop_groups([pub], grace=5.0)
+    assert closed < 3.0, f"closing beside a frozen peer took {closed:.1f} s"
