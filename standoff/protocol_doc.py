@@ -20,8 +20,7 @@ from protocol import codec, messages
 from protocol.keys import UAV_KINDS, Keys
 from runtime.secure import acl_for
 from runtime.session_config import LEASE_MS
-from runtime.transport import RX_CAPACITY
-from runtime.transport import DEFAULT_WORLD_ENDPOINT
+from runtime.transport import DEFAULT_WORLD_ENDPOINT, RX_CAPACITY
 
 RUN = "RUN"  # a placeholder run name, printed as <run>
 REASON_TEXT = {  # why a receiver refuses a payload (codec.REASONS); every reason must have one

@@ -113,5 +113,6 @@ def test_closing_a_session_beside_a_frozen_peer_takes_seconds_not_the_default_ha
         session.close()
         closed = time.monotonic() - t
     finally:
+        os.killpg(pub.pid, signal.SIGCONT)  # a stopped process would sit on its SIGINT until the grace ran out
         stop_groups([pub], grace=5.0)
     assert closed < 3.0, f"closing beside a frozen peer took {closed:.1f} s"
