@@ -35,13 +35,21 @@ def _warnings(folder: Path, cell: str) -> str:
     return warnings_of(*sorted(folder.glob(f"{cell}.*.log")), folder / f"{cell}.logs")
 
 
-@pytest.mark.serial  # the restart is timed by the wall clock (1 s, then start-up): at normal priority, after the SITL flight (tests/suite.py)
-def test_agent_restart_and_world_restart_recover(tmp_path: Path) -> None:
-    r = subprocess.run(CLI + ["faults", str(ROLES), "--duration", "600", "--only", "agent_restart,world_restart",
-                              "--workdir", str(tmp_path), "--json", "-o", str(tmp_path / "FAULTS.md")],
+def _faults(cell: str, duration: float, tmp_path: Path) -> dict:
+    """`standoff faults` of one cell of ROLES, `duration` [s] long: its --json record."""
+    r = subprocess.run(CLI + ["faults", str(ROLES), "--duration", f"{duration:g}", "--only", cell,
+                              "--workdir", str(tmp_path), "--json", "-o", str(tmp_path / f"FAULTS-{cell}.md")],
                        cwd=ROOT, capture_output=True, text=True, timeout=480, start_new_session=True)
     assert r.returncode == 0, r.stderr[-3000:]
-    res = {c["cell"]: c for c in json.loads(r.stdout)}
+    (c,) = json.loads(r.stdout)
+    return c
+
+
+@pytest.mark.serial  # the restart is timed by the wall clock (1 s, then start-up): at normal priority, after the SITL flight (tests/suite.py)
+def test_agent_restart_and_world_restart_recover(tmp_path: Path) -> None:
+    # The world restart is cut to 300 s (its kill at 90 s, after the four role changes of ROLES, as at 600 s): it
+    # plays the whole scenario again, so at 600 s it flew 780 s and took 78 s of the 128 s both cells took
+    res = {"agent_restart": _faults("agent_restart", 600.0, tmp_path), "world_restart": _faults("world_restart", 300.0, tmp_path)}
     for c in res.values():  # every process ended cleanly, except those the cell killed on purpose, and by its kill
         assert all(v == 0 or ("killed" in k and v == -9) for k, v in c["rcs"].items()), (c["rcs"], c["notes"])
         assert not [n for n in c["notes"] if "by itself" in n], c["notes"]
@@ -77,8 +85,9 @@ def test_agent_restart_and_world_restart_recover(tmp_path: Path) -> None:
     assert t_back <= need, f"back on the circle {t_back:.1f} s after rejoining {r2[back]:.0f} m out; bound {need:.1f} s"
     settled = back + near[0] + int(20.0 / dt)
     assert settled < k and err[settled:].max() < 5.0  # and it stays there
-    text = (tmp_path / "FAULTS.md").read_text()
-    assert "| agent_restart |" in text and "| world_restart |" in text and "standoff faults" in text
+    for cell in res:
+        text = (tmp_path / f"FAULTS-{cell}.md").read_text()
+        assert f"| {cell} |" in text and "standoff faults" in text
 
 
 def test_a_realtime_matrix_keeps_the_lockstep_table_of_an_older_file_without_sections() -> None:
