@@ -1,0 +1,81 @@
+"""`make test`'s runner (tests/suite.py): a signal stops every stream, and what their tests started, cleanly."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from procs import ROOT, stop_groups
+
+SELECT = ["-k", "frozen_peer", "-p", "no:cacheprovider"]  # one wall-clock test that starts a child and SIGSTOPs it
+
+
+def _children() -> dict[int, list[int]]:
+    """parent pid -> child pids, from /proc (Linux, where the suite runs)."""
+    out: dict[int, list[int]] = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    ppid = int(f.read().rsplit(")", 1)[1].split()[1])  # the name may hold spaces: after its ')'
+            except (OSError, IndexError, ValueError):
+                continue
+            out.setdefault(ppid, []).append(int(d))
+    return out
+
+
+def _descendants(pid: int) -> dict[int, int]:
+    """Every live descendant of pid -> its depth below pid (1: a child)."""
+    tree, seen, todo = _children(), {}, [(pid, 0)]
+    while todo:
+        p, depth = todo.pop()
+        for c in tree.get(p, []):
+            seen[c] = depth + 1
+            todo.append((c, depth + 1))
+    return seen
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_sigterm_stops_every_stream_and_the_processes_their_tests_started(tmp_path: Path) -> None:
+    """SIGTERM to the suite while a wall-clock test holds a SIGSTOPped child: the streams get SIGINT, pytest
+    unwinds, the test's finalizer resumes and stops its child; the suite says so and exits 128 + 15."""
+    log = open(tmp_path / "suite.log", "wb")
+    suite = subprocess.Popen([sys.executable, "tests/suite.py", *SELECT], cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
+                             stdin=subprocess.DEVNULL, start_new_session=True)
+    seen: dict[int, int] = {}
+    try:
+        deadline = time.monotonic() + 120.0
+        while time.monotonic() < deadline and suite.poll() is None:
+            seen.update(_descendants(suite.pid))
+            if any(d >= 2 for d in seen.values()):  # a stream's test has started its child (the frozen peer)
+                break
+            time.sleep(0.1)
+        assert suite.poll() is None and any(d >= 2 for d in seen.values()), (tmp_path / "suite.log").read_text(errors="replace")
+        time.sleep(1.0)  # into the test's frozen stretch
+        seen.update(_descendants(suite.pid))
+        t0 = time.monotonic()
+        suite.send_signal(signal.SIGTERM)
+        rc = suite.wait(timeout=60.0)
+        took = time.monotonic() - t0
+    finally:
+        stop_groups([suite], grace=5.0)
+    out = (tmp_path / "suite.log").read_text(errors="replace")
+    for line in out.splitlines():  # a stopped suite keeps its streams' logs and names them; these are ours to remove
+        if "wall-clock logs: " in line:
+            for name in line.split("wall-clock logs: ", 1)[1].rstrip(" =").split(", "):
+                Path(name).unlink(missing_ok=True)
+    assert rc == 128 + signal.SIGTERM, (rc, out[-3000:])
+    assert "stopped by signal 15" in out, out[-3000:]
+    assert took < 30.0, f"the suite took {took:.1f} s to stop"  # suite.GRACE: no stream had to be killed
+    left = [p for p in seen if _alive(p)]
+    assert not left, f"still running after the suite stopped: {left} of {sorted(seen)}"
