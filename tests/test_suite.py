@@ -38,12 +38,30 @@ def _descendants(pid: int) -> dict[int, int]:
     return seen
 
 
-def _alive(pid: int) -> bool:
+def _state(pid: int) -> str:
+    """The process's state letter (R, S, T stopped, Z zombie...); "" if it is gone."""
     try:
         with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+            return f.read().rsplit(")", 1)[1].split()[0]
     except OSError:
-        return False
+        return ""
+
+
+def _alive(pid: int) -> bool:
+    return _state(pid) not in ("", "Z")
+
+
+def _frozen_peer(pids: dict[int, int]) -> int | None:
+    """The frozen-peer test's publisher (its script names the key t/tick) once it is SIGSTOPped."""
+    for pid in pids:
+        try:
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                cmd = f.read()
+        except OSError:
+            continue
+        if b"t/tick" in cmd and _state(pid) == "T":
+            return pid
+    return None
 
 
 def test_sigterm_stops_every_stream_and_the_processes_their_tests_started(tmp_path: Path) -> None:
@@ -55,14 +73,12 @@ def test_sigterm_stops_every_stream_and_the_processes_their_tests_started(tmp_pa
     seen: dict[int, int] = {}
     try:
         deadline = time.monotonic() + 120.0
-        while time.monotonic() < deadline and suite.poll() is None:
+        frozen = None
+        while time.monotonic() < deadline and suite.poll() is None and frozen is None:
             seen.update(_descendants(suite.pid))
-            if any(d >= 2 for d in seen.values()):  # a stream's test has started its child (the frozen peer)
-                break
-            time.sleep(0.1)
-        assert suite.poll() is None and any(d >= 2 for d in seen.values()), (tmp_path / "suite.log").read_text(errors="replace")
-        time.sleep(1.0)  # into the test's frozen stretch
-        seen.update(_descendants(suite.pid))
+            frozen = _frozen_peer(seen)  # the test is in its frozen stretch (2.5 s)
+            time.sleep(0.05)
+        assert suite.poll() is None and frozen is not None, (tmp_path / "suite.log").read_text(errors="replace")
         t0 = time.monotonic()
         suite.send_signal(signal.SIGTERM)
         rc = suite.wait(timeout=60.0)
