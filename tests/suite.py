@@ -7,8 +7,10 @@ wall-clock tests run beside them at normal priority, so a real-time process that
 core at once: they see a loaded machine, which their bounds are set for (they hold with one busy
 process per core at *normal* priority, docs/REALTIME.md), and nobody waits for anyone.
 The wall-clock tests are two streams: the SITL autopilots, then the lockstep fault test (it
-computes on both cores for a minute, so it comes after the autopilots' flight, not beside it);
-and every other wall-clock test. Each stream is one pytest process, its tests one at a time.
+computes on both cores for a minute, so it comes after the autopilots' flight, not beside it),
+then the 130 s real-time MAVLink run (beside the SITL flight's six processes one make test
+stalled all of its own for 0.75 s at once); and every other wall-clock test. Each stream is one
+pytest process, its tests one at a time.
 
 The wall-clock streams' output goes to log files, printed once the computing tests are done.
 Ctrl-C or SIGTERM sends each stream SIGINT: pytest unwinds, and its tests' finalizers stop the
@@ -30,8 +32,9 @@ from procs import ROOT, stop_groups  # tests/ is on the path: this file runs as 
 
 PYTEST = [sys.executable, "-m", "pytest", "-q"]
 COMPUTE = PYTEST + ["-n", "2", "--dist", "loadfile", "-m", "not serial", "--durations=25"]
-AUTOPILOTS = ["tests/test_sitl.py", "tests/test_faults.py"]  # in this order: the fault test after the flight
-CLOCK = {"autopilots + faults": PYTEST + ["-m", "serial", "--durations=10", *AUTOPILOTS],
+# in this order: the fault test after the flight, the real-time MAVLink run (test_mavlink's one serial test) last
+AUTOPILOTS = ["tests/test_sitl.py", "tests/test_faults.py", "tests/test_mavlink.py"]
+CLOCK = {"autopilots, faults, MAVLink": PYTEST + ["-m", "serial", "--durations=10", *AUTOPILOTS],
          "real time": PYTEST + ["-m", "serial", "--durations=10", *(f"--ignore={f}" for f in AUTOPILOTS)]}
 NICE = 10  # [-] niceness of the computing tests (CFS weight 110 against 1024 at 0)
 NO_TESTS = 5  # pytest's exit status when nothing was selected
