@@ -8,9 +8,9 @@ core at once: they see a loaded machine, which their bounds are set for (they ho
 process per core at *normal* priority, docs/REALTIME.md), and nobody waits for anyone.
 The wall-clock tests are two streams: the SITL autopilots, then the lockstep fault test (it
 computes on both cores for a minute, so it comes after the autopilots' flight, not beside it),
-then the 130 s real-time MAVLink run (beside the SITL flight's six processes one make test
-stalled all of its own for 0.75 s at once); and every other wall-clock test. Each stream is one
-pytest process, its tests one at a time.
+then the 130 s real-time MAVLink run (not beside the flight either: there, next to the flight's
+six processes, one make test stalled all four of the run's own at once for 0.75 s); and every
+other wall-clock test. Each stream is one pytest process, its tests one at a time.
 
 The wall-clock streams' output goes to log files, printed once the computing tests are done.
 Ctrl-C or SIGTERM sends each stream SIGINT: pytest unwinds, and its tests' finalizers stop the
