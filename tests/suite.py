@@ -32,10 +32,10 @@ from procs import ROOT, stop_groups  # tests/ is on the path: this file runs as 
 
 PYTEST = [sys.executable, "-m", "pytest", "-q"]
 COMPUTE = PYTEST + ["-n", "2", "--dist", "loadfile", "-m", "not serial", "--durations=25"]
-# in this order: the fault test after the flight, the real-time MAVLink run (test_mavlink's one serial test) last
-AUTOPILOTS = ["tests/test_sitl.py", "tests/test_faults.py", "tests/test_mavlink.py"]
-CLOCK = {"autopilots, faults, MAVLink": PYTEST + ["-m", "serial", "--durations=10", *AUTOPILOTS],
-         "real time": PYTEST + ["-m", "serial", "--durations=10", *(f"--ignore={f}" for f in AUTOPILOTS)]}
+# one stream, in this order: the SITL flight, the fault test, the real-time MAVLink run (test_mavlink's one serial test)
+IN_TURN = ["tests/test_sitl.py", "tests/test_faults.py", "tests/test_mavlink.py"]
+CLOCK = {"autopilots, faults, MAVLink": PYTEST + ["-m", "serial", "--durations=10", *IN_TURN],
+         "real time": PYTEST + ["-m", "serial", "--durations=10", *(f"--ignore={f}" for f in IN_TURN)]}
 NICE = 10  # [-] niceness of the computing tests (CFS weight 110 against 1024 at 0)
 NO_TESTS = 5  # pytest's exit status when nothing was selected
 GRACE = 30.0  # [s] for a stream to unwind on SIGINT (its tests' finalizers stop their processes) before SIGKILL

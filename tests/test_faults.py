@@ -49,7 +49,7 @@ def _faults(cell: str, duration: float, tmp_path: Path) -> dict:
 def test_agent_restart_and_world_restart_recover(tmp_path: Path) -> None:
     # The world restart is cut to 300 s (its kill at 90 s, after the four role changes of ROLES, as at 600 s): it
     # plays the whole scenario again, so at 600 s it flew 780 s and took 78 s of the 128 s both cells took
-    res = {"agent_restart": _faults("agent_restart", 600.0, tmp_path), "world_restart": _faults("world_restart", 300.0, tmp_path)}
+    res = {cell: _faults(cell, duration, tmp_path) for cell, duration in (("agent_restart", 600.0), ("world_restart", 300.0))}
     for c in res.values():  # every process ended cleanly, except those the cell killed on purpose, and by its kill
         assert all(v == 0 or ("killed" in k and v == -9) for k, v in c["rcs"].items()), (c["rcs"], c["notes"])
         assert not [n for n in c["notes"] if "by itself" in n], c["notes"]

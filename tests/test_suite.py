@@ -13,72 +13,64 @@ from procs import ROOT, stop_groups
 SELECT = ["-k", "frozen_peer", "-p", "no:cacheprovider"]  # one wall-clock test that starts a child and SIGSTOPs it
 
 
-def _children() -> dict[int, list[int]]:
-    """parent pid -> child pids, from /proc (Linux, where the suite runs)."""
-    out: dict[int, list[int]] = {}
-    for d in os.listdir("/proc"):
-        if d.isdigit():
-            try:
-                with open(f"/proc/{d}/stat") as f:
-                    ppid = int(f.read().rsplit(")", 1)[1].split()[1])  # the name may hold spaces: after its ')'
-            except (OSError, IndexError, ValueError):
-                continue
-            out.setdefault(ppid, []).append(int(d))
-    return out
-
-
-def _descendants(pid: int) -> dict[int, int]:
-    """Every live descendant of pid -> its depth below pid (1: a child)."""
-    tree, seen, todo = _children(), {}, [(pid, 0)]
-    while todo:
-        p, depth = todo.pop()
-        for c in tree.get(p, []):
-            seen[c] = depth + 1
-            todo.append((c, depth + 1))
-    return seen
-
-
-def _state(pid: int) -> str:
-    """The process's state letter (R, S, T stopped, Z zombie...); "" if it is gone."""
+def _stat(pid: int) -> list[str]:
+    """/proc/<pid>/stat's fields after the name (state, ppid, ...); [] if the process is gone. The name may hold
+    spaces, so the fields start after its closing ')'."""
     try:
         with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0]
+            return f.read().rsplit(")", 1)[1].split()
     except OSError:
-        return ""
+        return []
+
+
+def _descendants(pid: int) -> set[int]:
+    """Every live descendant of pid (Linux's /proc, where the suite runs)."""
+    children: dict[int, list[int]] = {}
+    for d in filter(str.isdigit, os.listdir("/proc")):
+        fields = _stat(int(d))
+        if len(fields) > 1:
+            children.setdefault(int(fields[1]), []).append(int(d))
+    found: set[int] = set()
+    todo = [pid]
+    while todo:
+        for c in children.get(todo.pop(), []):
+            found.add(c)
+            todo.append(c)
+    return found
 
 
 def _alive(pid: int) -> bool:
-    return _state(pid) not in ("", "Z")
+    return _stat(pid)[:1] not in ([], ["Z"])
 
 
-def _frozen_peer(pids: dict[int, int]) -> int | None:
-    """The frozen-peer test's publisher (its script names the key t/tick) once it is SIGSTOPped."""
+def _frozen_peer_in(pids: set[int]) -> bool:
+    """Whether the frozen-peer test's publisher (its script names the key t/tick) is among pids, SIGSTOPped."""
     for pid in pids:
         try:
             with open(f"/proc/{pid}/cmdline", "rb") as f:
                 cmd = f.read()
         except OSError:
             continue
-        if b"t/tick" in cmd and _state(pid) == "T":
-            return pid
-    return None
+        if b"t/tick" in cmd and _stat(pid)[:1] == ["T"]:
+            return True
+    return False
 
 
 def test_sigterm_stops_every_stream_and_the_processes_their_tests_started(tmp_path: Path) -> None:
     """SIGTERM to the suite while a wall-clock test holds a SIGSTOPped child: the streams get SIGINT, pytest
     unwinds, the test's finalizer resumes and stops its child; the suite says so and exits 128 + 15."""
-    log = open(tmp_path / "suite.log", "wb")
-    suite = subprocess.Popen([sys.executable, "tests/suite.py", *SELECT], cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
-                             stdin=subprocess.DEVNULL, start_new_session=True)
-    seen: dict[int, int] = {}
+    with open(tmp_path / "suite.log", "wb") as log:
+        suite = subprocess.Popen([sys.executable, "tests/suite.py", *SELECT], cwd=ROOT, stdout=log,
+                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
+    seen: set[int] = set()
     try:
         deadline = time.monotonic() + 120.0
-        frozen = None
-        while time.monotonic() < deadline and suite.poll() is None and frozen is None:
-            seen.update(_descendants(suite.pid))
-            frozen = _frozen_peer(seen)  # the test is in its frozen stretch (2.5 s)
+        frozen = False
+        while time.monotonic() < deadline and suite.poll() is None and not frozen:
+            seen |= _descendants(suite.pid)
+            frozen = _frozen_peer_in(seen)  # the test is in its frozen stretch (2.5 s)
             time.sleep(0.05)
-        assert suite.poll() is None and frozen is not None, (tmp_path / "suite.log").read_text(errors="replace")
+        assert suite.poll() is None and frozen, (tmp_path / "suite.log").read_text(errors="replace")
         t0 = time.monotonic()
         suite.send_signal(signal.SIGTERM)
         rc = suite.wait(timeout=60.0)

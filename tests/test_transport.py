@@ -96,8 +96,9 @@ def test_closing_a_session_beside_a_frozen_peer_takes_seconds_not_the_default_ha
     that handshake: 9.5 s with Zenoh's default 10 s timeout (this test with the default), which held a stuck run's
     processes past the launcher's 5 s grace; OPEN_TIMEOUT_MS bounds it."""
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"
-    pub = subprocess.Popen([sys.executable, "-c", TICKER, ep], cwd=ROOT, start_new_session=True,
-                           stdout=open(tmp_path / "pub.log", "wb"), stderr=subprocess.STDOUT)
+    with open(tmp_path / "pub.log", "wb") as log:  # the child holds its own copy of the descriptor
+        pub = subprocess.Popen([sys.executable, "-c", TICKER, ep], cwd=ROOT, start_new_session=True, stdout=log,
+                               stderr=subprocess.STDOUT)
     got: list[int] = []
     try:
         session = zenoh.open(zenoh_config("peer", [], [ep]))
