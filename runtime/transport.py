@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import re
 import socket
 import sys
 import threading
@@ -16,6 +17,7 @@ from typing import Any, Callable
 
 import zenoh
 
+from runtime.errors import EndpointError
 from runtime.secure import secure_client_config
 from runtime.session_config import zenoh_config
 
@@ -57,7 +59,13 @@ def open_session(args: argparse.Namespace, *, is_world: bool = False, user: str 
     listen = args.listen or ([DEFAULT_WORLD_ENDPOINT] if is_world else ["tcp/127.0.0.1:0"])
     connect = args.connect or ([] if is_world else [DEFAULT_WORLD_ENDPOINT])
     log.info("zenoh %s session: listen %s, connect %s", args.mode, listen, connect)
-    return zenoh.open(zenoh_config(args.mode, listen, connect))
+    try:
+        return zenoh.open(zenoh_config(args.mode, listen, connect))
+    except zenoh.ZError as exc:  # a listen endpoint in use or not of this machine; connects retry instead
+        os_error = re.search(r"[A-Z][^:\[\]]*\(os error \d+\)", str(exc))  # past zenoh's source locations
+        why = os_error.group(0) if os_error else str(exc).split(" at /")[0]
+        raise EndpointError(f"cannot open the Zenoh session (listen {', '.join(listen)}; connect {', '.join(connect) or 'none'}): "
+                            f"{why}; pick another --listen endpoint") from None
 
 
 RX_CAPACITY = 200_000  # samples a subscriber holds in Zenoh while its Python is behind: ~30 s of the recorder's

@@ -34,6 +34,7 @@ from protocol.mavlink import (
     enable_signing,
     mav,
 )
+from runtime.errors import EndpointError
 
 log = logging.getLogger("standoff.mavlink.vehicle")
 CLIENT_TTL = 10.0  # [s] a client that has been silent this long stops getting telemetry
@@ -60,9 +61,15 @@ class MavlinkVehicle:
                  key: bytes | None = None, accept_commands: bool = True) -> None:
         self.uav, self.dt, self.origin, self.altitude = uav_id, dt, origin, altitude
         self.accept_commands = accept_commands
+        # No SO_REUSEADDR: on UDP it would let a second vehicle (another world on the same base_port) bind the
+        # same port beside this one and take its datagrams; the collision has to be an error instead.
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self.sock.bind((host, port))
+        try:
+            self.sock.bind((host, port))
+        except OSError as exc:
+            self.sock.close()
+            raise EndpointError(f"UAV {uav_id}'s MAVLink vehicle cannot listen on UDP {host}:{port} ({exc.strerror}); "
+                                "set another [mavlink] base_port (UAV i listens on base_port + i)") from None
         self.sock.settimeout(0.05)
         self.port = self.sock.getsockname()[1]
         self.mav = mav.MAVLink(None, srcSystem=uav_id, srcComponent=AUTOPILOT_COMPONENT)

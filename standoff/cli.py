@@ -11,6 +11,7 @@ from typing import Any, Callable, Sequence
 
 from agents.guidance.params import LAWS
 from configs.scenario import ConfigError, load_scenario
+from runtime.errors import EndpointError
 from standoff.scenario_args import add_scenario_args, overrides_of, positive_float
 
 
@@ -309,6 +310,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:  # bad argument values (ids, --only, --wait-for, run names)
         print(f"standoff: {exc}", file=sys.stderr)
         return 2
+    except EndpointError as exc:  # a port another program holds: the user moves it, no traceback helps
+        print(f"standoff: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("standoff: interrupted", file=sys.stderr)
         return 130

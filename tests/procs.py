@@ -4,11 +4,14 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 from typing import Any
+
+from runtime.transport import free_tcp_port
 
 ROOT = Path(__file__).resolve().parent.parent
 CLI = [sys.executable, "-m", "standoff.cli"]
@@ -32,8 +35,11 @@ class Procs:
     def log(self, name: str) -> str:
         return (self.logdir / f"{name}.log").read_text(errors="replace")
 
-    def wait(self, p: subprocess.Popen[bytes], timeout: float) -> int:
-        return p.wait(timeout=timeout)
+    def wait_ok(self, p: subprocess.Popen[bytes], timeout: float) -> None:
+        """p ended within `timeout` [s] with status 0; if not, the assertion shows the end of its log."""
+        rc = p.wait(timeout=timeout)
+        name = next(n for n, q in self.children if q is p)
+        assert rc == 0, f"{name} exited {rc}:\n" + "\n".join(self.log(name).splitlines()[-15:])
 
     def close(self) -> None:
         stop_groups([p for _, p in self.children], grace=5.0)
@@ -116,9 +122,36 @@ def with_text(src: Path, dst: Path, replacements: dict[str, str], append: str = 
     return dst
 
 
-def start_run(procs: Procs, cfg: Path, run: str, out: Path, port_salt: int) -> tuple[str, dict]:
+def free_endpoint() -> str:
+    """A loopback Zenoh endpoint on a port the OS just handed out. Ports are never derived from the test's pid: those
+    fall in the kernel's ephemeral range (32768-60999), where any outgoing connection on the machine may hold them."""
+    return f"tcp/127.0.0.1:{free_tcp_port()}"
+
+
+def free_udp_base(n: int) -> int:
+    """A MAVLink base_port whose UDP ports base+1 .. base+n were all free a moment ago (UAV i listens on base + i)."""
+    for _ in range(100):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+            probe.bind(("127.0.0.1", 0))
+            base = probe.getsockname()[1] - 1
+        held = []
+        try:
+            for i in range(1, n + 1):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                held.append(s)
+                s.bind(("127.0.0.1", base + i))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in held:
+                s.close()
+    raise AssertionError(f"no {n} consecutive free UDP ports in 100 tries")
+
+
+def start_run(procs: Procs, cfg: Path, run: str, out: Path) -> tuple[str, dict]:
     """World, two agents and a recorder as separate processes on one loopback endpoint."""
-    ep = f"tcp/127.0.0.1:{20000 + (os.getpid() + port_salt) % 20000}"
+    ep = free_endpoint()
     net = ["--run", run, "--connect", ep]
     started = {
         "rec": procs.start("record", ["record", str(cfg), "-o", str(out), *net]),

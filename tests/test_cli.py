@@ -59,3 +59,32 @@ def test_sitl_instances_get_absolute_parameter_files_whatever_the_output_path(tm
         assert all(os.path.isabs(f) and Path(f).is_file() for f in files), files
         assert folder.is_absolute()
         assert "SIM_WIND_SPD 5" in Path(files[-1]).read_text()  # the scenario's overrides are in it
+
+
+def test_a_port_another_program_holds_is_a_clear_error_naming_it(tmp_path: Path) -> None:
+    """The world's Zenoh endpoint or a UAV's MAVLink port in use: one line that names the port and the setting to
+    change, status 1, no traceback (a MAVLink port once went to another process's connection mid-suite)."""
+    import socket
+
+    from procs import free_udp_base, with_text
+    from runtime.transport import free_tcp_port
+
+    base = free_udp_base(2)
+    cfg = with_text(ROOT / "configs" / "s3_occlusion.toml", tmp_path / "s3.toml", {"duration = 800.0": "duration = 1.0"},
+                    append=f"\n[mavlink]\nenabled = true\nbase_port = {base}\n")
+    held_tcp = socket.socket()
+    held_udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        held_tcp.bind(("127.0.0.1", 0))
+        held_tcp.listen()
+        tcp = held_tcp.getsockname()[1]
+        p = standoff("world", str(cfg), "--run", "held", "--listen", f"tcp/127.0.0.1:{tcp}")
+        assert p.returncode == 1 and "Traceback" not in p.stderr, p.stderr
+        assert f"tcp/127.0.0.1:{tcp}" in p.stderr and "Address already in use" in p.stderr and "--listen" in p.stderr
+        held_udp.bind(("127.0.0.1", base + 2))
+        p = standoff("world", str(cfg), "--run", "held", "--listen", f"tcp/127.0.0.1:{free_tcp_port()}")
+        assert p.returncode == 1 and "Traceback" not in p.stderr, p.stderr
+        assert f"UAV 2's MAVLink vehicle cannot listen on UDP 127.0.0.1:{base + 2}" in p.stderr and "base_port" in p.stderr
+    finally:
+        held_tcp.close()
+        held_udp.close()

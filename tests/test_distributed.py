@@ -86,13 +86,13 @@ def test_delay_above_dt_sync_discards_tuples_and_keeps_the_last_valid_role(tmp_p
 
 def test_sigkill_of_one_agent_leaves_the_others_running_and_tracking(tmp_path: Path, procs: Procs) -> None:
     cfg = with_text(ROLES, tmp_path / "kill.toml", {"duration = 100.0": "duration = 160.0"})
-    _, p = start_run(procs, cfg, "killtest", tmp_path / "k.mcap", 0)
+    _, p = start_run(procs, cfg, "killtest", tmp_path / "k.mcap")
     rec, a1, a2, world = p["rec"], p["a1"], p["a2"], p["world"]
     wait_started(procs, 3.0)  # well into the run
     a2.kill()  # SIGKILL
-    assert procs.wait(world, 240) == 0, procs.log("world")[-2000:]
-    assert procs.wait(a1, 30) == 0, procs.log("agent1")[-2000:]
-    assert procs.wait(rec, 30) == 0
+    procs.wait_ok(world, 240)
+    procs.wait_ok(a1, 30)
+    procs.wait_ok(rec, 30)
     assert a2.wait(timeout=10) == -9
     assert "is gone" in procs.log("agent1")
     sc, tr = load_recording(tmp_path / "k.mcap")
@@ -119,7 +119,7 @@ def test_malformed_payloads_on_every_key_change_nothing_but_the_counters(tmp_pat
     from protocol.keys import UAV_KINDS, Keys
     from runtime.session_config import zenoh_config
 
-    ep, p = start_run(procs, ROLES, "fuzz", tmp_path / "f.mcap", 7)
+    ep, p = start_run(procs, ROLES, "fuzz", tmp_path / "f.mcap")
     rec, a1, a2, world = p["rec"], p["a1"], p["a2"], p["world"]
     keys = Keys("fuzz")
     shared = {"clock": keys.clock, "truth": keys.truth, "event": keys.event, "health": keys.health("world")}
@@ -152,8 +152,10 @@ def test_malformed_payloads_on_every_key_change_nothing_but_the_counters(tmp_pat
                     replayed += 1
             time.sleep(0.05)
         del spy
-    assert procs.wait(world, 240) == 0
-    assert procs.wait(a1, 30) == 0 and procs.wait(a2, 30) == 0 and procs.wait(rec, 30) == 0
+    procs.wait_ok(world, 240)
+    procs.wait_ok(a1, 30)
+    procs.wait_ok(a2, 30)
+    procs.wait_ok(rec, 30)
     assert sent > 1000 and replayed > 50
     sc, tr = load_recording(tmp_path / "f.mcap")
     ref = run_scenario(load_scenario(ROLES))
@@ -195,7 +197,7 @@ def test_a_hung_agent_is_declared_gone_within_the_lease_and_the_run_goes_on(tmp_
     import signal
 
     cfg = with_text(ROLES, tmp_path / "hang.toml", {"duration = 100.0": "duration = 160.0"})
-    _, p = start_run(procs, cfg, "hangtest", tmp_path / "h.mcap", 13)
+    _, p = start_run(procs, cfg, "hangtest", tmp_path / "h.mcap")
     rec, a1, a2, world = p["rec"], p["a1"], p["a2"], p["world"]
     wait_started(procs, 2.0)
     a2.send_signal(signal.SIGSTOP)  # a hang, not a crash: its sockets stay open
@@ -206,9 +208,10 @@ def test_a_hung_agent_is_declared_gone_within_the_lease_and_the_run_goes_on(tmp_
     time.sleep(1.0)
     a2.send_signal(signal.SIGCONT)
     assert detected < 4.0, detected  # lease 2 s (plus the 2-core machine's scheduling)
-    assert procs.wait(world, 240) == 0
-    assert procs.wait(a1, 30) == 0 and procs.wait(rec, 30) == 0
-    assert procs.wait(a2, 60) == 0, procs.log("agent2")[-2000:]  # resumed, rejoined, ended with the run
+    procs.wait_ok(world, 240)
+    procs.wait_ok(a1, 30)
+    procs.wait_ok(rec, 30)
+    procs.wait_ok(a2, 60)  # resumed, rejoined, ended with the run
     sc, tr = load_recording(tmp_path / "h.mcap")
     r1 = tr.range_and_los()[0][0]
     assert np.max(np.abs(r1[-400:] - 200.0)) < 5.0  # agent 1 kept tracking through its peer's hang

@@ -1,13 +1,12 @@
 """MAVLink: frames at the boundary, the world's vehicles, the agent's adapter, signing, and S3 flown over it.
 
-Real UDP sockets and real pymavlink framing throughout; ports are derived from the test
-process id so parallel runs on one machine do not collide.
+Real UDP sockets and real pymavlink framing throughout; every port is one the OS handed out
+(an in-process vehicle binds port 0), so parallel runs on one machine do not collide.
 """
 from __future__ import annotations
 
 import logging
 import math
-import os
 import time
 from pathlib import Path
 
@@ -16,7 +15,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from procs import ROOT, Procs, launch, with_text
+from procs import ROOT, Procs, free_endpoint, free_udp_base, launch, with_text
 from protocol.frames import GeoOrigin, enu_to_ned, heading_to_yaw, ned_to_enu, yaw_rate_enu_to_ned, yaw_to_heading
 from protocol.mavlink import KEY_ENV, SigningKeyError, enable_signing, load_key, mav
 from protocol.messages import Pose
@@ -27,10 +26,6 @@ from standoff.recording import load_recording
 S3 = ROOT / "configs" / "s3_occlusion.toml"
 ORIGIN = GeoOrigin(47.397742, 8.545594, 488.0)
 KEY = bytes(range(32))
-
-
-def port(salt: int) -> int:
-    return 30000 + (os.getpid() * 7 + salt * 13) % 25000
 
 
 # ---- frames
@@ -92,9 +87,9 @@ def test_signing_key_comes_from_a_file_or_the_environment_only(tmp_path: Path, m
 class Link:
     """A vehicle and an adapter talking over loopback UDP; closed at the end of the test."""
 
-    def __init__(self, salt: int, params: MavlinkParams, **vehicle: object) -> None:
-        self.port = port(salt)
-        self.vehicle = MavlinkVehicle(1, "127.0.0.1", self.port, ORIGIN, 100.0, 0.05, **vehicle).start()  # type: ignore[arg-type]
+    def __init__(self, params: MavlinkParams, **vehicle: object) -> None:
+        self.vehicle = MavlinkVehicle(1, "127.0.0.1", 0, ORIGIN, 100.0, 0.05, **vehicle).start()  # type: ignore[arg-type]
+        self.port = self.vehicle.port
         from agents.mavlink_adapter import MavlinkAdapter
 
         self.poses: list[Pose] = []
@@ -115,7 +110,7 @@ def links():
 
 
 def test_adapter_turns_telemetry_into_poses_and_commands_into_vehicle_motion(links) -> None:
-    link = links(1, MavlinkParams(enabled=True))
+    link = links(MavlinkParams(enabled=True))
     assert link.adapter.start(5.0)
     link.vehicle.telemetry(3, 0.15, 120.0, -40.0, 0.3, 15.0, 0.02)
     deadline = time.monotonic() + 2
@@ -132,7 +127,7 @@ def test_adapter_turns_telemetry_into_poses_and_commands_into_vehicle_motion(lin
 
 
 def test_setpoint_path_gives_the_same_speed_and_rate(links) -> None:
-    link = links(2, MavlinkParams(enabled=True, command="setpoint"))
+    link = links(MavlinkParams(enabled=True, command="setpoint"))
     assert link.adapter.start(5.0)
     assert link.adapter.command(1.0, 14.0, -0.07, 2.0, confirm=True)  # confirmed by the POSITION_TARGET echo
     speed, rate = link.vehicle.command_for(2.0, 15.0)
@@ -140,7 +135,7 @@ def test_setpoint_path_gives_the_same_speed_and_rate(links) -> None:
 
 
 def test_adapter_survives_a_vehicle_that_refuses_commands(links, caplog: pytest.LogCaptureFixture) -> None:
-    link = links(3, MavlinkParams(enabled=True), accept_commands=False)
+    link = links(MavlinkParams(enabled=True), accept_commands=False)
     assert link.adapter.start(5.0)
     with caplog.at_level(logging.ERROR, "standoff.mavlink.adapter"):
         assert not link.adapter.command(0.0, 15.0, 0.01, 0.0, confirm=True)
@@ -152,7 +147,7 @@ def test_adapter_survives_a_vehicle_that_refuses_commands(links, caplog: pytest.
 
 
 def test_adapter_survives_heartbeat_loss_and_resumes(links, caplog: pytest.LogCaptureFixture) -> None:
-    link = links(4, MavlinkParams(enabled=True, heartbeat_timeout=0.6, ack_timeout=0.3))
+    link = links(MavlinkParams(enabled=True, heartbeat_timeout=0.6, ack_timeout=0.3))
     assert link.adapter.start(5.0)
     with caplog.at_level(logging.WARNING, "standoff.mavlink.adapter"):
         link.vehicle.heartbeats = False
@@ -184,7 +179,7 @@ def _ack(c, timeout: float = 1.5):
 def test_in_wind_the_world_vehicle_reports_airspeed_air_heading_and_wind(links) -> None:
     """What ArduPilot would tell a ground station in wind: VFR_HUD airspeed vs ground speed, ATTITUDE yaw
     where the nose points (not the course), WIND where it blows from (the world's AutopilotLink reads it back)."""
-    link = links(11, MavlinkParams(enabled=True))
+    link = links(MavlinkParams(enabled=True))
     gcs = _client(link.port)
     time.sleep(0.2)  # the vehicle learns the ground station's address from its heartbeat
     got: dict[str, object] = {}
@@ -208,7 +203,7 @@ def test_in_wind_the_adapter_poses_course_and_air_data_and_flies_the_course_rate
     rate chi' = psi' v_a cos(chi - psi) / v_g."""
     from agents.mavlink_adapter import TURN_LEAD
 
-    link = links(12, MavlinkParams(enabled=True))
+    link = links(MavlinkParams(enabled=True))
     assert link.adapter.start(5.0)
     link.vehicle.telemetry(4, 0.2, 10.0, 20.0, 0.5, 18.0, 0.0, airspeed=14.0, yaw_air=0.2, wind=(3.0, 4.0))
     deadline = time.monotonic() + 2
@@ -227,7 +222,7 @@ def test_in_wind_the_adapter_poses_course_and_air_data_and_flies_the_course_rate
 
 
 def test_with_signing_an_unsigned_command_is_rejected_and_a_signed_one_accepted() -> None:
-    v = MavlinkVehicle(1, "127.0.0.1", port(5), ORIGIN, 100.0, 0.05, key=KEY).start()
+    v = MavlinkVehicle(1, "127.0.0.1", 0, ORIGIN, 100.0, 0.05, key=KEY).start()
     try:
         unsigned = _client(v.port)
         unsigned.mav.command_long_send(1, 1, mav.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 0, 18.0, 0, 0, 0, 0, 0)
@@ -251,14 +246,16 @@ def test_with_signing_an_unsigned_command_is_rejected_and_a_signed_one_accepted(
 
 
 # ---- whole runs
-def mav_config(tmp_path: Path, name: str, duration: float, salt: int, extra: str = "") -> Path:
+def mav_config(tmp_path: Path, name: str, duration: float, extra: str = "") -> tuple[Path, int]:
+    """S3 with MAVLink on: the config, and its base_port (UAV i on base_port + i, both free a moment ago)."""
+    base = free_udp_base(2)
     return with_text(S3, tmp_path / f"{name}.toml", {"duration = 800.0": f"duration = {duration}"},
-                     append=f"\n[mavlink]\nenabled = true\nbase_port = {port(salt)}\n{extra}")
+                     append=f"\n[mavlink]\nenabled = true\nbase_port = {base}\n{extra}"), base
 
 
 def test_a_plain_pymavlink_client_sees_the_world_vehicles_match_the_truth(tmp_path: Path, procs: Procs) -> None:
-    cfg = mav_config(tmp_path, "gcs", 60.0, 6)
-    ep = f"tcp/127.0.0.1:{port(60)}"
+    cfg, base = mav_config(tmp_path, "gcs", 60.0)
+    ep = free_endpoint()
     net = ["--run", "gcs", "--connect", ep]
     rec = procs.start("record", ["record", str(cfg), "-o", str(tmp_path / "gcs.mcap"), *net])
     a1 = procs.start("agent1", ["agent", str(cfg), "--id", "1", *net])
@@ -267,7 +264,7 @@ def test_a_plain_pymavlink_client_sees_the_world_vehicles_match_the_truth(tmp_pa
     deadline = time.monotonic() + 30
     while "MAVLink vehicle on udp" not in procs.log("world") and time.monotonic() < deadline:
         time.sleep(0.05)
-    gcs = _client(port(6) + 1)
+    gcs = _client(base + 1)
     beats, local, glob = [], {}, {}
     end = time.monotonic() + 40
     while time.monotonic() < end and world.poll() is None:
@@ -282,7 +279,10 @@ def test_a_plain_pymavlink_client_sees_the_world_vehicles_match_the_truth(tmp_pa
         elif m.get_type() == "GLOBAL_POSITION_INT":
             glob[m.time_boot_ms] = m
     gcs.close()
-    assert procs.wait(world, 60) == 0 and procs.wait(rec, 30) == 0 and procs.wait(a1, 30) == 0 and procs.wait(a2, 30) == 0
+    procs.wait_ok(world, 60)
+    procs.wait_ok(rec, 30)
+    procs.wait_ok(a1, 30)
+    procs.wait_ok(a2, 30)
     hb = beats[-1]
     assert hb.type == mav.MAV_TYPE_FIXED_WING and hb.autopilot == mav.MAV_AUTOPILOT_ARDUPILOTMEGA
     assert hb.custom_mode == 15 and hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED and hb.get_srcSystem() == 1
@@ -311,7 +311,7 @@ def _metrics(summary: dict) -> dict:
 @pytest.mark.parametrize("command", ["guided", "setpoint"])
 def test_s3_flown_over_mavlink_tracks_like_the_zenoh_run(command: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     signed = command == "setpoint"  # one of the two runs also signs every MAVLink message, key from the environment
-    cfg = mav_config(tmp_path, f"s3{command}", 90.0, 7 if command == "guided" else 8, "signing = true\n" if signed else "")
+    cfg, _ = mav_config(tmp_path, f"s3{command}", 90.0, "signing = true\n" if signed else "")
     if signed:
         monkeypatch.setenv(KEY_ENV, KEY.hex())
     zen = launch(cfg, tmp_path / "zenoh.mcap")
@@ -337,7 +337,7 @@ def test_realtime_mavlink_flight_tracks_like_the_inprocess_run(tmp_path: Path) -
     from standoff.metrics import summarize
     from standoff.runner import run_scenario
 
-    cfg = mav_config(tmp_path, "rt", 130.0, 9)
+    cfg, _ = mav_config(tmp_path, "rt", 130.0)
     s = launch(cfg, tmp_path / "rt.mcap", "--realtime", "--adapter", "mavlink", timeout=400)
     sc, tr = load_recording(tmp_path / "rt.mcap")
     ref = summarize(sc, run_scenario(sc))

@@ -21,8 +21,9 @@ from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from mcap.records import Message
 
-from procs import CLI, ROOT, Procs, launch, start_run, wait_started, with_text
+from procs import CLI, ROOT, Procs, free_endpoint, launch, start_run, wait_started, with_text
 from protocol.codec import payload_of
+from runtime.transport import free_tcp_port
 from standoff.recording import iter_messages, load_recording, recover, scenario_of
 from standoff.report import write_report
 from standoff.viz.derive import PLOT_SCHEMA, TOPIC_LOG, TOPIC_SCENE, TOPIC_TF, plot_topic
@@ -227,12 +228,11 @@ def test_report_gives_the_launch_metrics_and_the_figures(s3, tmp_path: Path) -> 
 
 def test_replay_then_record_gives_identical_payloads(s3, tmp_path: Path, procs: Procs) -> None:
     path, _ = s3
-    port = 20000 + (os.getpid() + 77) % 20000
-    ep = f"tcp/127.0.0.1:{port}"
+    ep = free_endpoint()
     rec = procs.start("record", ["record", str(path), "-o", str(tmp_path / "again.mcap"), "--expect", "replay", "--connect", ep])
     rep = procs.start("replay", ["replay", str(path), "--speed", "0", "--expect", "record", "--listen", ep])
-    assert procs.wait(rep, 120) == 0, procs.log("replay")[-2000:]
-    assert procs.wait(rec, 60) == 0, procs.log("record")[-2000:]
+    procs.wait_ok(rep, 120)
+    procs.wait_ok(rec, 60)
     a, b = by_topic(path), by_topic(tmp_path / "again.mcap")
     raw = [k for k in a if k.startswith("standoff/")]
     assert len(raw) >= 14 and set(raw) == {k for k in b if k.startswith("standoff/")}
@@ -258,7 +258,7 @@ def _stream_count(path: Path) -> tuple[int, str]:
 def test_recorder_killed_mid_run_leaves_a_file_that_recovers(tmp_path: Path, procs: Procs) -> None:
     cfg = with_text(S3, tmp_path / "s3k.toml", {"duration = 800.0": "duration = 400.0"})
     out = tmp_path / "killed.mcap"
-    _, p = start_run(procs, cfg, "rkill", out, 11)
+    _, p = start_run(procs, cfg, "rkill", out)
     wait_started(procs, 0.5)
     deadline = time.monotonic() + 60
     while (not out.exists() or out.stat().st_size < 600_000) and time.monotonic() < deadline:
@@ -274,7 +274,7 @@ def test_recorder_killed_mid_run_leaves_a_file_that_recovers(tmp_path: Path, pro
     assert _stream_count(tmp_path / "fixed.mcap") == (readable, "")
     sc, tr = load_recording(tmp_path / "fixed.mcap")
     assert tr.t[-1] > 10.0 and len(tr.t) == round(tr.t[-1] / sc.dt) + 1  # every tick up to the cut, none missing
-    assert procs.wait(p["world"], 240) == 0  # the run itself did not need the recorder after the start
+    procs.wait_ok(p["world"], 240)  # the run itself did not need the recorder after the start
     cli = subprocess.run(CLI + ["record", "--recover", str(out), "-o", str(tmp_path / "fixed2.mcap")], cwd=ROOT,
                          capture_output=True, text=True, timeout=60)
     assert cli.returncode == 0 and f"{readable} messages" in cli.stdout
@@ -284,7 +284,7 @@ def test_recorder_killed_mid_run_leaves_a_file_that_recovers(tmp_path: Path, pro
 def test_recorder_stopped_by_signal_writes_a_complete_indexed_file(sig: signal.Signals, tmp_path: Path, procs: Procs) -> None:
     cfg = with_text(S3, tmp_path / "s3s.toml", {"duration = 800.0": "duration = 300.0"})
     out = tmp_path / "stopped.mcap"
-    _, p = start_run(procs, cfg, f"rsig{int(sig)}", out, 20 + int(sig))
+    _, p = start_run(procs, cfg, f"rsig{int(sig)}", out)
     wait_started(procs, 2.0)
     p["rec"].send_signal(sig)
     assert p["rec"].wait(20) == 0
@@ -300,7 +300,7 @@ def test_live_server_advertises_the_channels_and_streams_messages(tmp_path: Path
     from websockets.sync.client import connect
 
     cfg = with_text(S3, tmp_path / "live.toml", {"duration = 800.0": "duration = 8.0"})
-    port = 30000 + (os.getpid() + 5) % 20000
+    port = free_tcp_port()
     launcher = subprocess.Popen(CLI + ["launch", str(cfg), "--realtime", "--foxglove", str(port), "-o", str(tmp_path / "live.mcap")],
                                 cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
     topics: dict[int, tuple[str, str]] = {}
@@ -404,7 +404,7 @@ def test_a_lockstep_runs_last_tick_is_recorded_when_it_trails_the_final_clock_an
     from runtime.session_config import zenoh_config
 
     cfg = with_text(S3, tmp_path / "s3t.toml", {"duration = 800.0": "duration = 1.0"})
-    ep = f"tcp/127.0.0.1:{20000 + (os.getpid() + 41) % 20000}"
+    ep = free_endpoint()
     keys, out, last = Keys("trail"), tmp_path / "trail.mcap", 19  # ticks 0..19, the final clock is tick 20
     cmd = next(m for m in SAMPLES if isinstance(m, Command))
     status = next(m for m in SAMPLES if isinstance(m, Status))
@@ -432,7 +432,7 @@ def test_a_lockstep_runs_last_tick_is_recorded_when_it_trails_the_final_clock_an
         time.sleep(1.5)  # ... well past the recorder's 0.5 s drain
         for i in (1, 2):
             tick_of(s, i, last)
-        assert procs.wait(rec, 30) == 0
+        procs.wait_ok(rec, 30)
         del watch
     got = {(topic, doc["_envelope"]["tick"]) for topic, _schema, doc, _ns in iter_messages(out) if "_envelope" in doc}
     for i in (1, 2):
