@@ -7,11 +7,13 @@ the world, and gossip introduces the peers to each other (agents talk directly).
 from __future__ import annotations
 
 import argparse
+import atexit
 import logging
 import re
 import socket
 import sys
 import threading
+import time
 from pathlib import Path
 from typing import Any, Callable
 
@@ -55,12 +57,12 @@ def open_session(args: argparse.Namespace, *, is_world: bool = False, user: str 
             raise ValueError("--secure-dir needs --connect tls/<router host>:<port> (the secure router's endpoint)")
         name = getattr(args, "user", None) or user
         log.info("zenoh client session as %r: connect %s (TLS, password auth)", name, args.connect)
-        return zenoh.open(secure_client_config(Path(secure_dir), name, args.connect))
+        return _opened(zenoh.open(secure_client_config(Path(secure_dir), name, args.connect)))
     listen = args.listen or ([DEFAULT_WORLD_ENDPOINT] if is_world else ["tcp/127.0.0.1:0"])
     connect = args.connect or ([] if is_world else [DEFAULT_WORLD_ENDPOINT])
     log.info("zenoh %s session: listen %s, connect %s", args.mode, listen, connect)
     try:
-        return zenoh.open(zenoh_config(args.mode, listen, connect))
+        return _opened(zenoh.open(zenoh_config(args.mode, listen, connect)))
     except zenoh.ZError as exc:  # a listen endpoint in use or not of this machine; connects retry instead
         os_error = re.search(r"[A-Z][^:\[\]]*\(os error \d+\)", str(exc))  # past zenoh's source locations
         why = os_error.group(0) if os_error else str(exc).split(" at /")[0]
@@ -87,8 +89,38 @@ def subscribe(declare: Callable[..., Any], key: str, on_sample: Callable[[Any], 
             except Exception:  # one bad sample must not end the subscription
                 log.exception("subscriber %s: handling a sample on %s failed", key, sample.key_expr)
 
-    threading.Thread(target=pump, name=f"rx {key}", daemon=True).start()
+    t = threading.Thread(target=pump, name=f"rx {key}", daemon=True)
+    t.start()
+    _receivers.append(t)
     return sub
+
+
+# Python 3.11-3.13 end a thread that takes the GIL once the interpreter is finalizing with pthread_exit, and a
+# receiving thread does so inside Zenoh's Rust frames when its subscriber ends: the unwind aborts the process
+# ("FATAL: exception not rethrown", status -6), after its work is done (a world that had run all its ticks,
+# make test 2026-12-18; cpython#87135, fixed in 3.14). A process that returns right after closing its session
+# races its receiving threads so (55 aborts in 60 in a throw-away loop). At exit, before finalizing, every session
+# open_session made is closed (close is idempotent) and every receiving thread joined: then none is left to race.
+_sessions: list[zenoh.Session] = []
+_receivers: list[threading.Thread] = []
+RECEIVER_JOIN_S = 5.0  # [s] wall time, all receiving threads together
+
+
+def _opened(session: zenoh.Session) -> zenoh.Session:
+    _sessions.append(session)
+    return session
+
+
+@atexit.register
+def _quiesce() -> None:
+    for session in _sessions:
+        session.close()
+    deadline = time.monotonic() + RECEIVER_JOIN_S
+    for t in _receivers:
+        t.join(max(0.0, deadline - time.monotonic()))
+    left = [t.name for t in _receivers if t.is_alive()]
+    if left:  # a subscriber on a session not made here and never closed
+        log.warning("exit: receiving threads still running (%s); their subscribers were never undeclared", ", ".join(left))
 
 
 def free_tcp_port(host: str = "127.0.0.1") -> int:

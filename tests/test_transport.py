@@ -117,3 +117,44 @@ def test_closing_a_session_beside_a_frozen_peer_takes_seconds_not_the_default_ha
         os.killpg(pub.pid, signal.SIGCONT)  # a stopped process would sit on its SIGINT until the grace ran out
         stop_groups([pub], grace=5.0)
     assert closed < 3.0, f"closing beside a frozen peer took {closed:.1f} s"
+
+
+BLASTER = """
+import sys, time, zenoh
+from runtime.session_config import zenoh_config
+s = zenoh.open(zenoh_config("peer", [sys.argv[1]], []))
+p = s.declare_publisher("t/blast")
+while True:  # as fast as it can, until the test stops it
+    p.put(b"x" * 64)
+"""
+QUITTER = """
+import argparse, sys, time
+from runtime.transport import open_session, subscribe
+args = argparse.Namespace(connect=[sys.argv[1]], listen=["tcp/127.0.0.1:0"], mode="peer", run="quit", secure_dir=None)
+got = []
+with open_session(args) as session:
+    for _ in range(4):
+        subscribe(session.declare_subscriber, "t/blast", got.append)
+    deadline = time.monotonic() + 10
+    while not got and time.monotonic() < deadline:
+        time.sleep(0.01)
+    time.sleep(0.2)
+print(len(got) > 0)
+"""  # returns right after the session closes, its receiving threads still waking up: what a world does at its end
+
+
+def test_a_process_that_ends_while_its_subscribers_are_still_receiving_exits_cleanly(tmp_path: Path) -> None:
+    """Python 3.11 ends a thread that takes the GIL during finalization with pthread_exit, which aborts the process
+    inside Zenoh's Rust frames ("FATAL: exception not rethrown", a world killed by SIGABRT after all its ticks).
+    Without the exit hook in runtime.transport this child aborted 55 times in 60."""
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    with open(tmp_path / "blast.log", "wb") as log:
+        blaster = subprocess.Popen([sys.executable, "-c", BLASTER, ep], cwd=ROOT, start_new_session=True, stdout=log,
+                                   stderr=subprocess.STDOUT)
+    try:
+        for run in range(8):
+            q = subprocess.run([sys.executable, "-c", QUITTER, ep], cwd=ROOT, capture_output=True, text=True, timeout=60,
+                               start_new_session=True)
+            assert (q.returncode, q.stdout.strip()) == (0, "True") and "FATAL" not in q.stderr, (run, q.returncode, q.stderr[-1500:])
+    finally:
+        stop_groups([blaster], grace=5.0)
