@@ -74,16 +74,30 @@ RX_CAPACITY = 200_000  # samples a subscriber holds in Zenoh while its Python is
 #                        traffic in lockstep at 30x (S3: 11 raw messages a tick, 600 ticks/s)
 
 
-def subscribe(declare: Callable[..., Any], key: str, on_sample: Callable[[Any], None], **opts: Any) -> Any:
+class Receiver:
+    """A subscriber and the thread of its own that hands its samples to Python (see `subscribe`)."""
+
+    def __init__(self, sub: Any, thread: threading.Thread) -> None:
+        self.sub, self.thread = sub, thread
+
+    def close(self, timeout: float) -> bool:
+        """Undeclare, then wait up to `timeout` [s] until what Zenoh had queued is handed over; whether it all was."""
+        self.sub.undeclare()
+        self.thread.join(timeout)
+        return not self.thread.is_alive()
+
+
+def subscribe(declare: Callable[..., Any], key: str, on_sample: Callable[[Any], None], **opts: Any) -> Receiver:
     """`declare(key, ...)` (a session's or its liveliness' declare_subscriber) with the samples queued in Zenoh
     (Rust) and handed to `on_sample` on a thread of this subscriber's own. With a Python callback Zenoh's network
     thread waits for the GIL, stops reading its sockets while it waits, and a process whose Python stalls for
     longer than the lease loses every link and what was in flight on them (GIL held 2.5 s: 1794 of
-    4000 messages lost with a callback, none through this queue: tests/test_transport.py). The thread ends when the subscriber is undeclared."""
+    4000 messages lost with a callback, none through this queue: tests/test_transport.py). The thread ends when the
+    subscriber is undeclared (or its session closed) and its queue handed over."""
     sub = declare(key, zenoh.handlers.FifoChannel(RX_CAPACITY), **opts)
 
     def pump() -> None:
-        for sample in sub.handler:  # blocks without the GIL; ends on undeclare
+        for sample in sub.handler:  # blocks without the GIL; ends once undeclared and drained
             try:
                 on_sample(sample)
             except Exception:  # one bad sample must not end the subscription
@@ -92,7 +106,14 @@ def subscribe(declare: Callable[..., Any], key: str, on_sample: Callable[[Any], 
     t = threading.Thread(target=pump, name=f"rx {key}", daemon=True)
     t.start()
     _receivers.append(t)
-    return sub
+    return Receiver(sub, t)
+
+
+def free_tcp_port(host: str = "127.0.0.1") -> int:
+    """A port that was free a moment ago (for the launcher's world endpoint)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
 
 
 # Python 3.11-3.13 end a thread that takes the GIL once the interpreter is finalizing with pthread_exit, and a
@@ -119,12 +140,7 @@ def _quiesce() -> None:
     for t in _receivers:
         t.join(max(0.0, deadline - time.monotonic()))
     left = [t.name for t in _receivers if t.is_alive()]
-    if left:  # a subscriber on a session not made here and never closed
-        log.warning("exit: receiving threads still running (%s); their subscribers were never undeclared", ", ".join(left))
+    if left:  # still handing over a long queue, or a subscriber on a session not made here and never closed
+        log.warning("exit: receiving threads still running after %.0f s (%s)", RECEIVER_JOIN_S, ", ".join(left))
 
 
-def free_tcp_port(host: str = "127.0.0.1") -> int:
-    """A port that was free a moment ago (for the launcher's world endpoint)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((host, 0))
-        return int(s.getsockname()[1])

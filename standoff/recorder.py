@@ -44,6 +44,7 @@ REJECTED_SCHEMA = {"type": "object", "title": "standoff.rejected", "properties":
     "required": ["key", "reason", "detail", "size"]}
 DRAIN_AFTER_DONE = 0.5  # [s] keep recording at least this long after the final clock (late statuses) ...
 DONE_TIMEOUT = 10.0  # [s] ... and until the last tick is in (lockstep) or every agent has left, at most this long
+DRAIN_TIMEOUT = 2.0  # [s] at the end, for the receiving thread to hand over what Zenoh still holds (well inside the launcher's 5 s grace)
 LEFT_AT_END_NS = 1_000_000_000  # [ns] a process gone less than this before the final clock arrived left at the end
 CHUNK_SIZE = 256 * 1024  # [bytes, uncompressed] a SIGKILL loses at most the chunk being filled
 MAX_LOG_NS = 2**63 - 1  # [ns] MCAP times are unsigned 64-bit; clamp rather than fail on a hostile time field
@@ -190,6 +191,10 @@ class McapSink:
             self.w.add_message(ch, log_time=ns, publish_time=ns, data=json.dumps(d.doc).encode(), sequence=0)
             self.derived += 1
 
+    @property
+    def closed(self) -> bool:
+        return self.f.raw.closed
+
     def close(self) -> None:
         for h in self.held:  # no clock ever came: keep what arrived, on receipt times
             self.lockstep = False
@@ -324,10 +329,23 @@ def main(sc: Scenario, out: Path, args: argparse.Namespace) -> int:
                             done_at, done_ns = time.monotonic(), ns
             for line in vanishings(presence, done_ns):
                 log.warning("%s", line)
-            del tokens, sub, roster_sub
-        while not q.empty():  # what arrived before the session closed
-            sink.write(*q.get_nowait())
+            # The file is finished before the session closes: closing beside a frozen peer waits for a handshake
+            # (seconds on a loaded machine), and a launcher's grace ran out there once, SIGKILLing a recorder that
+            # had all it needed and leaving an unfinished file (test_a_stuck_run_is_stopped_and_says_where).
+            if not sub.close(DRAIN_TIMEOUT):
+                log.warning("what Zenoh still held after %.0f s of handing over is not in the file", DRAIN_TIMEOUT)
+            finish(sink, q, out)
+            del tokens, roster_sub
     finally:
-        sink.close()
-        log.info("wrote %d messages (+ %d derived for Foxglove) to %s", sink.count, sink.derived, out)
+        finish(sink, q, out)
     return 0
+
+
+def finish(sink: McapSink, q: queue.SimpleQueue[tuple[str, bytes, int]], out: Path) -> None:
+    """What arrived, then the MCAP file's end; once."""
+    if sink.closed:
+        return
+    while not q.empty():
+        sink.write(*q.get_nowait())
+    sink.close()
+    log.info("wrote %d messages (+ %d derived for Foxglove) to %s", sink.count, sink.derived, out)
