@@ -33,18 +33,14 @@ s.close()
 
 
 def _hold_the_gil(seconds: float) -> float:
-    """Keep this process's GIL for at least `seconds` in one C call (no thread switch can take it): the stall
-    of a process whose Python is starved or stuck. Returns how long it was held [s]."""
-    def once() -> float:
-        t = time.monotonic()
-        sum(range(1_000_000))
-        return time.monotonic() - t
+    """Keep this process's GIL for `seconds` of wall time in one C call (no thread switch can take it): the stall
+    of a process whose Python is starved or stuck. Returns how long it was held [s]. libc's usleep through
+    ctypes.PyDLL, which keeps the GIL over the call: a CPU-bound call calibrated beforehand held it 1.94 s of
+    the 2.6 s asked for once, in a make test whose load fell between the calibration and the hold."""
+    import ctypes
 
-    # [s] per element, the fastest of several: on a loaded machine the long call can only be slower, so it
-    # lasts `seconds` at least (a single calibration, itself slowed, made a 1.1 s hold of a 2.6 s one)
-    per = max(min(once() for _ in range(7)), 1e-4) / 1_000_000
     t = time.monotonic()
-    sum(range(int(seconds / per)))
+    ctypes.PyDLL(None).usleep(int(seconds * 1e6))  # glibc's usleep takes more than a second (nanosleep)
     return time.monotonic() - t
 
 
