@@ -142,5 +142,3 @@ def _quiesce() -> None:
     left = [t.name for t in _receivers if t.is_alive()]
     if left:  # still handing over a long queue, or a subscriber on a session not made here and never closed
         log.warning("exit: receiving threads still running after %.0f s (%s)", RECEIVER_JOIN_S, ", ".join(left))
-
-
