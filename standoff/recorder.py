@@ -329,9 +329,10 @@ def main(sc: Scenario, out: Path, args: argparse.Namespace) -> int:
                             done_at, done_ns = time.monotonic(), ns
             for line in vanishings(presence, done_ns):
                 log.warning("%s", line)
-            # The file is finished before the session closes: closing beside a frozen peer waits for a handshake
-            # (seconds on a loaded machine), and a launcher's grace ran out there once, SIGKILLing a recorder that
-            # had all it needed and leaving an unfinished file (test_a_stuck_run_is_stopped_and_says_where).
+            # The file is finished before the session closes: closing beside a frozen peer waits for a handshake in
+            # flight. Once, under make test's load, a recorder stopped beside a frozen world logged nothing for the
+            # launcher's 5 s grace and its SIGKILL left the file unfinished (test_a_stuck_run_is_stopped_and_says_where);
+            # of the steps it had left, that close is the one that can wait seconds.
             if not sub.close(DRAIN_TIMEOUT):
                 log.warning("what Zenoh still held after %.0f s of handing over is not in the file", DRAIN_TIMEOUT)
             finish(sink, q, out)

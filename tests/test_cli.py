@@ -66,8 +66,7 @@ def test_a_port_another_program_holds_is_a_clear_error_naming_it(tmp_path: Path)
     change, status 1, no traceback (a MAVLink port once went to another process's connection mid-suite)."""
     import socket
 
-    from procs import free_udp_base, with_text
-    from runtime.transport import free_tcp_port
+    from procs import free_endpoint, free_udp_base, with_text
 
     base = free_udp_base(2)
     cfg = with_text(ROOT / "configs" / "s3_occlusion.toml", tmp_path / "s3.toml", {"duration = 800.0": "duration = 1.0"},
@@ -82,7 +81,7 @@ def test_a_port_another_program_holds_is_a_clear_error_naming_it(tmp_path: Path)
         assert p.returncode == 1 and "Traceback" not in p.stderr, p.stderr
         assert f"tcp/127.0.0.1:{tcp}" in p.stderr and "Address already in use" in p.stderr and "--listen" in p.stderr
         held_udp.bind(("127.0.0.1", base + 2))
-        p = standoff("world", str(cfg), "--run", "held", "--listen", f"tcp/127.0.0.1:{free_tcp_port()}")
+        p = standoff("world", str(cfg), "--run", "held", "--listen", free_endpoint())
         assert p.returncode == 1 and "Traceback" not in p.stderr, p.stderr
         assert f"UAV 2's MAVLink vehicle cannot listen on UDP 127.0.0.1:{base + 2}" in p.stderr and "base_port" in p.stderr
     finally:

@@ -11,8 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from procs import CLI, ROOT
-from runtime.transport import free_tcp_port
+from procs import CLI, ROOT, free_endpoint
 from standoff.recording import load_recording
 from standoff.trace import ROLE_CODES
 
@@ -29,7 +28,7 @@ def test_the_example_imports_nothing_of_the_project_and_is_short() -> None:
 
 
 def test_the_example_client_follows_a_live_launch(tmp_path: Path) -> None:
-    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    ep = free_endpoint()
     out = tmp_path / "run.mcap"
     launch = subprocess.Popen(CLI + ["launch", str(ROLES), "-o", str(out), "--listen", ep, "--run", "example",
                                      "--expect", "world,agents,record,view"], cwd=ROOT, stdout=subprocess.PIPE,

@@ -12,9 +12,9 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from procs import ROOT, stop_groups
+from procs import ROOT, free_endpoint, stop_groups
 from runtime.session_config import LEASE_MS, zenoh_config
-from runtime.transport import free_tcp_port, subscribe
+from runtime.transport import subscribe
 
 N = 4000  # messages, one a millisecond: the publisher is still sending when the stall ends
 PUBLISHER = f"""
@@ -49,7 +49,7 @@ def test_a_subscriber_keeps_its_link_and_every_message_while_its_python_stalls_p
     """A Python callback runs on Zenoh's network thread's say-so: while it waits for the GIL nothing is read,
     and after a lease without reading the link is closed, with what was in flight (a 2.5 s stall lost 1794 of
     4000 messages that way, this test with a plain callback). `subscribe` queues in Zenoh instead: the link and every message survive."""
-    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    ep = free_endpoint()
     pub = subprocess.Popen([sys.executable, "-c", PUBLISHER, ep], cwd=ROOT, start_new_session=True,
                            stdout=open(tmp_path / "pub.log", "wb"), stderr=subprocess.STDOUT)
     got: list[int] = []
@@ -91,7 +91,7 @@ def test_closing_a_session_beside_a_frozen_peer_takes_seconds_not_the_default_ha
     and the handshake hangs (the frozen process's kernel accepts, nobody answers). Closing the session waits for
     that handshake: 9.5 s with Zenoh's default 10 s timeout (this test with the default), which held a stuck run's
     processes past the launcher's 5 s grace; OPEN_TIMEOUT_MS bounds it."""
-    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    ep = free_endpoint()
     with open(tmp_path / "pub.log", "wb") as log:  # the child holds its own copy of the descriptor
         pub = subprocess.Popen([sys.executable, "-c", TICKER, ep], cwd=ROOT, start_new_session=True, stdout=log,
                                stderr=subprocess.STDOUT)
@@ -142,8 +142,9 @@ print(len(got) > 0)
 def test_a_process_that_ends_while_its_subscribers_are_still_receiving_exits_cleanly(tmp_path: Path) -> None:
     """Python 3.11 ends a thread that takes the GIL during finalization with pthread_exit, which aborts the process
     inside Zenoh's Rust frames ("FATAL: exception not rethrown", a world killed by SIGABRT after all its ticks).
-    Without the exit hook in runtime.transport this child aborted 55 times in 60."""
-    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    Without the exit hook in runtime.transport this child aborts on its first run (a throw-away one like it, on
+    zenoh.open, aborted 55 times in 60)."""
+    ep = free_endpoint()
     with open(tmp_path / "blast.log", "wb") as log:
         blaster = subprocess.Popen([sys.executable, "-c", BLASTER, ep], cwd=ROOT, start_new_session=True, stdout=log,
                                    stderr=subprocess.STDOUT)
