@@ -19,7 +19,7 @@ from __future__ import annotations
 import heapq
 from dataclasses import dataclass, field
 
-from protocol.messages import PeerMessage, Pose, SensorReading
+from protocol.messages import PeerMessage, Pose, SensorReading, TargetShare
 
 EPS = 1e-9  # [s] times are equal within this (simulated times are computed as tick * dt everywhere)
 
@@ -74,6 +74,17 @@ class InputBuffer:
             at, _, msg = heapq.heappop(self.due)
             peers.append((at, msg))
         return TickInputs(pose, sensor, tuple(peers))
+
+    def next_due(self) -> float | None:
+        """When the next held peer message is delivered [s, agent clock] (None: none held)."""
+        return self.due[0][0] if self.due else None
+
+    def newest_target_t(self, t: float) -> float:
+        """Time stamp [s] of the newest target state a step at `t` would get from here: an own reading not after
+        `t` and not used yet, or a peer's share delivered by `t` (-inf: none)."""
+        own = [r.target.t for r in self.sensors if self.used_sensor_t < r.target.t <= t + EPS]
+        shared = [m.target.t for at, _, m in self.due if at <= t + EPS and isinstance(m, TargetShare)]
+        return max(own + shared, default=-float("inf"))
 
     def newest_pose_t(self) -> float | None:
         """Time of the newest pose held [s] (None: none yet)."""

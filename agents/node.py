@@ -52,6 +52,10 @@ BARRIER_TIMEOUT = 5.0  # [s] wall time to wait for a tick's inputs before going 
 STARTUP_TIMEOUT = 60.0  # [s] to see every expected process
 IDLE_TIMEOUT = 30.0  # [s] no clock for this long: the world is gone, keep waiting but say so
 WORLD_TIMEOUT = 120.0  # [s] default wait for a world that is gone to come back (a restart) before exiting
+# Real time: a step that would steer on a target state older than the observability timeout first waits this
+# share of a period for one in flight (the world applies a command at its next tick, so the wait costs no
+# control latency). Without it a share over a long link lands a few ms after the step that needed it.
+NEWS_WAIT = 0.25
 
 
 class AgentNode:
@@ -270,6 +274,21 @@ class AgentNode:
             self.handle(r)
             r = self.inbox.get(0.0)
 
+    def _stale(self, t: float) -> bool:
+        """A step at `t` [s, own clock] would steer on no target state within the observability timeout."""
+        newest = max(self.agent.targets.newest_t, self.inputs.newest_target_t(t))
+        return t - newest > self.inputs.obs_timeout
+
+    def _wait_for_news(self, now: float, until: float) -> float:
+        """Take inputs until the target state is fresh again or `until` [s, own clock]; the time it stopped."""
+        while now < until and not (self.world_restarted or self.done):
+            due = self.inputs.next_due()
+            self._drain(max(0.0, (due if due is not None and now < due < until else until) - now))
+            now = self.now()
+            if not self._stale(now):
+                break
+        return now
+
     def _step(self, pubs: dict[str, Any], tick: int, t: float) -> None:
         """One step at time t [s, own clock]: take the inputs, run Agent.step, publish."""
         inp: TickInputs = self.inputs.take(t)
@@ -417,7 +436,11 @@ class AgentNode:
             now = self.now()
             if last_pose_t is not None and newest <= last_pose_t and now - (last_step or now) < 2.0 * dt:
                 continue  # nothing new, and not overdue
-            tick = round((now - self.world_clock.offset) / dt)
+            tick = round((now - self.world_clock.offset) / dt)  # before any wait: the tick whose pose this is
+            if self._stale(now):
+                now = self._wait_for_news(now, now + NEWS_WAIT * dt)
+                if self.world_restarted or self.done:
+                    continue
             self._step(pubs, max(tick, 0), now)
             last_pose_t, last_step = newest, now
             h = self.health.sample(now, self.queued())

@@ -91,6 +91,54 @@ def test_a_reading_that_arrives_after_its_pose_is_used() -> None:
     assert status.sensor_age < 0.5  # observability held: a reading within the timeout
 
 
+def test_a_blind_uav_waits_for_the_share_in_flight_rather_than_steer_on_one_past_the_timeout() -> None:
+    """UAV 1 blind, UAV 2's shares (10 Hz) over a 0.4 s link, each landing 2 ms after the pose of its tick.
+
+    Stepping on each pose, every other step found only the share of 0.5 s + a few ms ago: past the
+    observability timeout, so the step steered on a prediction (the real-time delay_double cell: 97.75 %
+    continuity, where lockstep lands on 0.500 s exactly). A step that would be stale now waits a quarter
+    period for the share in flight (`agents.node.NEWS_WAIT`), so each step steers on a share 0.40-0.45 s old.
+    """
+    from agents.node import AgentNode
+    from runtime.links import LinkParams
+
+    dt, delay, lag = 0.05, 0.4, 0.002  # [s] tick, link delay 2 -> 1, share's arrival after the tick's pose
+    sc = replace(scenario("s3_occlusion"), links={(2, 1): LinkParams(delay=delay)})
+    args = argparse.Namespace(run="rt_news", realtime=True, world_timeout=5.0, mavlink=None, mavlink_key=None)
+    node = AgentNode(sc, 1, args)
+    pubs = {k: Capture() for k in ("cmd", "tuple", "target", "status", "health")}
+    stop = threading.Event()
+    loop = threading.Thread(target=node._loop_realtime, args=(pubs, stop), daemon=True)
+    epoch = time.time()
+
+    def arrive(kind: str, uav: int | None, body: Any, tick: int, rx: float) -> None:
+        node.inbox.q.put(Received(kind, uav, Envelope(kind, tick, 0, body), f"k/{kind}", rx=rx))
+
+    loop.start()
+    ticks = 60
+    try:
+        for k in range(ticks):
+            t_k = epoch + k * dt  # [s, wall] tick k
+            time.sleep(max(0.0, t_k - time.time()))
+            arrive("clock", None, Clock(k, k * dt, epoch, (), (0, 0), (1, 2)), k, time.time())
+            arrive("pose", 1, pose(k), k, time.time())
+            if k % 2 == 0:  # UAV 2 shares what its sensor read at tick k; stamped as arriving `lag` after the pose
+                seen = reading(k, uav=2).target
+                arrive("target", 2, TargetShare(2, k // 2 + 1, k * dt, seen), k, t_k + lag)
+        time.sleep(2 * dt)
+    finally:
+        stop.set()
+        loop.join(5.0)
+    statuses = [decode(p).body for p in pubs["status"].payloads]
+    # From the first share's delivery (0.4 s) on; a step the machine held up a period or more is not the point
+    judged = [s for s in statuses if s.t > delay + 2 * dt and s.pose_age < 0.04]
+    assert len(judged) >= 20, f"only {len(judged)} of {len(statuses)} steps on time"
+    stale = [(round(s.t, 3), round(s.target_age, 4), s.target_source) for s in judged if s.target_age > 0.5]
+    assert not stale, f"{len(stale)} of {len(judged)} steps on a target state past the 0.5 s timeout: {stale[:5]}"
+    assert all(s.target_source == "shared" for s in judged)
+    assert max(s.target_age for s in judged) < 0.5 - 0.02  # the share in flight, not the one 0.5 s ago
+
+
 def test_freshest_unused_reading_within_the_timeout() -> None:
     buf = InputBuffer(obs_timeout=0.5)
     for k in (2, 0, 4):  # out of order

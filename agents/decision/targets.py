@@ -29,6 +29,11 @@ class TargetStore:
         if cur is None or ts.t >= cur.t:
             self.shared[ts.source] = ts
 
+    @property
+    def newest_t(self) -> float:
+        """Time stamp [s] of the newest target state held (own or shared; -inf: none)."""
+        return max((s.t for s in [self.own, *self.shared.values()] if s is not None), default=-math.inf)
+
     def select(self, now: float, fresh: float, preferred_peer: int) -> tuple[TargetState | None, str, float]:
         """(state predicted to now, source label, age [s]) of the state to steer on.
 

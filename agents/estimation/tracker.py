@@ -103,6 +103,11 @@ class FilteredTarget:
                           float(math.atan2(x[3], x[2])), self.uav_id, turn_rate=float(imm.turn_rate(x)))
         return est, source, min(age_own, age_shared)
 
+    @property
+    def newest_t(self) -> float:
+        """Time stamp [s] of the newest target information fused (own or shared; -inf: none)."""
+        return max(self.last_own, self.last_shared)
+
     def sigma(self, now: float) -> float:
         """1-sigma position uncertainty of the estimate at now [m] (0 before any information)."""
         if self.track is None:
