@@ -10,7 +10,8 @@ their count) have arrived. Peer messages then pass the emulated link into this U
 send order, exactly as in the in-process runner, so the run is reproducible bit for bit.
 Real time: every new pose triggers a step at the agent's own clock (wall time since the
 world's epoch plus the configured offset), or, if no pose comes, one period late (a deadline
-miss). Every input is kept with its time stamp on that clock (`agents.inputs`): world-stamped
+miss); a step that would steer on a target state past the observability timeout first waits
+up to NEWS_WAIT of a period for one in flight. Every input is kept with its time stamp on that clock (`agents.inputs`): world-stamped
 poses and readings through the measured world clock offset, the MAVLink vehicle's through its
 own; a step takes the newest pose and the freshest reading whatever order they came in. Link
 delays are applied in that time. Peer tuples carry NTP-style echoes, so each peer's clock
@@ -410,6 +411,9 @@ class AgentNode:
 
     def _loop_realtime(self, pubs: dict[str, Any], stop: Any) -> int:
         """Step on every new pose; if none comes for two periods, step anyway (a deadline miss).
+
+        A step whose target state would be past the observability timeout first waits up to NEWS_WAIT of a
+        period for news (`_wait_for_news`), keeping the tick of its pose.
 
         The tick of a step is the world's tick nearest to that moment (our clock through the
         measured world offset), so statuses line up with the world's truth in a recording even
