@@ -11,10 +11,10 @@ send order, exactly as in the in-process runner, so the run is reproducible bit 
 Real time: every new pose triggers a step at the agent's own clock (wall time since the
 world's epoch plus the configured offset), or, if no pose comes, one period late (a deadline
 miss); a step that would steer on a target state past the observability timeout first waits
-up to NEWS_WAIT of a period for one in flight. Every input is kept with its time stamp on that clock (`agents.inputs`): world-stamped
-poses and readings through the measured world clock offset, the MAVLink vehicle's through its
-own; a step takes the newest pose and the freshest reading whatever order they came in. Link
-delays are applied in that time. Peer tuples carry NTP-style echoes, so each peer's clock
+up to NEWS_WAIT of a period for one in flight. Every input is kept with its time stamp on that
+clock (`agents.inputs`): world-stamped poses and readings through the measured world clock
+offset, the MAVLink vehicle's through its own; a step takes the newest pose and the freshest
+reading whatever order they came in. Link delays are applied in that time. Peer tuples carry NTP-style echoes, so each peer's clock
 offset is measured (`agents.timing`); with `[decision] clock_correction` their times are
 put on our clock before dt_sync looks at them.
 
