@@ -14,9 +14,9 @@ miss); a step that would steer on a target state past the observability timeout 
 up to NEWS_WAIT of a period for one in flight. Every input is kept with its time stamp on that
 clock (`agents.inputs`): world-stamped poses and readings through the measured world clock
 offset, the MAVLink vehicle's through its own; a step takes the newest pose and the freshest
-reading whatever order they came in. Link delays are applied in that time. Peer tuples carry NTP-style echoes, so each peer's clock
-offset is measured (`agents.timing`); with `[decision] clock_correction` their times are
-put on our clock before dt_sync looks at them.
+reading whatever order they came in. Link delays are applied in that time. Peer tuples carry
+NTP-style echoes, so each peer's clock offset is measured (`agents.timing`); with
+`[decision] clock_correction` their times are put on our clock before dt_sync looks at them.
 
 Adapter "mavlink" (per UAV in the config): the pose comes from the vehicle's MAVLink
 telemetry and the command goes to it over MAVLink (`agents.mavlink_adapter`); the Zenoh
