@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import heapq
 from dataclasses import dataclass, field
+from typing import Callable
 
 from protocol.messages import PeerMessage, Pose, SensorReading, TargetShare
 
@@ -79,11 +80,12 @@ class InputBuffer:
         """When the next held peer message is delivered [s, agent clock] (None: none held)."""
         return self.due[0][0] if self.due else None
 
-    def newest_target_t(self, t: float) -> float:
+    def newest_target_t(self, t: float, peer_offset: Callable[[int], float] = lambda j: 0.0) -> float:
         """Time stamp [s] of the newest target state a step at `t` would get from here: an own reading not after
-        `t` and not used yet, or a peer's share delivered by `t` (-inf: none)."""
+        `t` and not used yet, or a peer's share delivered by `t`, its stamp put on our clock by `peer_offset(j)`
+        (peer j's clock minus ours [s]; clock correction) (-inf: none)."""
         own = [r.target.t for r in self.sensors if self.used_sensor_t < r.target.t <= t + EPS]
-        shared = [m.target.t for at, _, m in self.due if at <= t + EPS and isinstance(m, TargetShare)]
+        shared = [m.target.t - peer_offset(m.uav) for at, _, m in self.due if at <= t + EPS and isinstance(m, TargetShare)]
         return max(own + shared, default=-float("inf"))
 
     def newest_pose_t(self) -> float | None:

@@ -277,7 +277,8 @@ class AgentNode:
 
     def _stale(self, t: float) -> bool:
         """A step at `t` [s, own clock] would steer on no target state within the observability timeout."""
-        newest = max(self.agent.targets.newest_t, self.inputs.newest_target_t(t))
+        held = self.inputs.newest_target_t(t, self.peer_clocks.offset if self.correct_clocks else lambda j: 0.0)
+        newest = max(self.agent.targets.newest_t, held)  # the agent's store holds corrected times already
         return t - newest > self.inputs.obs_timeout
 
     def _wait_for_news(self, now: float, until: float) -> float:

@@ -189,6 +189,20 @@ def test_peer_messages_come_out_in_delivery_order_at_their_time() -> None:
     assert [m.seq for _, m in buf.take(0.2).peers] == [1, 2]  # same delivery time: arrival order
 
 
+def test_the_newest_target_state_a_step_would_get_counts_unused_readings_and_delivered_shares_on_our_clock() -> None:
+    buf = InputBuffer(obs_timeout=0.5)
+    assert buf.newest_target_t(1.0) == -math.inf and buf.next_due() is None
+    buf.add_sensor(reading(4))  # stamped 0.2 s
+    share = TargetShare(2, 1, 0.3, reading(6, uav=2).target)  # stamped 0.3 s on UAV 2's clock
+    buf.add_peer(0.7, share)
+    assert buf.next_due() == 0.7
+    assert buf.newest_target_t(0.6) == pytest.approx(0.2)  # the share is not delivered yet
+    assert buf.newest_target_t(0.7) == pytest.approx(0.3)
+    buf.take(0.25)  # the reading is used: a later step cannot get it again
+    assert buf.newest_target_t(0.6) == -math.inf
+    assert buf.newest_target_t(0.7, lambda j: 0.5 if j == 2 else 0.0) == pytest.approx(-0.2)  # its clock 0.5 s ahead
+
+
 def test_source_clock_follows_the_smallest_delay() -> None:
     c = SourceClock(window=10.0)
     for k, lat in enumerate([0.004, 0.0012, 0.03, 0.0011, 0.002]):
