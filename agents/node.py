@@ -36,7 +36,7 @@ import zenoh
 from agents.agent import Agent
 from agents.config import agent_config
 from agents.inputs import InputBuffer, TickInputs
-from agents.timing import PeerClocks, SourceClock
+from agents.timing import PeerClocks, SourceClock, age
 from configs.scenario import Scenario
 from protocol.codec import encode
 from protocol.keys import Keys
@@ -279,7 +279,7 @@ class AgentNode:
         """A step at `t` [s, own clock] would steer on no target state within the observability timeout."""
         held = self.inputs.newest_target_t(t, self.peer_clocks.offset if self.correct_clocks else lambda j: 0.0)
         newest = max(self.agent.targets.newest_t, held)  # the agent's store holds corrected times already
-        return t - newest > self.inputs.obs_timeout
+        return age(t, newest) > self.inputs.obs_timeout  # select's rule: fresh while age <= obs_timeout
 
     def _wait_for_news(self, now: float, until: float) -> float:
         """Take inputs until the target state is fresh again or `until` [s, own clock]; the time it stopped."""

@@ -14,6 +14,7 @@ import socket
 import sys
 import threading
 import time
+import weakref
 from pathlib import Path
 from typing import Any, Callable
 
@@ -105,7 +106,7 @@ def subscribe(declare: Callable[..., Any], key: str, on_sample: Callable[[Any], 
 
     t = threading.Thread(target=pump, name=f"rx {key}", daemon=True)
     t.start()
-    _receivers.append(t)
+    _receivers.add(t)
     return Receiver(sub, t)
 
 
@@ -123,7 +124,7 @@ def free_tcp_port(host: str = "127.0.0.1") -> int:
 # races its receiving threads so (55 aborts in 60 in a throw-away loop). At exit, before finalizing, every session
 # open_session made is closed (close is idempotent) and every receiving thread joined: then none is left to race.
 _sessions: list[zenoh.Session] = []
-_receivers: list[threading.Thread] = []
+_receivers: weakref.WeakSet[threading.Thread] = weakref.WeakSet()  # a thread that ended and is dropped leaves it
 RECEIVER_JOIN_S = 5.0  # [s] wall time, all receiving threads together
 
 
@@ -137,8 +138,8 @@ def _quiesce() -> None:
     for session in _sessions:
         session.close()
     deadline = time.monotonic() + RECEIVER_JOIN_S
-    for t in _receivers:
+    for t in list(_receivers):
         t.join(max(0.0, deadline - time.monotonic()))
-    left = [t.name for t in _receivers if t.is_alive()]
+    left = [t.name for t in list(_receivers) if t.is_alive()]
     if left:  # still handing over a long queue, or a subscriber on a session not made here and never closed
         log.warning("exit: receiving threads still running after %.0f s (%s)", RECEIVER_JOIN_S, ", ".join(left))

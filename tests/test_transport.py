@@ -116,7 +116,7 @@ def test_closing_a_session_beside_a_frozen_peer_takes_seconds_not_the_default_ha
 
 
 BLASTER = """
-import sys, time, zenoh
+import sys, zenoh
 from runtime.session_config import zenoh_config
 s = zenoh.open(zenoh_config("peer", [sys.argv[1]], []))
 p = s.declare_publisher("t/blast")
