@@ -45,6 +45,8 @@ REJECTED_SCHEMA = {"type": "object", "title": "standoff.rejected", "properties":
 DRAIN_AFTER_DONE = 0.5  # [s] keep recording at least this long after the final clock (late statuses) ...
 DONE_TIMEOUT = 10.0  # [s] ... and until the last tick is in (lockstep) or every agent has left, at most this long
 DRAIN_TIMEOUT = 2.0  # [s] at the end, for the receiving thread to hand over what Zenoh still holds (well inside the launcher's 5 s grace)
+WORLD_GONE_TIMEOUT = 15.0  # [s] a world gone this long without its final clock having arrived has ended the run
+# (a world restarted under running agents, the world_restart fault, is back within ~5 s)
 LEFT_AT_END_NS = 1_000_000_000  # [ns] a process gone less than this before the final clock arrived left at the end
 CHUNK_SIZE = 256 * 1024  # [bytes, uncompressed] a SIGKILL loses at most the chunk being filled
 MAX_LOG_NS = 2**63 - 1  # [ns] MCAP times are unsigned 64-bit; clamp rather than fail on a hostile time field
@@ -294,7 +296,17 @@ def main(sc: Scenario, out: Path, args: argparse.Namespace) -> int:
             health = HealthSampler("record") if args.realtime else None  # lockstep recordings stay reproducible
             p_health = session.declare_publisher(keys.health("record")) if health is not None else None
             agents = roles_from("agents", sc.uav_ids)
+            world_gone_at: float | None = None  # [s, monotonic] since when the world has been gone, mid-run
             while not stop.is_set():
+                if done_at is None and epoch is not None:
+                    # A world whose link dropped near the end (a stall near the lease) can leave with its final clock
+                    # lost on the way; waiting for that clock held the recorder until it was killed, file unfinished.
+                    source = roster.is_alive("world") or roster.is_alive("replay")  # (a recording played back: its clock)
+                    world_gone_at = None if source else world_gone_at or time.monotonic()
+                    if world_gone_at is not None and time.monotonic() - world_gone_at > WORLD_GONE_TIMEOUT:
+                        log.warning("the world left %.0f s ago and its final clock never arrived: the newest truth in the file is of tick %s, "
+                                    "and what the world sent after that is not in it", WORLD_GONE_TIMEOUT, gaps.newest)
+                        break
                 if done_at is not None:
                     # A fixed wait after the final clock lost an agent's last tuples on a loaded machine (its
                     # messages can trail the world's). In lockstep the last tick says when everything is in; an

@@ -440,6 +440,53 @@ def test_a_lockstep_runs_last_tick_is_recorded_when_it_trails_the_final_clock_an
             assert (keys.uav(i, kind), last) in got and (keys.uav(i, kind), last - 1) in got
 
 
+@pytest.mark.serial  # wall-clock: the recorder's wait for a world that left
+def test_a_world_that_left_without_its_final_clock_ends_the_recording_with_what_came(tmp_path: Path, procs: Procs) -> None:
+    """A world whose link dropped near the end (a stall close to the lease, on a loaded machine) can leave with its
+    final clock lost on the way; the recorder waited for that clock until it was killed, its file unfinished (a
+    `make test` run: 1137 of 1201 clocks in, the recorder still running 30 s after the world). Here a world faked in
+    this process publishes ticks 0-19 and leaves without a final clock: the recorder ends the file by itself,
+    complete and indexed, with every tick that came, and says which was the last."""
+    import zenoh
+
+    from protocol.codec import encode
+    from protocol.keys import Keys
+    from protocol.messages import Clock
+    from runtime.roster import Roster
+    from runtime.session_config import zenoh_config
+    from standoff.recorder import WORLD_GONE_TIMEOUT
+
+    cfg = with_text(S3, tmp_path / "s3g.toml", {"duration = 800.0": "duration = 10.0"})
+    ep = free_endpoint()
+    keys, out = Keys("gone"), tmp_path / "gone.mcap"
+    with zenoh.open(zenoh_config("peer", [ep], [])) as s:
+        roster = Roster(keys)
+        watch = roster.subscribe(s)
+        tokens = [s.liveliness().declare_token(keys.alive(r)) for r in ("world", "agent/1", "agent/2")]
+        rec = procs.start("record", ["record", str(cfg), "-o", str(out), "--run", "gone", "--connect", ep])
+        assert not roster.wait("ready", {"record"}, 60), procs.log("record")
+        epoch = time.time()
+        for k in range(20):
+            s.put(keys.clock, encode(Clock(k, 0.05 * k, epoch, (), (0, 0), (1, 2)), k))
+            s.put(keys.truth, encode(_truth(k), k))
+        time.sleep(1.0)
+        t_gone = time.monotonic()
+        for tok in tokens:
+            tok.undeclare()  # the world leaves; its final clock never comes
+        procs.wait_ok(rec, WORLD_GONE_TIMEOUT + 30)
+        waited = time.monotonic() - t_gone
+        del watch
+    assert WORLD_GONE_TIMEOUT <= waited, waited  # it gave a restarting world its time
+    log = procs.log("record")
+    assert f"the world left {WORLD_GONE_TIMEOUT:.0f} s ago and its final clock never arrived" in log, log[-2000:]
+    assert "the newest truth in the file is of tick 19" in log
+    with open(out, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.chunk_indexes  # finished: summary and index written
+    clocks = [doc["_envelope"]["tick"] for topic, _schema, doc, _ns in iter_messages(out) if topic == keys.clock]
+    assert clocks == list(range(20))
+
+
 def test_payloads_the_recorder_refused_are_counted_in_the_summary_and_the_report(tmp_path: Path) -> None:
     """A refused payload is kept under `_rejected`; the summary and the report say how many, of which key and why,
     so a figure built without them (a continuity, a role count) is not read as the whole run."""
