@@ -278,6 +278,40 @@ def test_imm_mode_probability_switches_to_the_turn_and_back() -> None:
         assert np.mean(mu[(t >= 15.0) & (t < 30.0)]) < 0.5, seed  # straight: CV
 
 
+def test_a_high_speed_reading_does_not_pull_the_heading_harder() -> None:
+    """The sensor's speed and heading errors are independent, so how far a heading reading turns the track must not
+    depend on the speed read with it. Fed as a Cartesian velocity (speed x direction), a reading 2 sigma fast pulled
+    1.8 times as hard on the turn rate (S5 seed 13 before canopy A: the turn mode 0.49 -> 0.82 on one reading)."""
+    from agents.estimation import imm
+
+    p = FilterParams(model="imm", sigma_pos=6.0)
+    tr = imm.predict(imm.start(np.zeros(2), np.array(2.5), np.array(0.0), p), np.array(0.1), p)
+    slow, fast = (imm.update_velocity(tr, np.array(speed), np.array(-0.185), p) for speed in (2.5, 4.5))  # 2.6 sigma
+    pull = fast.x[1, 4] - tr.x[1, 4], slow.x[1, 4] - tr.x[1, 4]
+    assert pull[1] < 0 and pull[0] == pytest.approx(pull[1], rel=1e-6)  # measured before: 1.80 times
+    assert fast.mu == pytest.approx(slow.mu, abs=1e-6)
+
+
+def test_a_parked_target_stays_parked_although_its_speed_readings_average_0_4_mps() -> None:
+    """The sensor clips its noisy speed at 0, so a parked target reads 0.4 m/s on average (sigma 1 m/s). Taken at
+    face value that reading made the imm's track drive off at 0.3 m/s along its own heading, 3.0 m from the target
+    after a minute (mean of 10 seeds; S4's first 200 s, estimate error mean 0.88 m over the run). The update expects
+    the clipped mean, so the track stays put. Measured, 10 seeds: speed at most 0.017 m/s, position error mean
+    0.43 m, worst 0.76 m (before: 0.30 m/s, 2.98 m, 3.79 m)."""
+    speeds, errs = [], []
+    for seed in range(10):
+        rng = np.random.default_rng(seed)
+        f = FilteredTarget(1, FilterParams(model="imm", sigma_pos=6.0))
+        for k in range(600):  # 60 s at the sensor's 10 Hz
+            n = rng.standard_normal(4)
+            f.put_own(TargetState(0.1 * k, 6 * n[0], 6 * n[1], max(0.0, n[2]), 0.07 * n[3], 1))
+        est, _, _ = f.select(60.0, 0.5)
+        assert est is not None
+        speeds.append(est.speed)
+        errs.append(math.hypot(est.x, est.y))
+    assert max(speeds) < 0.1 and np.mean(errs) < 1.0 and max(errs) < 1.5, (speeds, errs)
+
+
 def test_an_imm_share_carries_its_modes_and_a_malformed_one_is_refused() -> None:
     seer, blind = FilteredTarget(1, FilterParams(model="imm", sigma_pos=6.0)), FilteredTarget(2, FilterParams(model="imm"))
     turning_track(seer, 3, t_end=45.0)

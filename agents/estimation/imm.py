@@ -11,6 +11,7 @@ by the same law as many short ones would on average.
 """
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -18,7 +19,7 @@ import numpy as np
 from agents.estimation.ct import ct_predict, cv5_predict
 from agents.estimation.cv import FilterParams, _inv2, cv_predict, initial_state, kf_update_position
 from agents.estimation.fusion import covariance_intersection
-from agents.geometry import Array
+from agents.geometry import Array, wrap
 
 
 class Track(NamedTuple):
@@ -149,24 +150,49 @@ def update_position(tr: Track, z: Array, p: FilterParams) -> tuple[Track, Array]
     return Track(_reweight(mu, -0.5 * (d2m + np.log(det))), xu, Pu), d2
 
 
+_erf = np.frompyfunc(math.erf, 1, 1)
+
+
+def clipped_speed(v: Array, sigma: float) -> tuple[Array, Array]:
+    """(d h / d v, h): h(v) [m/s] = E[max(0, v + n)], n ~ N(0, sigma^2), the mean speed reading of a sensor that
+    clips its noisy speed at 0 (simworld/sensor.py), and its slope Phi(v / sigma) (>= 1/2 for v >= 0). Near
+    standstill the readings average sigma sqrt(2/pi) (0.4 m/s at S4's noise) whatever the target does."""
+    u = np.asarray(v, dtype=float) / sigma
+    Phi = 0.5 * (1.0 + _erf(u / math.sqrt(2.0)).astype(float))
+    phi = np.exp(-0.5 * u * u) / math.sqrt(2.0 * math.pi)
+    return Phi, np.asarray(v) * Phi + sigma * phi
+
+
 def update_velocity(tr: Track, speed: Array, heading: Array, p: FilterParams) -> Track:
-    """Kalman update of every mode with the sensor's velocity, speed (...) along heading (...)
-    (measure_heading). Its noise is the speed and heading sigmas rotated into the world frame; near
-    standstill the heading says little (the along-track sigma dominates), as the measurement deserves.
-    The rotation is the predicted velocity's, not the measured one: a noise model that leans on the
-    measured heading correlates R with the noise and biases the speed low (by 0.3 m/s at 2.5 m/s, S5's noise)."""
+    """Kalman update of every mode with the sensor's speed (...) and heading (...) (measure_heading): an
+    extended Kalman update on (speed, heading) as the sensor makes them, linearised at each mode's predicted
+    velocity v (speed |v|, heading psi) and written as an update of the velocity. Along v the innovation is
+    (speed - h(|v|)) / h'(|v|), h the mean reading of a sensor that clips its speed at 0 (`clipped_speed`), with
+    noise (sigma_speed / h')^2; across v it is |v| sin(heading - psi), with noise (v_eff sigma_heading)^2,
+    v_eff = max(|v|, sigma_speed) (near standstill the heading says little, as the measurement deserves).
+    Why not the measured velocity, speed x direction, as before:
+    - its error across the track is speed x sin(heading error), so a fast reading pulled the heading harder (S5
+      seed 13, 163.9 s: speed 2 sigma high and heading 2.6 sigma off made 0.83 m/s across the track where the
+      noise model said 0.18; the turn mode went 0.49 -> 0.82 and the turn rate to -0.034 rad/s just before
+      canopy A, 40 m off after it);
+    - a parked target's readings average 0.4 m/s (S4's noise), and the track drove off on them (3 m in a minute).
+    The frame is the predicted velocity's, not the measured one: a noise model that leans on the measured heading
+    correlates R with the noise and biases the speed low (by 0.3 m/s at 2.5 m/s, S5's noise)."""
     mu, x, P = tr
-    z = np.stack([speed * np.cos(heading), speed * np.sin(heading)], -1)[..., None, :]
     vx, vy = x[..., 2], x[..., 3]
     v = np.hypot(vx, vy)
     c, s = np.where(v > 0, vx / np.where(v > 0, v, 1.0), 1.0), np.where(v > 0, vy / np.where(v > 0, v, 1.0), 0.0)
-    along, cross = p.sigma_speed ** 2, (np.maximum(v, p.sigma_speed) * p.sigma_heading) ** 2
+    v_eff = np.maximum(v, p.sigma_speed)
+    g, h = clipped_speed(v, p.sigma_speed)
+    along, cross = (p.sigma_speed / g) ** 2, (v_eff * p.sigma_heading) ** 2
     R = np.empty(c.shape + (2, 2))
     R[..., 0, 0], R[..., 1, 1] = along * c * c + cross * s * s, along * s * s + cross * c * c
     R[..., 0, 1] = R[..., 1, 0] = (along - cross) * c * s
     S = P[..., 2:4, 2:4] + R
     Si = _inv2(S)
-    innov = z - x[..., 2:4]
+    d_speed = (np.asarray(speed)[..., None] - h) / g  # [m/s] along the predicted velocity
+    d_cross = v * np.sin(np.asarray(heading)[..., None] - np.arctan2(s, c))  # [m/s] across it
+    innov = np.stack([c * d_speed - s * d_cross, s * d_speed + c * d_cross], -1)
     K = P[..., :, 2:4] @ Si
     xu = x + np.einsum("...ij,...j->...i", K, innov)
     n = x.shape[-1]
@@ -178,7 +204,7 @@ def update_velocity(tr: Track, speed: Array, heading: Array, p: FilterParams) ->
     if mu.shape[-1] == 1:
         return Track(mu, xu, Pu)
     d2 = np.einsum("...i,...ij,...j->...", innov, Si, innov)
-    det = S[..., 0, 0] * S[..., 1, 1] - S[..., 0, 1] * S[..., 1, 0]
+    det = (S[..., 0, 0] * S[..., 1, 1] - S[..., 0, 1] * S[..., 1, 0]) * (g / v_eff) ** 2  # of (speed, heading)
     return Track(_reweight(mu, -0.5 * (d2 + np.log(det))), xu, Pu)
 
 
