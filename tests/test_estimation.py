@@ -260,14 +260,14 @@ def test_imm_carries_a_hidden_turn_that_cv_drives_straight_through() -> None:
         for model, errs in (("imm", imm_err), ("cv", cv_err)):
             tr = turning_track(FilteredTarget(1, FilterParams(model=model, sigma_pos=6.0)), seed, hide=(37.0, 64.0))
             errs.append(max(e for t, e in zip(tr["t"], tr["err"]) if 37.0 <= t < 65.0))
-    # measured (seeds 0-3): imm 5.8-10.1 m, cv 25.0-35.6 m
+    # measured (seeds 0-3): imm 5.5-10.9 m, cv 25.0-35.6 m
     assert max(imm_err) < 15.0 and min(cv_err) > 25.0
     assert np.mean(imm_err) < 0.4 * np.mean(cv_err)
 
 
 def test_imm_mode_probability_switches_to_the_turn_and_back() -> None:
     """CT becomes the likelier mode within 4 s of the turn's start and CV again within 30 s of its end
-    (measured, seeds 0-5: 0-2.8 s and 6-24 s); a straight stretch before the turn leans CV."""
+    (measured, seeds 0-5: 0.1-2.8 s and 15-22 s); a straight stretch before the turn leans CV."""
     for seed in range(6):
         tr = turning_track(FilteredTarget(1, FilterParams(model="imm", sigma_pos=6.0)), seed, t_end=110.0)
         t, mu = np.array(tr["t"]), np.array(tr["mu_ct"])
@@ -296,7 +296,7 @@ def test_a_parked_target_stays_parked_although_its_speed_readings_average_0_4_mp
     """The sensor clips its noisy speed at 0, so a parked target reads 0.4 m/s on average (sigma 1 m/s). Taken at
     face value that reading made the imm's track drive off at 0.3 m/s along its own heading, 3.0 m from the target
     after a minute (mean of 10 seeds; S4's first 200 s, estimate error mean 0.88 m over the run). The update expects
-    the clipped mean, so the track stays put. Measured, 10 seeds: speed at most 0.017 m/s, position error mean
+    the clipped mean, so the track stays put. Measured, 10 seeds: speed at most 0.022 m/s, position error mean
     0.43 m, worst 0.76 m (before: 0.30 m/s, 2.98 m, 3.79 m)."""
     speeds, errs = [], []
     for seed in range(10):
@@ -339,7 +339,7 @@ def test_over_noise_seeds_imm_beats_cv_under_every_s5_canopy() -> None:
     canopies: the worst estimate error of each canopy (to 1 s after it), mean over seeds. One seed of the full
     run can favour cv (S5's own seed at canopy A: 3.8 against 4.5 m); over seeds imm is ahead everywhere.
     Measured (`pytest -s -k over_noise_seeds`): mean / worst, cv A 10.0 / 11.9, B 10.1 / 12.3, C 36.3 / 46.3 m;
-    imm A 8.8 / 16.9, B 6.5 / 9.9, C 8.8 / 15.3 m."""
+    imm A 8.3 / 12.7, B 6.2 / 8.2, C 9.0 / 15.8 m."""
     from standoff.batch import target_track
     from configs.scenario import load_scenario
 

@@ -141,8 +141,9 @@ def test_s4_imm_is_no_worse_than_cv_on_the_same_windows() -> None:
     of the run: S4's goal windows, the mean estimate error, and when the range settles in the +-2 m band.
     (The max after convergence is not such a figure: it is taken after each run's own convergence, 981 s
     with cv and 599 s with imm, so it covers 19 s of one run and 401 s of the other.)
-    Measured: window 250-350 s cv 2.41 / 2.21 m, imm 1.08 / 1.10 m; 800-1000 s cv 1.93 / 2.66, imm 1.36 / 1.20;
-    estimate error 0.94 against 0.88 m."""
+    Measured: window 250-350 s cv 2.41 / 2.21 m, imm 1.09 / 1.05 m; 800-1000 s cv 1.93 / 2.66, imm 1.29 / 1.17;
+    estimate error 0.94 against 0.51 m (0.88 m before the velocity update expected the speed sensor's clipped
+    mean: the parked target of the first 200 s drove off on its readings)."""
     cv, imm = run("s4_noisy", "vvf", "cv")[1], run("s4_noisy", "vvf", "imm")[1]
     assert imm["target_filter"] == "imm"
     for u in cv["uav"]:
