@@ -240,7 +240,8 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
         # 3. decision tick: s, arbitration on the time-aligned states of the previous decision tick, publish
         if k % pub_every == 0:
             aligned = (s_now, s_prev, streak)  # own state of the tick the peers' newest tuples were sent on
-            s_prev, s_now = s_now, (t - last_obs <= dp.obs_timeout).astype(np.int64)
+            s_new = (t - last_obs <= dp.obs_timeout).astype(np.int64)
+            s_prev, s_now = (s_now if k else s_new), s_new  # the first tick claims no transition (agents/decision/roles.py)
             streak = next_streak(streak, s_now)
             out.s_dec[:, :, k // pub_every] = s_now
             heard = alive_rs | eye

@@ -197,6 +197,31 @@ def test_two_uavs_agree_on_the_master_despite_tuple_latency(lag_ticks: int) -> N
     assert a.master == b.master == 2  # UAV 1 lost sight, UAV 2 took over and keeps it (D = 0 after)
 
 
+@pytest.mark.parametrize("late_ticks", [1, 2, 3])
+def test_who_started_first_does_not_decide_the_master(late_ticks: int) -> None:
+    """Both UAVs see the target from the start; UAV 1's process starts `late_ticks` decision ticks after UAV 2's
+    and the tuples take one tick (real time with a link delay). Its first tuple must not read as "just acquired"
+    (s(t-1) = 0 then gave Phi = (1, 0, 1, 1), D = 2: UAV 2 Master for the whole run, and the first role change
+    of REALTIME.md's run (d) never came). Like a lockstep start, the bootstrap gives UAV 1, and no role change is
+    counted for it."""
+    params = DecisionParams(t_pub=0.1, dt_sync=0.45, obs_timeout=0.5, peer_timeout=1.0)
+    a, b = DecisionLayer(1, (2,), params), DecisionLayer(2, (1,), params)
+    inbox: dict[int, list[tuple[DecisionLayer, StateTuple]]] = {}
+    for n in range(20):
+        t = round(0.1 * n, 3)
+        running = [(b, 2)] + ([(a, 1)] if n >= late_ticks else [])
+        for d, _ in running:
+            d.note_observation(t)
+        for d, tp in inbox.pop(n, []):
+            d.receive_tuple(tp, t)
+        for d, i in running:
+            tp = d.decision_tick(t, 0, 0, 0, 15)
+            inbox.setdefault(n + 1, []).append((b if i == 1 else a, tp))
+    assert a.master == b.master == 1
+    assert a.counters.role_changes == b.counters.role_changes == 0
+    assert not a.valid_decision_made and not b.valid_decision_made  # (1, 1, 1, 1): keep, nothing decided yet
+
+
 @pytest.mark.parametrize("n", [2, 3])
 def test_the_agents_one_decision_equals_the_vectorised_rule_on_every_state(n: int) -> None:
     """priority.arbitrate_one (the agent's decision tick, on ints) against arbitrate, over every (s(t), s(t-1)) of

@@ -126,7 +126,11 @@ class DecisionLayer:
 
     def decision_tick(self, now: float, x: float, y: float, heading: float, speed: float) -> StateTuple:
         """Update s, evaluate the role decision, and return the tuple to publish."""
-        self.s_prev, self.s_now = self.s_now, self.observable(now)
+        s = self.observable(now)
+        # The first tick has no previous one, so it claims no transition (s(t-1) = s(t)). A 0 there read as "just
+        # acquired": in real time the UAV whose process started a tick later then looked newer to the target than
+        # its peer, D = 2 made the peer Master, and the run's first role change never came (REALTIME.md, (d)).
+        self.s_prev, self.s_now = (self.s_now if self.seq else s), s
         self.streak = self.streak + 1 if self.s_now else 0
         self.history.append((now, self.s_now, self.s_prev, self.streak))
         self.seq += 1
