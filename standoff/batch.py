@@ -22,6 +22,7 @@ from typing import Any, Callable
 import numpy as np
 
 from agents.decision.priority import INVALID, arbitrate, next_streak
+from agents.decision.roles import settle_ticks
 from agents.estimation import imm
 from agents.guidance import orbits, phasing
 from agents.estimation.update import fuse_share, own_update
@@ -240,8 +241,10 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
         # 3. decision tick: s, arbitration on the time-aligned states of the previous decision tick, publish
         if k % pub_every == 0:
             aligned = (s_now, s_prev, streak)  # own state of the tick the peers' newest tuples were sent on
+            j = k // pub_every  # decision ticks so far (every UAV starts at tick 0; links are ideal)
+            settle = settle_ticks(dp)
             s_new = (t - last_obs <= dp.obs_timeout).astype(np.int64)
-            s_prev, s_now = (s_now if k else s_new), s_new  # the first tick claims no transition (agents/decision/roles.py)
+            s_prev, s_now = (s_now if j >= settle else s_new), s_new  # no transition claimed while settling
             streak = next_streak(streak, s_now)
             out.s_dec[:, :, k // pub_every] = s_now
             heard = alive_rs | eye
@@ -251,6 +254,8 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
             st_str = np.where(eye, aligned[2][:, :, None], tup["streak"][:, None, :].astype(np.int64))
             d = arbitrate(st_now, st_prev, st_str, ids_a, heard, master) if n > 1 else np.where(s_now == 1, ids_a[None], 0)
             d = np.where(any_peer | (n == 1), d, INVALID)
+            if j <= settle and n > 1:  # the states arbitrated are of tick j - 1 (seq j): "not seeing" is no news yet
+                d = np.where(any_last(heard & (st_now == 0)), INVALID, d)
             new = d > 0
             role_changes += new & (d != master) & (master != 0)
             master = np.where(new, d, master)

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from agents.decision.priority import arbitrate, next_streak
+from agents.decision.roles import settle_ticks
 from agents.geometry import wrap
 from protocol.messages import EVENT_DIED
 from configs.scenario import Scenario
@@ -199,7 +200,7 @@ def _nanmax(x: np.ndarray) -> float | None:
     return float(np.nanmax(x)) if np.any(np.isfinite(x)) else None
 
 
-def ideal_masters(s: np.ndarray, ids: tuple[int, ...]) -> np.ndarray:
+def ideal_masters(s: np.ndarray, ids: tuple[int, ...], settle: int = 5) -> np.ndarray:
     """The Master the priority rule names from the true s values, with last-valid retention.
 
     s: (..., n, K) each UAV's s on K decision ticks (any leading run dimensions); returns
@@ -216,13 +217,16 @@ def ideal_masters(s: np.ndarray, ids: tuple[int, ...]) -> np.ndarray:
     for k in range(K):
         cur = s[..., k].astype(np.int64)
         streak = next_streak(streak, cur)
-        d = arbitrate(cur, prev, streak, ids_a, heard, ideal) if n > 1 else np.full(lead, -1)
+        settling = k < settle  # as the agents: while the sensors settle no transition is claimed, and "not seeing"
+        d = arbitrate(cur, cur if settling else prev, streak, ids_a, heard, ideal) if n > 1 else np.full(lead, -1)
+        unknown = np.any(cur == 0, axis=-1) & settling  # is no news: nothing is decided, nor bootstrapped, on it
+        d = np.where(unknown, -1, d)
         prev = cur
         m = np.where(d > 0, d, 0)
         valid |= m > 0
         sees = cur == 1
         boot = np.where(np.any(sees, axis=-1), ids_a[np.argmax(sees, axis=-1)], ideal)  # bootstrap_master: lowest id seeing
-        m = np.where(m > 0, m, np.where(valid, 0, boot))
+        m = np.where(m > 0, m, np.where(valid | unknown, 0, boot))
         ideal = np.where(m > 0, m, ideal)
         out[..., k] = ideal
     return out
@@ -245,7 +249,7 @@ def changes_of(t: np.ndarray, ticks: np.ndarray, ideal: np.ndarray, master: np.n
     return out
 
 
-def role_changes(tr: Trace, decision_every: int) -> list[RoleChange]:
+def role_changes(tr: Trace, decision_every: int, settle: int = 5) -> list[RoleChange]:
     """Role changes implied by the UAVs' own observability, and how long until all agreed.
 
     The ideal Master is the priority rule (D(Phi) for two UAVs) evaluated on the s values
@@ -254,7 +258,7 @@ def role_changes(tr: Trace, decision_every: int) -> list[RoleChange]:
     holds the new Master.
     """
     ticks = np.arange(0, len(tr.t), decision_every)
-    return changes_of(tr.t, ticks, ideal_masters(tr.s_now[:, ticks], tr.uav_ids), tr.master)
+    return changes_of(tr.t, ticks, ideal_masters(tr.s_now[:, ticks], tr.uav_ids, settle), tr.master)
 
 
 def wind_figures(tr: Trace, i: int, settle: float = 60.0) -> dict[str, float | None]:
@@ -323,7 +327,7 @@ def summarize(sc: Scenario, tr: Trace) -> dict[str, Any]:
     if len(tr.uav_ids) >= 2:
         err = spacing_error(thetas, tr.uav_ids)
         decision_every = max(1, round(dp.t_pub / sc.dt))
-        changes = role_changes(tr, decision_every)
+        changes = role_changes(tr, decision_every, settle_ticks(dp))
         taus = [c.tau for c in changes]
         both_occluded = np.all(~tr.visible, axis=0)  # every UAV at once
         band = math.radians(mp.phase_band_deg)

@@ -20,6 +20,7 @@ import numpy as np
 
 from standoff.batch import BLOCK, BatchTrace, Randomise, check_batchable, run_batch, target_track
 from configs.scenario import Scenario
+from agents.decision.roles import settle_ticks
 from standoff.metrics import (APPROACH_BAND, approach_time, changes_of, convergence_time, ideal_masters,
                               phase_convergence_time, steady_state_error)
 
@@ -47,7 +48,7 @@ def run_metrics(sc: Scenario, b: BatchTrace) -> list[dict[str, float | None]]:
     N, n, K = b.r.shape
     t = b.t
     ticks = np.arange(0, K, b.decision_every)
-    ideal = ideal_masters(b.s_dec.astype(np.int64), b.uav_ids) if n > 1 else None
+    ideal = ideal_masters(b.s_dec.astype(np.int64), b.uav_ids, settle_ticks(sc.decision)) if n > 1 else None
     all_occ = np.sum(np.all(~b.visible, axis=1), axis=-1) * sc.dt
     out = []
     for k in range(N):

@@ -197,21 +197,24 @@ def test_two_uavs_agree_on_the_master_despite_tuple_latency(lag_ticks: int) -> N
     assert a.master == b.master == 2  # UAV 1 lost sight, UAV 2 took over and keeps it (D = 0 after)
 
 
+@pytest.mark.parametrize("first_seen", [0, 1, 4], ids=["reading-at-once", "reading-a-tick-late", "reading-0.4s-late"])
 @pytest.mark.parametrize("late_ticks", [1, 2, 3])
-def test_who_started_first_does_not_decide_the_master(late_ticks: int) -> None:
-    """Both UAVs see the target from the start; UAV 1's process starts `late_ticks` decision ticks after UAV 2's
-    and the tuples take one tick (real time with a link delay). Its first tuple must not read as "just acquired"
-    (s(t-1) = 0 then gave Phi = (1, 0, 1, 1), D = 2: UAV 2 Master for the whole run, and the first role change
-    of REALTIME.md's run (d) never came). Like a lockstep start, the bootstrap gives UAV 1, and no role change is
-    counted for it."""
+def test_who_started_first_does_not_decide_the_master(late_ticks: int, first_seen: int) -> None:
+    """Both UAVs see the target from the start; UAV 1's process starts `late_ticks` decision ticks after UAV 2's,
+    its first reading comes `first_seen` ticks after its first decision tick, and the tuples take one tick (real
+    time with a link delay). Its first tuples must not read as "just acquired" or "blind": s(t-1) = 0 gave
+    Phi = (1, 0, 1, 1), and a UAV whose reading had not come yet sent (0, 0): D = 2 either way, UAV 2 Master for
+    the whole run, and the first role change of REALTIME.md's run (d), and of the real-time burst cell of
+    2026-12-18, never came. Like a lockstep start, the bootstrap gives UAV 1, and no role change is counted."""
     params = DecisionParams(t_pub=0.1, dt_sync=0.45, obs_timeout=0.5, peer_timeout=1.0)
     a, b = DecisionLayer(1, (2,), params), DecisionLayer(2, (1,), params)
     inbox: dict[int, list[tuple[DecisionLayer, StateTuple]]] = {}
     for n in range(20):
         t = round(0.1 * n, 3)
         running = [(b, 2)] + ([(a, 1)] if n >= late_ticks else [])
-        for d, _ in running:
-            d.note_observation(t)
+        b.note_observation(t)
+        if n >= late_ticks + first_seen:
+            a.note_observation(t)
         for d, tp in inbox.pop(n, []):
             d.receive_tuple(tp, t)
         for d, i in running:

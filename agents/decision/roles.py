@@ -50,6 +50,13 @@ class DecisionParams:
     #                                 dt_sync (False: the paper's raw comparison of sender and receiver clocks)
 
 
+def settle_ticks(p: DecisionParams) -> int:
+    """Decision ticks a UAV's sensor needs to say whether it sees, obs_timeout / T_pub (5): while a UAV is up for
+    fewer, it claims no transition and its "not seeing" is no news (DecisionLayer.decision_tick; the batch runner
+    and standoff.metrics.ideal_masters the same)."""
+    return max(1, round(p.obs_timeout / p.t_pub))
+
+
 @dataclass
 class DecisionCounters:
     tuples_received: int = 0
@@ -71,11 +78,12 @@ class DecisionLayer:
     last_decision: int = KEEP
     last_obs_time: float = -math.inf  # [s] own clock
     seq: int = 0
+    t_first: float | None = None  # [s] own clock, the first decision tick
     peer_tuples: dict[int, StateTuple] = field(default_factory=dict)  # newest valid tuple per peer
     peer_rx_time: dict[int, float] = field(default_factory=dict)  # [s] own clock, when it arrived
     counters: DecisionCounters = field(default_factory=DecisionCounters)
     streak: int = 0  # consecutive decision ticks with s = 1 (the observability history a tuple carries)
-    history: deque[tuple[float, int, int, int]] = field(default_factory=lambda: deque(maxlen=64))  # own (t, s_now, s_prev, streak)
+    history: deque[tuple[float, int, int, int, int]] = field(default_factory=lambda: deque(maxlen=64))  # own (t, s_now, s_prev, streak, settling)
     dead: set[int] = field(default_factory=set)  # peers whose process the transport saw go, not heard since
     lost_after: dict[int, float] = field(default_factory=dict)  # [s] a dead peer's tuples sent by then were in flight
 
@@ -127,13 +135,18 @@ class DecisionLayer:
     def decision_tick(self, now: float, x: float, y: float, heading: float, speed: float) -> StateTuple:
         """Update s, evaluate the role decision, and return the tuple to publish."""
         s = self.observable(now)
-        # The first tick has no previous one, so it claims no transition (s(t-1) = s(t)). A 0 there read as "just
-        # acquired": in real time the UAV whose process started a tick later then looked newer to the target than
-        # its peer, D = 2 made the peer Master, and the run's first role change never came (REALTIME.md, (d)).
-        self.s_prev, self.s_now = (self.s_now if self.seq else s), s
+        # While its sensor has not had obs_timeout to deliver (its first settle_ticks ticks), a UAV claims no
+        # transition (s(t-1) = s(t)), and its "not seeing" is no news (_decide). Read as "just acquired" or "blind",
+        # the UAV whose process started later, or whose first reading came after its first tick, looked newer to the
+        # target than its peer, D = 2 made the peer Master, and the run's first role change never came
+        # (REALTIME.md, (d); the real-time burst cell of 2026-12-18).
+        if self.t_first is None:
+            self.t_first = now
+        settling = now - self.t_first < (self.settle_ticks - 0.5) * self.params.t_pub  # its first settle_ticks ticks
+        self.s_prev, self.s_now = (s if settling else self.s_now), s
         self.streak = self.streak + 1 if self.s_now else 0
-        self.history.append((now, self.s_now, self.s_prev, self.streak))
         self.seq += 1
+        self.history.append((now, self.s_now, self.s_prev, self.streak, int(settling)))
         out = StateTuple(self.uav_id, self.seq, now, self.s_now, self.s_prev, x, y, heading, speed, self.streak)
         if not self.peer_ids or self.dead >= set(self.peer_ids):
             d = self.uav_id if self.s_now else KEEP  # alone (or every peer dead): nothing to arbitrate
@@ -162,14 +175,21 @@ class DecisionLayer:
             return INVALID
         tups = [self.peer_tuples[j] for j in alive]
         mine = self._own_at(min(tp.t_send for tp in tups))
+        settle = self.settle_ticks
+        if (mine[3] and mine[0] == 0) or any(tp.seq <= settle and tp.s_now == 0 for tp in tups):  # (a peer's: by seq)
+            return INVALID  # a UAV up for less than obs_timeout that does not see may just not have had its reading
         ids = [self.uav_id, *alive]
         s_now = [mine[0], *(tp.s_now for tp in tups)]
         s_prev = [mine[1], *(tp.s_prev for tp in tups)]
         streak = [mine[2], *(tp.streak for tp in tups)]
         return arbitrate_one(s_now, s_prev, streak, ids, self.master)
 
-    def _own_at(self, t: float) -> tuple[int, int, int]:
-        """Own (s(t), s(t-1), streak) of the decision tick a peer's tuple sent at t belongs with: the newest not
+    @property
+    def settle_ticks(self) -> int:
+        return settle_ticks(self.params)
+
+    def _own_at(self, t: float) -> tuple[int, int, int, int]:
+        """Own (s(t), s(t-1), streak, settling) of the decision tick a peer's tuple sent at t belongs with: the newest not
         after t + T_pub / 2 (the oldest kept if none). Lockstep times coincide exactly; in real time the UAVs
         take the same decision tick a few milliseconds apart, in either order."""
         best = self.history[0]
@@ -179,7 +199,7 @@ class DecisionLayer:
                 best = h
             else:
                 break
-        return best[1], best[2], best[3]
+        return best[1], best[2], best[3], best[4]
 
     def _bootstrap_master(self, now: float) -> int:
         seers = [self.uav_id] if self.s_now else []
