@@ -140,6 +140,7 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
     tup_has = np.zeros((N, n), bool)
     tup_rx = np.full((N, n), -np.inf)
     pending_tup: dict[str, np.ndarray] | None = None
+    settle = settle_ticks(dp)  # decision ticks while a UAV's sensor settles (agents/decision/roles.py)
 
     # --- target knowledge ---
     filtered = fp.filtered
@@ -242,7 +243,6 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
         if k % pub_every == 0:
             aligned = (s_now, s_prev, streak)  # own state of the tick the peers' newest tuples were sent on
             j = k // pub_every  # decision ticks so far (every UAV starts at tick 0; links are ideal)
-            settle = settle_ticks(dp)
             s_new = (t - last_obs <= dp.obs_timeout).astype(np.int64)
             s_prev, s_now = (s_now if j >= settle else s_new), s_new  # no transition claimed while settling
             streak = next_streak(streak, s_now)

@@ -200,7 +200,7 @@ def _nanmax(x: np.ndarray) -> float | None:
     return float(np.nanmax(x)) if np.any(np.isfinite(x)) else None
 
 
-def ideal_masters(s: np.ndarray, ids: tuple[int, ...], settle: int = 5) -> np.ndarray:
+def ideal_masters(s: np.ndarray, ids: tuple[int, ...], settle: int) -> np.ndarray:
     """The Master the priority rule names from the true s values, with last-valid retention.
 
     s: (..., n, K) each UAV's s on K decision ticks (any leading run dimensions); returns
@@ -249,7 +249,7 @@ def changes_of(t: np.ndarray, ticks: np.ndarray, ideal: np.ndarray, master: np.n
     return out
 
 
-def role_changes(tr: Trace, decision_every: int, settle: int = 5) -> list[RoleChange]:
+def role_changes(tr: Trace, decision_every: int, settle: int) -> list[RoleChange]:
     """Role changes implied by the UAVs' own observability, and how long until all agreed.
 
     The ideal Master is the priority rule (D(Phi) for two UAVs) evaluated on the s values

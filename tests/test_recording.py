@@ -5,6 +5,7 @@ is launched once as real processes over Zenoh and shared by the read-only tests.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -13,7 +14,7 @@ import subprocess
 import time
 from collections import defaultdict
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import jsonschema
 import pytest
@@ -387,24 +388,40 @@ def test_a_cut_off_file_is_named_as_such(s3, tmp_path: Path) -> None:
     assert path.stat().st_size > 2 * cut.stat().st_size - 2  # the original is untouched
 
 
+@contextlib.contextmanager
+def faked_run(procs: Procs, cfg: Path, keys: Any, out: Path) -> Iterator[tuple[Any, list[Any], subprocess.Popen[bytes]]]:
+    """A real recorder (process) on run `keys` with a world and two agents faked in this process: their liveliness
+    tokens declared on a Zenoh session. Yields (session, tokens, recorder) once the recorder is ready."""
+    import zenoh
+
+    from runtime.roster import Roster
+    from runtime.session_config import zenoh_config
+
+    ep = free_endpoint()
+    with zenoh.open(zenoh_config("peer", [ep], [])) as s:
+        roster = Roster(keys)
+        watch = roster.subscribe(s)
+        tokens = [s.liveliness().declare_token(keys.alive(r)) for r in ("world", "agent/1", "agent/2")]
+        rec = procs.start("record", ["record", str(cfg), "-o", str(out), "--run", keys.run, "--connect", ep])
+        assert not roster.wait("ready", {"record"}, 60), procs.log("record")
+        yield s, tokens, rec
+        del watch
+
+
 def test_a_lockstep_runs_last_tick_is_recorded_when_it_trails_the_final_clock_and_the_agents_leaving(
         tmp_path: Path, procs: Procs) -> None:
     """On a loaded machine an agent's last ticks reached the recorder after the world's final clock and after the
     agent had left (the suite: S3 over 90 s lost UAV 1's last 8 ticks, so its continuity read 99.6 %). Here a
     world and two agents faked in this process publish a short lockstep run, end it, drop their tokens, and only
     1.5 s later publish the agents' last tick: the recorder waits for it (the world waited for it too)."""
-    import zenoh
     from dataclasses import replace
 
     from fuzzing import SAMPLES
     from protocol.codec import encode
     from protocol.keys import Keys
     from protocol.messages import Clock, Command, Status
-    from runtime.roster import Roster
-    from runtime.session_config import zenoh_config
 
     cfg = with_text(S3, tmp_path / "s3t.toml", {"duration = 800.0": "duration = 1.0"})
-    ep = free_endpoint()
     keys, out, last = Keys("trail"), tmp_path / "trail.mcap", 19  # ticks 0..19, the final clock is tick 20
     cmd = next(m for m in SAMPLES if isinstance(m, Command))
     status = next(m for m in SAMPLES if isinstance(m, Status))
@@ -413,12 +430,7 @@ def test_a_lockstep_runs_last_tick_is_recorded_when_it_trails_the_final_clock_an
         s.put(keys.uav(i, "status"), encode(replace(status, uav=i, tick=k, t=0.05 * k), k))
         s.put(keys.uav(i, "cmd"), encode(replace(cmd, uav=i, tick=k, t=0.05 * k), k))
 
-    with zenoh.open(zenoh_config("peer", [ep], [])) as s:
-        roster = Roster(keys)
-        watch = roster.subscribe(s)
-        tokens = [s.liveliness().declare_token(keys.alive(r)) for r in ("world", "agent/1", "agent/2")]
-        rec = procs.start("record", ["record", str(cfg), "-o", str(out), "--run", "trail", "--connect", ep])
-        assert not roster.wait("ready", {"record"}, 60), procs.log("record")
+    with faked_run(procs, cfg, keys, out) as (s, tokens, rec):
         epoch = time.time()
         for k in range(last + 1):
             s.put(keys.clock, encode(Clock(k, 0.05 * k, epoch, (), (0, 0), (1, 2)), k))
@@ -433,7 +445,6 @@ def test_a_lockstep_runs_last_tick_is_recorded_when_it_trails_the_final_clock_an
         for i in (1, 2):
             tick_of(s, i, last)
         procs.wait_ok(rec, 30)
-        del watch
     got = {(topic, doc["_envelope"]["tick"]) for topic, _schema, doc, _ns in iter_messages(out) if "_envelope" in doc}
     for i in (1, 2):
         for kind in ("cmd", "status"):
@@ -447,24 +458,15 @@ def test_a_world_that_left_without_its_final_clock_ends_the_recording_with_what_
     `make test` run: 1137 of 1201 clocks in, the recorder still running 30 s after the world). Here a world faked in
     this process publishes ticks 0-19 and leaves without a final clock: the recorder ends the file by itself,
     complete and indexed, with every tick that came, and says which was the last."""
-    import zenoh
 
     from protocol.codec import encode
     from protocol.keys import Keys
     from protocol.messages import Clock
-    from runtime.roster import Roster
-    from runtime.session_config import zenoh_config
     from standoff.recorder import WORLD_GONE_TIMEOUT
 
     cfg = with_text(S3, tmp_path / "s3g.toml", {"duration = 800.0": "duration = 10.0"})
-    ep = free_endpoint()
     keys, out = Keys("gone"), tmp_path / "gone.mcap"
-    with zenoh.open(zenoh_config("peer", [ep], [])) as s:
-        roster = Roster(keys)
-        watch = roster.subscribe(s)
-        tokens = [s.liveliness().declare_token(keys.alive(r)) for r in ("world", "agent/1", "agent/2")]
-        rec = procs.start("record", ["record", str(cfg), "-o", str(out), "--run", "gone", "--connect", ep])
-        assert not roster.wait("ready", {"record"}, 60), procs.log("record")
+    with faked_run(procs, cfg, keys, out) as (s, tokens, rec):
         epoch = time.time()
         for k in range(20):
             s.put(keys.clock, encode(Clock(k, 0.05 * k, epoch, (), (0, 0), (1, 2)), k))
@@ -475,7 +477,6 @@ def test_a_world_that_left_without_its_final_clock_ends_the_recording_with_what_
             tok.undeclare()  # the world leaves; its final clock never comes
         procs.wait_ok(rec, WORLD_GONE_TIMEOUT + 30)
         waited = time.monotonic() - t_gone
-        del watch
     assert WORLD_GONE_TIMEOUT <= waited, waited  # it gave a restarting world its time
     log = procs.log("record")
     assert f"the world left {WORLD_GONE_TIMEOUT:.0f} s ago and its final clock never arrived" in log, log[-2000:]
