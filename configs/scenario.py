@@ -431,6 +431,7 @@ def _guidance(t: _Table, base: GuidanceParams, limits: Limits) -> GuidanceParams
         vc_max=t.num("vc_max", base.vc_max, lo=0.0, lo_open=True),
         turn_margin=t.num("turn_margin", base.turn_margin, lo=0.0, lo_open=True, hi=1.0),
         k_psi=t.num("k_psi", base.k_psi, lo=0.0),
+        slow_saturated_turns=t.bool_("slow_saturated_turns", base.slow_saturated_turns),
         fast_lo=t.num("fast_lo", base.fast_lo, lo=0.0),
         fast_hi=t.num("fast_hi", base.fast_hi, lo=0.0),
         station_band=t.num("station_band", base.station_band, lo=0.0, lo_open=True, hi=math.pi),

@@ -157,15 +157,17 @@ def test_fast_target_stations_are_distinct_and_match_the_consensus_offsets() -> 
         assert max(abs(np.sin(s1 - chi)), abs(np.sin(s2 - chi))) < 1e-9  # both on the target's track (behind, ahead)
 
 
+@pytest.mark.parametrize("slow", [False, True], ids=["field_speed", "slow_saturated_turns"])
 @pytest.mark.parametrize("peers", [0, 1, 3])
-def test_the_agents_float_path_computes_what_guidance_step_does(peers: int) -> None:
+def test_the_agents_float_path_computes_what_guidance_step_does(peers: int, slow: bool) -> None:
     """agents/guidance/scalar.py is the VVF's tick on floats; it must agree with the law's definition over numpy
     wherever `eligible` sends the agent to it: on and off the circle, inside it, near the integral band, with
-    saturating turns, target speeds up to the fast-target switch, 0-3 heard neighbours."""
+    saturating turns, target speeds up to the fast-target switch, 0-3 heard neighbours; with and without
+    `slow_saturated_turns`."""
     from agents.guidance import orbits, scalar
 
     rng = np.random.default_rng(7)
-    p = GuidanceParams()
+    p = replace(GuidanceParams(), slow_saturated_turns=slow)
     worst = np.zeros(5)
     n_sat = n_int = 0
     for k in range(3000):
@@ -195,6 +197,59 @@ def test_the_agents_float_path_computes_what_guidance_step_does(peers: int) -> N
     # [m/s, rad/s, m s, m, rad]: libm's and numpy's sin/cos/atan2/exp may differ in the last bit, and the field's
     # central difference (a difference of near-equal angles over dt) amplifies that: 8.8e-12 m/s worst seen
     assert np.all(worst <= [1e-9, 1e-12, 1e-9, 1e-9, 1e-12]), worst
+
+
+def test_slow_saturated_turns_fly_the_asked_turn_and_change_nothing_else() -> None:
+    """`slow_saturated_turns`: where the yaw command saturates, the speed command is at most the speed whose
+    turn at turn_margin * omega_max has the curvature asked for (w_raw / v), down to v_min; where it does not
+    saturate, the commands are those without the option, to the bit."""
+    rng = np.random.default_rng(3)
+    off = GuidanceParams()
+    on = replace(off, slow_saturated_turns=True)
+    lim = off.limits
+    n = 4000
+    a = rng.uniform(-math.pi, math.pi, n)
+    r = off.radius + rng.uniform(-150.0, 400.0, n)
+    pos = np.stack([r * np.cos(a), r * np.sin(a)], -1)
+    psi, v = rng.uniform(-math.pi, math.pi, n), rng.uniform(7.0, 23.0, n)
+    along = np.arange(n) % 2 == 0  # half of them near the circle, flying along it (CCW): nothing saturates
+    r[along] = off.radius + rng.uniform(-3.0, 3.0, along.sum())
+    pos[along] = np.stack([r[along] * np.cos(a[along]), r[along] * np.sin(a[along])], -1)
+    psi[along] = a[along] + math.pi / 2 + rng.normal(0.0, 0.01, along.sum())
+    v[along] = rng.uniform(14.0, 16.0, along.sum())
+    zeros = np.zeros((n, 2))
+    g = GuidanceInput(pos, psi, v, zeros, zeros, np.zeros((n, 0)), np.zeros((n, 0)), np.zeros((n, 0)), np.zeros(n))
+    o_off, o_on = guidance_step(g, off, DT), guidance_step(g, on, DT)
+    assert np.array_equal(o_on.yaw_rate_cmd, o_off.yaw_rate_cmd)  # the turn asked is the same
+    sat = np.abs(o_off.yaw_rate_cmd) >= lim.omega_max  # clamped: the loop asked for more than omega_max
+    assert 1000 < sat.sum() < n - 1000
+    assert np.array_equal(o_on.speed_cmd[~sat], o_off.speed_cmd[~sat])
+    # |w_raw| > omega_max there, so the cap turn_margin omega_max v / |w_raw| is below turn_margin v
+    assert np.all(o_on.speed_cmd[sat] <= np.maximum(np.minimum(o_off.speed_cmd[sat], off.turn_margin * v[sat]), lim.v_min))
+    slower = o_on.speed_cmd[sat] < o_off.speed_cmd[sat]
+    assert slower.mean() > 0.8, slower.mean()  # most saturated commands are slowed (not those at v_min already)
+
+
+def test_slow_saturated_turns_bring_random_starts_to_the_circle_sooner() -> None:
+    """S3 from 100 random starts (the batch runner, 200 s): with `slow_saturated_turns` the UAVs reach the circle
+    sooner, mean approach time of the slower UAV (within 5 m of R from then on) at least 25 % shorter. Measured
+    (`standoff montecarlo configs/s3_occlusion.toml --runs 400`, 800 s): 86.0 -> 53.1 s mean, p95 140 -> 87 s."""
+    from configs.scenario import load_scenario
+    from standoff.batch import Randomise, run_batch
+    from standoff.metrics import approach_time
+
+    from conftest import CONFIGS
+
+    base = replace(load_scenario(CONFIGS / "s3_occlusion.toml"), duration=200.0)
+    mean = {}
+    for slow in (False, True):
+        sc = replace(base, uavs=tuple(replace(u, guidance=replace(u.guidance, slow_saturated_turns=slow)) for u in base.uavs))
+        b = run_batch(sc, 100, 0, Randomise())
+        t = np.arange(b.r.shape[-1]) * sc.dt
+        per_run = [max(approach_time(t, b.r[k, i], sc.uavs[0].guidance.radius) or sc.duration for i in range(b.r.shape[1]))
+                   for k in range(b.r.shape[0])]
+        mean[slow] = float(np.mean(per_run))
+    assert mean[True] <= 0.75 * mean[False], mean
 
 
 def test_the_float_path_is_not_taken_where_the_law_does_more() -> None:

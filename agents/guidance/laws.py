@@ -96,6 +96,25 @@ def airspeed_for(ground_speed: Array, course: Array, wind: Array) -> Array:
     return np.hypot(want_air[..., 0], want_air[..., 1])
 
 
+def slow_while_turn_saturated(v_raw: Array, w_raw: Array, speed: Array, p: GuidanceParams,
+                              orbiting: Array | None = None) -> Array:
+    """The VVF's speed [m/s] where its yaw-rate command w_raw [rad/s] is beyond omega_max (`slow_saturated_turns`):
+    at most the speed that flies the path the command asks for, curvature w_raw / speed (speed [m/s] the UAV's own,
+    airspeed in wind), at turn_margin * omega_max. The field's own cap keeps the field's turn flyable, but a large
+    heading error (a start facing away, the estimate's jump when a hidden target is seen again) saturates the
+    heading loop, and at v_max a 5 deg/s turn has a 260 m radius, wider than the standoff circle (v_min: 80 m).
+    Where the loop's correction alone is beyond omega_max this brings the UAV down to v_min, at the airframe's
+    deceleration. A UAV following an orbit (`orbiting`) keeps the orbit's speed: its paths are planned flyable."""
+    lim = p.limits
+    turning = np.abs(w_raw) > lim.omega_max
+    if orbiting is not None:
+        turning = turning & ~orbiting
+    if not turning.any():
+        return v_raw
+    cap = p.turn_margin * lim.omega_max * np.maximum(speed, 1.0) / np.maximum(np.abs(w_raw), 1e-12)
+    return np.where(turning, np.minimum(v_raw, cap), v_raw)
+
+
 def guidance_step(g: GuidanceInput, p: GuidanceParams, dt: float) -> GuidanceOutput:
     """One tick of guidance: field -> heading loop -> commands within the limits.
 
@@ -188,6 +207,8 @@ def guidance_step(g: GuidanceInput, p: GuidanceParams, dt: float) -> GuidanceOut
     if windy:  # ground speed and course rate asked -> the airspeed and heading rate that fly them
         v_raw = airspeed_for(v_raw, psi_d, g.wind)
         w_raw = w_raw * to_heading_rate
+    if p.law == "vvf" and p.slow_saturated_turns and not full:
+        v_raw = slow_while_turn_saturated(v_raw, w_raw, g.airspeed if windy else g.speed, p, orbiting)
 
     v_cmd = clamp(v_raw, lim.v_min, lim.v_max)
     w_cmd = clamp(w_raw, -lim.omega_max, lim.omega_max)

@@ -37,6 +37,9 @@ class GuidanceParams:
     vc_max: float = 6.0  # [m/s] smooth saturation of the coordination speed
     turn_margin: float = 0.95  # [-] fraction of omega_max the field may ask for
     k_psi: float = 0.8  # [1/s] heading loop gain (VVF: with feed-forward; LVF: alone)
+    # while the yaw command saturates, fly at the speed that flies the asked turn (laws.slow_while_turn_saturated);
+    # off by default: it changes the paper's scenarios' figures (S2's phase convergence 69.4 -> 81.9 s), DESIGN.md
+    slow_saturated_turns: bool = False
     # --- VVF beyond the holdable circle (fast targets; not in SPEC: DESIGN.md "Fast targets") ---
     fast_lo: float = 6.64  # [m/s] target speed from which circling is traded for station keeping ...
     fast_hi: float = 6.65  # [m/s] ... and at which the trade is complete (smoothstep in between)

@@ -101,6 +101,8 @@ def vvf_step(x: float, y: float, heading: float, speed: float, xt: float, yt: fl
     curvature = max(abs(omega_ff) / max(speed, 1.0), 1e-9)  # [1/m]
     v_raw = min(math.hypot(Vx, Vy), p.turn_margin * lim.omega_max / curvature)
     w_raw = omega_ff + p.k_psi * heading_err
+    if p.slow_saturated_turns and abs(w_raw) > lim.omega_max:  # laws.slow_while_turn_saturated
+        v_raw = min(v_raw, p.turn_margin * lim.omega_max * max(speed, 1.0) / abs(w_raw))
     v_cmd = min(max(v_raw, lim.v_min), lim.v_max)
     w_cmd = min(max(w_raw, -lim.omega_max), lim.omega_max)
     saturated = v_cmd != v_raw or w_cmd != w_raw
