@@ -6,6 +6,7 @@ import pytest
 
 import json
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +34,21 @@ def _receipt_times(path: Path, kind: str, uav: int) -> dict[int, float]:
 def _warnings(folder: Path, cell: str) -> str:
     """The warnings and errors every process of `cell` logged."""
     return warnings_of(*sorted(folder.glob(f"{cell}.*.log")), folder / f"{cell}.logs")
+
+
+def _clock(t: float) -> str:
+    """A wall-clock time [s since the epoch] as the processes' logs print it."""
+    return time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t)) + f",{int(t * 1000) % 1000:03d}"
+
+
+def _restart_story(folder: Path) -> str:
+    """When agent 2 was killed, declared gone, came up again and was readmitted (wall clock, from the logs): what a
+    slow restart spent its time on."""
+    lines = [ln for ln in (folder / "agent_restart.agent2_(restarted).log").read_text(errors="replace").splitlines()
+             if " INFO " in ln or " WARNING " in ln][:6]
+    world = [ln for ln in (folder / "agent_restart.logs" / "world.log").read_text(errors="replace").splitlines()
+             if "agent 2" in ln]
+    return "\n".join(["restarted agent 2:", *lines, "world:", *world])
 
 
 def _faults(cell: str, duration: float, tmp_path: Path) -> dict:
@@ -73,7 +89,10 @@ def test_agent_restart_and_world_restart_recover(tmp_path: Path) -> None:
     back = gap[-1] + 1
     rx = _receipt_times(tmp_path / "agent_restart.mcap", "cmd", 2)
     wall_gap = rx[back] - rx[gap[0] - 1]  # [s] from its last command before the kill to its first after the restart
-    assert wall_gap <= RESTART_WALL_S, f"agent 2 commanded again {wall_gap:.1f} s (wall) after its kill"  # ... soon
+    assert wall_gap <= RESTART_WALL_S, (f"agent 2 commanded again {wall_gap:.1f} s (wall) after its kill "
+                                        f"(its last command before it received at {_clock(rx[gap[0] - 1])}, the first after at "
+                                        f"{_clock(rx[back])}; it was restarted 1 s after its kill)\n"
+                                        + _restart_story(tmp_path))  # ... soon
     r2 = tr.range_and_los()[0][1]
     err = np.abs(r2 - 200.0)  # [m]
     u, lim = sc2.uavs[1].guidance, sc2.uavs[1].limits
