@@ -381,7 +381,8 @@ def _section(text: str, heading: str) -> str:
         return ""
     rest = text[text.index(heading):]
     nxt = [i for h in SECTIONS.values() if h != heading and (i := rest.find(h)) > 0]
-    return rest[:min(nxt)] if nxt else rest
+    # without the blank lines before the next heading: markdown() puts one there, and kept ones would add up
+    return (rest[:min(nxt)] if nxt else rest).rstrip("\n") + "\n"
 
 
 def main(args: argparse.Namespace) -> int:

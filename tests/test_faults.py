@@ -120,6 +120,20 @@ def test_a_realtime_matrix_keeps_the_lockstep_table_of_an_older_file_without_sec
     assert _section(both, SECTIONS[False]).strip() == "## Lockstep\n\nL" and _section(both, SECTIONS[True]).strip() == "## Real time\n\nR"
 
 
+def test_regenerating_one_section_leaves_the_file_as_it_was() -> None:
+    """Each regeneration of one section keeps the other as it was, with one blank line between them (they used to
+    add one blank line a run: docs/FAULTS.md had three after two real-time runs)."""
+    from configs.scenario import load_scenario
+    from standoff.faults import markdown
+
+    sc = load_scenario(ROOT / "configs" / "s3_occlusion.toml")
+    text = ""
+    for realtime in (False, True, True, False, True):
+        text = markdown([], "standoff faults", sc, 1.0, realtime, previous=text)
+    assert "\n\n\n" not in text and text.count("## Lockstep") == 1 and text.count("## Real time") == 1
+    assert text == markdown([], "standoff faults", sc, 1.0, True, previous=text)
+
+
 def test_a_cut_that_ends_before_a_uav_reaches_its_circle_says_so_instead_of_a_max_error() -> None:
     """In the first 80 s of S3, UAV 2 flies through its circle and is ~216 m outside it when the cut ends. It has
     no approach time, so the row says `not there` for it (it read 215.9 m, 'after convergence' to wherever the cut
