@@ -246,7 +246,7 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
             s_new = (t - last_obs <= dp.obs_timeout).astype(np.int64)
             s_prev, s_now = (s_now if j >= settle else s_new), s_new  # no transition claimed while settling
             streak = next_streak(streak, s_now)
-            out.s_dec[:, :, k // pub_every] = s_now
+            out.s_dec[:, :, j] = s_now
             heard = alive_rs | eye
             any_peer = any_last(alive_rs)
             st_now = np.where(eye, aligned[0][:, :, None], tup["s_now"][:, None, :].astype(np.int64))

@@ -8,6 +8,7 @@ import json
 import subprocess
 import time
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -44,11 +45,12 @@ def _clock(t: float) -> str:
 def _restart_story(folder: Path) -> str:
     """When agent 2 was killed, declared gone, came up again and was readmitted (wall clock, from the logs): what a
     slow restart spent its time on."""
-    lines = [ln for ln in (folder / "agent_restart.agent2_(restarted).log").read_text(errors="replace").splitlines()
-             if " INFO " in ln or " WARNING " in ln][:6]
-    world = [ln for ln in (folder / "agent_restart.logs" / "world.log").read_text(errors="replace").splitlines()
-             if "agent 2" in ln]
-    return "\n".join(["restarted agent 2:", *lines, "world:", *world])
+    def lines(path: Path, keep: Callable[[str], bool]) -> list[str]:  # a log that is not there says so (the assertion stands)
+        return [ln for ln in path.read_text(errors="replace").splitlines() if keep(ln)] if path.exists() else [f"({path.name}: none)"]
+
+    agent = lines(folder / "agent_restart.agent2_(restarted).log", lambda ln: " INFO " in ln or " WARNING " in ln)[:6]
+    world = lines(folder / "agent_restart.logs" / "world.log", lambda ln: "agent 2" in ln)
+    return "\n".join(["restarted agent 2:", *agent, "world:", *world])
 
 
 def _faults(cell: str, duration: float, tmp_path: Path) -> dict:

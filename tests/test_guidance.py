@@ -232,8 +232,9 @@ def test_slow_saturated_turns_fly_the_asked_turn_and_change_nothing_else() -> No
 
 def test_slow_saturated_turns_bring_random_starts_to_the_circle_sooner() -> None:
     """S3 from 100 random starts (the batch runner, 200 s): with `slow_saturated_turns` the UAVs reach the circle
-    sooner, mean approach time of the slower UAV (within 5 m of R from then on) at least 25 % shorter. Measured
-    (`standoff montecarlo configs/s3_occlusion.toml --runs 400`, 800 s): 86.0 -> 53.1 s mean, p95 140 -> 87 s."""
+    sooner, mean approach time of the slower UAV (within 5 m of R from then on) at least 25 % shorter. Measured here:
+    82.4 -> 49.1 s; over 800 s (`standoff montecarlo configs/s3_occlusion.toml --runs 400`): 86.0 -> 53.1 s mean,
+    p95 140 -> 87 s."""
     from configs.scenario import load_scenario
     from standoff.batch import Randomise, run_batch
     from standoff.metrics import approach_time

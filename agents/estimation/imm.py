@@ -19,7 +19,7 @@ import numpy as np
 from agents.estimation.ct import ct_predict, cv5_predict
 from agents.estimation.cv import FilterParams, _inv2, cv_predict, initial_state, kf_update_position
 from agents.estimation.fusion import covariance_intersection
-from agents.geometry import Array, wrap
+from agents.geometry import Array
 
 
 class Track(NamedTuple):
