@@ -329,8 +329,13 @@ class AgentNode:
     def _loop_lockstep(self, pubs: dict[str, Any], stop: Any) -> int:
         tick: int | None = None  # next tick to process; the first clock seen sets it
         since = mark = time.monotonic()
+        block = 0.2  # [s] how long the next look at the inbox may wait
         while not stop.is_set():
-            self._drain(0.2)
+            # After a tick is done (stepped or skipped) the next may be in already: look without waiting. A rejoining
+            # agent is behind by the clocks that came while it started, and the world, having readmitted it, sends
+            # nothing more until it answers; waiting 0.2 s for each of them kept it out for 10-54 s (CI 2026-12-18).
+            self._drain(block)
+            block = 0.2
             if self.world_restarted:
                 tick, self.world_restarted = None, False
                 # the barrier's clock starts again too: measured from the last step (before the world died,
@@ -392,6 +397,7 @@ class AgentNode:
                 self.sensor_ticks.discard(tick)
                 tick += 1
                 since = time.monotonic()
+                block = 0.0
                 continue
             if not self.ready(tick):
                 if tick not in self.pose_ticks or time.monotonic() - since < BARRIER_TIMEOUT:
@@ -406,6 +412,7 @@ class AgentNode:
             self.fresh = False
             tick += 1
             since = time.monotonic()
+            block = 0.0 if tick in self.clocks else 0.2
             self.timing["compute_s"] += since - mark
             mark = since
         return 130

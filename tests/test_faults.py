@@ -93,7 +93,7 @@ def test_agent_restart_and_world_restart_recover(tmp_path: Path) -> None:
     wall_gap = rx[back] - rx[gap[0] - 1]  # [s] from its last command before the kill to its first after the restart
     assert wall_gap <= RESTART_WALL_S, (f"agent 2 commanded again {wall_gap:.1f} s (wall) after its kill "
                                         f"(its last command before it received at {_clock(rx[gap[0] - 1])}, the first after at "
-                                        f"{_clock(rx[back])}; it was restarted 1 s after its kill)\n"
+                                        f"{_clock(rx[back])}, tick {back}; it was restarted 1 s after its kill)\n"
                                         + _restart_story(tmp_path))  # ... soon
     r2 = tr.range_and_los()[0][1]
     err = np.abs(r2 - 200.0)  # [m]

@@ -17,29 +17,11 @@ from typing import Any
 import pytest
 
 from conftest import scenario
-from protocol.codec import Envelope, decode, encode
+from protocol.codec import decode, encode
 from protocol.messages import Clock, Pose, SensorReading, StateTuple, TargetShare, TargetState
 from agents.inputs import InputBuffer
 from agents.timing import PeerClocks, SourceClock, StepTiming
-from runtime.inbox import Received
-
-
-class Capture:
-    """A publisher that keeps what is put on it."""
-
-    def __init__(self) -> None:
-        self.payloads: list[bytes] = []
-
-    def put(self, payload: bytes) -> None:
-        self.payloads.append(payload)
-
-
-def reading(tick: int, dt: float = 0.05, uav: int = 1) -> SensorReading:
-    return SensorReading(uav, tick, TargetState(tick * dt, 460.0 + 2.0 * tick * dt, 0.0, 2.0, 0.0, uav))
-
-
-def pose(tick: int, dt: float = 0.05, uav: int = 1) -> Pose:
-    return Pose(uav, tick, tick * dt, 687.7 + 15.0 * tick * dt, 134.8, 0.0, 15.0)
+from hand_fed import arrive, captures, pose, reading
 
 
 def test_a_reading_that_arrives_after_its_pose_is_used() -> None:
@@ -63,24 +45,21 @@ def test_a_reading_that_arrives_after_its_pose_is_used() -> None:
         return real_step(tick, t, p, s, inbox)
 
     node.agent.step = spy  # type: ignore[method-assign]
-    pubs = {k: Capture() for k in ("cmd", "tuple", "target", "status")}
+    pubs = captures()
     stop = threading.Event()
     loop = threading.Thread(target=node._loop_realtime, args=(pubs, stop), daemon=True)
     epoch = time.time()
 
-    def arrive(kind: str, body: Any, tick: int) -> None:
-        node.inbox.q.put(Received(kind, None if kind == "clock" else 1, Envelope(kind, tick, 0, body), f"k/{kind}"))
-
-    arrive("clock", Clock(0, 0.0, epoch, (1,), (0, 0), (1, 2)), 0)
-    arrive("pose", pose(0), 0)
+    arrive(node, "clock", None, Clock(0, 0.0, epoch, (1,), (0, 0), (1, 2)), 0)
+    arrive(node, "pose", 1, pose(0), 0)
     loop.start()
     try:
         assert stepped.wait(5.0), "the agent never stepped on pose 0"
         assert seen[0][1] is None  # reading 0 was not there yet
         stepped.clear()
-        arrive("sensor", reading(0), 0)  # ... it comes after the step on its pose
+        arrive(node, "sensor", 1, reading(0), 0)  # ... it comes after the step on its pose
         time.sleep(0.06)
-        arrive("pose", pose(1), 1)
+        arrive(node, "pose", 1, pose(1), 1)
         assert stepped.wait(5.0), "the agent never stepped on pose 1"
     finally:
         stop.set()
@@ -106,13 +85,10 @@ def test_a_blind_uav_waits_for_the_share_in_flight_rather_than_steer_on_one_past
     sc = replace(scenario("s3_occlusion"), links={(2, 1): LinkParams(delay=delay)})
     args = argparse.Namespace(run="rt_news", realtime=True, world_timeout=5.0, mavlink=None, mavlink_key=None)
     node = AgentNode(sc, 1, args)
-    pubs = {k: Capture() for k in ("cmd", "tuple", "target", "status", "health")}
+    pubs = captures()
     stop = threading.Event()
     loop = threading.Thread(target=node._loop_realtime, args=(pubs, stop), daemon=True)
     epoch = time.time()
-
-    def arrive(kind: str, uav: int | None, body: Any, tick: int, rx: float) -> None:
-        node.inbox.q.put(Received(kind, uav, Envelope(kind, tick, 0, body), f"k/{kind}", rx=rx))
 
     loop.start()
     ticks = 60
@@ -120,11 +96,11 @@ def test_a_blind_uav_waits_for_the_share_in_flight_rather_than_steer_on_one_past
         for k in range(ticks):
             t_k = epoch + k * dt  # [s, wall] tick k
             time.sleep(max(0.0, t_k - time.time()))
-            arrive("clock", None, Clock(k, k * dt, epoch, (), (0, 0), (1, 2)), k, time.time())
-            arrive("pose", 1, pose(k), k, time.time())
+            arrive(node, "clock", None, Clock(k, k * dt, epoch, (), (0, 0), (1, 2)), k)
+            arrive(node, "pose", 1, pose(k), k)
             if k % 2 == 0:  # UAV 2 shares what its sensor read at tick k; stamped as arriving `lag` after the pose
                 seen = reading(k, uav=2).target
-                arrive("target", 2, TargetShare(2, k // 2 + 1, k * dt, seen), k, t_k + lag)
+                arrive(node, "target", 2, TargetShare(2, k // 2 + 1, k * dt, seen), k, rx=t_k + lag)
         time.sleep(2 * dt)
     finally:
         stop.set()
