@@ -1,6 +1,7 @@
 """`standoff bench` (= `make bench`): speed of the in-process runner and of the batched guidance.
 
-Results go to a Markdown file (default docs/BENCHMARKS.md) and, with --json, to stdout.
+Results go to a Markdown file (-o; default docs/BENCHMARKS.md) and, with --json, to stdout (then to a file
+only with -o).
 Figures are ratios or rates measured in one run on this machine; they are not test
 assertions (shared machines are noisy).
 """
@@ -37,6 +38,7 @@ from runtime.session_config import zenoh_config
 from runtime.transport import free_tcp_port
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+DEFAULT_RESULTS = Path("docs/BENCHMARKS.md")  # relative to where it runs, as `make bench` does from the checkout
 
 
 def bench_runner(seconds: float = 200.0) -> dict[str, float]:
@@ -236,6 +238,14 @@ def _n_uav_text(sc: Any, text: str) -> str:
     return body.rstrip() + "\n" + uavs
 
 
+def results_file(output: str | None, as_json: bool) -> Path | None:
+    """Where the Markdown results go: -o if given, else docs/BENCHMARKS.md, except that --json alone writes none
+    (a person asking for the figures on stdout does not expect the committed results rewritten)."""
+    if output is not None:
+        return Path(output)
+    return None if as_json else DEFAULT_RESULTS
+
+
 def main(args: argparse.Namespace) -> int:
     runner = bench_runner()
     lat = bench_latency()
@@ -272,7 +282,9 @@ def main(args: argparse.Namespace) -> int:
     }
     if args.json:
         print(json.dumps(res, indent=2))
-    out = Path(args.output)
+    out = results_file(args.output, args.json)
+    if out is None:
+        return 0
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(
         "# Benchmarks\n\n"

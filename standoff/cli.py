@@ -287,8 +287,8 @@ def build_parser() -> argparse.ArgumentParser:
     so.set_defaults(func=lazy("standoff.soak"))
 
     b = sub.add_parser("bench", help="measure runner speed; write a results file")
-    b.add_argument("-o", "--output", default="docs/BENCHMARKS.md")
-    b.add_argument("--json", action="store_true", help="print the results as one JSON object")
+    b.add_argument("-o", "--output", help="Markdown file for the results (default docs/BENCHMARKS.md; with --json, none)")
+    b.add_argument("--json", action="store_true", help="print the results as one JSON object (writes no file unless -o)")
     b.set_defaults(func=lazy("standoff.bench"))
 
     pd = sub.add_parser("protocol-doc", help="write docs/PROTOCOL.md from the message types (--check: is it stale?)")
