@@ -58,6 +58,7 @@ class BatchTrace:
     est_err: np.ndarray  # (N, n) max |estimate - truth| [m]
     decision_every: int
     role_changes: np.ndarray  # (N, n) role changes counted by each UAV
+    theta: np.ndarray | None = None  # (N, n, K) float32 true LOS angles [rad, world frame], if asked for (keep_theta)
 
 
 def target_track(sc: Scenario) -> np.ndarray:
@@ -102,8 +103,11 @@ def check_batchable(sc: Scenario) -> None:
 
 def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
               progress: Callable[[int, int], None] | None = None, track: np.ndarray | None = None,
-              first_run: int = 0) -> BatchTrace:
-    """Advance runs [first_run, first_run + runs) of `sc`, randomised, together; every UAV flies its configured law."""
+              first_run: int = 0, keep_theta: bool = False) -> BatchTrace:
+    """Advance runs [first_run, first_run + runs) of `sc`, randomised, together; every UAV flies its configured law.
+
+    track: the target's truth (K, 4) for every run (default: `target_track(sc)`), or (N, K, 4), one per run (the
+    speed envelope flies one target speed a run)."""
     N, ids = runs, sc.uav_ids
     n, K, dt = len(ids), sc.ticks, sc.dt
     ids_a = np.array(ids)
@@ -112,7 +116,10 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
     check_batchable(sc)
     lim = g.limits
     rng = BlockRandom(seed, first_run, runs)
-    tgt = target_track(sc) if track is None else track
+    tgt = target_track(sc) if track is None else np.asarray(track, dtype=float)
+    if tgt.shape not in ((K, 4), (N, K, 4)):
+        raise ValueError(f"track: shape {tgt.shape}, expected ({K}, 4) or ({N}, {K}, 4) (ticks of {sc.source}, runs)")
+    per_run = tgt.ndim == 3
 
     # --- start states ---
     base = np.array([[u.x, u.y] for u in sc.uavs])
@@ -188,7 +195,8 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
     w_est: np.ndarray | None = None
     for k in range(K):
         t = k * dt
-        p_t = tgt[k, :2]
+        tk = tgt[:, k, None, :] if per_run else tgt[k]  # (N, 1, 4) or (4,): x, y [m], heading [rad], speed [m/s]
+        p_t = tk[..., :2]
         visible = line_of_sight(veh.position, p_t, sc.obstacles)
         course, gspeed = veh.heading, veh.speed  # still air: the air values are the ground values
         if wind is not None:
@@ -225,9 +233,9 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
         if sampled:
             noise = rng.normal(n, 4) * sig
             meas_ok = sample & visible & ~drop_ticks[k]
-            mx, my = p_t[0] + noise[..., 0], p_t[1] + noise[..., 1]
-            ms = np.maximum(0.0, tgt[k, 3] + noise[..., 2])
-            mh = wrap(tgt[k, 2] + noise[..., 3])
+            mx, my = p_t[..., 0] + noise[..., 0], p_t[..., 1] + noise[..., 1]
+            ms = np.maximum(0.0, tk[..., 3] + noise[..., 2])
+            mh = wrap(tk[..., 2] + noise[..., 3])
             last_obs = np.where(meas_ok, t, last_obs)
             if filtered:
                 ftr, f_t, _ = own_update(ftr, f_t, meas_ok, t, np.stack([mx, my], -1), ms, mh, fp)
@@ -291,7 +299,7 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
         else:
             est_p, est_v, age, has = _select_raw(own, shared, not_self, master, ids_a, t, dp.obs_timeout)
         out.fresh += age <= dp.obs_timeout + 1e-9
-        err2 = (est_p[..., 0] - p_t[0]) ** 2 + (est_p[..., 1] - p_t[1]) ** 2
+        err2 = (est_p[..., 0] - p_t[..., 0]) ** 2 + (est_p[..., 1] - p_t[..., 1]) ** 2
         est_err2 = np.maximum(est_err2, np.where(has, err2, 0.0))
 
         # 6. guidance on the peers' dead-reckoned tuple positions
@@ -331,6 +339,7 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
     if n > 1:  # metrics.spacing_error over all runs at once
         out.spacing = spacing_error(theta_all.astype(float), ids).astype(np.float32)
     out.est_err = np.sqrt(est_err2)
+    out.theta = theta_all if keep_theta else None
     out.role_changes = role_changes
     return out
 

@@ -2,12 +2,16 @@
 
 For every target speed (default 0-12 m/s) the scenario's UAVs fly around a target moving
 straight at that speed from the start (the config's limits, gains and starts; no obstacles,
-no noise), in-process, and after the transient (`--settle`) the steady behaviour is measured:
+no noise), and after the transient (`--settle`) the steady behaviour is measured:
 mean and max |r - R| (the worst UAV), whether every UAV stayed within `--sensor-range`, and the
 phase spacing. Beside each law stands the bound (`standoff.bound`, cached in
 agents/guidance/data/bound.json): the least error any motion under the limits was found to
 have. A law below the bound is a failure of the bound, not a success of the law; it is
 flagged.
+
+The runs of one law go through the batch runner together, one target speed a run (`standoff.batch`, a
+track per run): the same guidance and world functions as the in-process runner, which a batch of one
+run equals to the bit in these metrics (tests/test_envelope.py), at a fraction of the per-call cost.
 """
 from __future__ import annotations
 
@@ -25,6 +29,7 @@ from agents.guidance import orbits
 from standoff.bound import BOUND_FILE, DEFAULT_SPEEDS
 from configs.scenario import Scenario, load_scenario
 from standoff.metrics import phase_error, spacing_error
+from standoff.batch import Randomise, run_batch, target_track
 from standoff.runner import run_scenario
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "s2_manoeuvring.toml"
@@ -40,20 +45,39 @@ def straight(sc: Scenario, w: float, duration: float) -> Scenario:
     return replace(sc, duration=duration, obstacles=(), target=replace(sc.target, speed0=w, manoeuvres=()))
 
 
-def steady(sc: Scenario, law: str, w: float, duration: float, settle: float, sensor_range: float) -> dict[str, Any]:
-    s = straight(sc.with_law(law), w, duration)
-    tr = run_scenario(s)
+def measure(s: Scenario, law: str, w: float, t: np.ndarray, r: np.ndarray, theta: np.ndarray, settle: float,
+            sensor_range: float) -> dict[str, Any]:
+    """The steady behaviour of one run of `s` at target speed w [m/s]: t (K,) [s], true ranges r (n, K) [m] and
+    LOS angles theta (n, K) [rad, world frame]; the transient before `settle` [s] left out."""
     R = s.uavs[0].guidance.radius
-    r, theta = tr.range_and_los()
-    keep = tr.t >= settle
+    keep = t >= settle
     err = np.abs(r[:, keep] - R)
     out = {"law": law, "w": w, "mean_m": float(np.max(np.mean(err, axis=1))), "max_m": float(np.max(err)),
            "in_range": bool(np.all(r[:, keep] <= sensor_range))}
-    if len(tr.uav_ids) >= 2:
-        out["spacing_deg"] = float(np.degrees(np.mean(np.abs(spacing_error(theta, tr.uav_ids)[keep]))))
+    if len(s.uav_ids) >= 2:
+        out["spacing_deg"] = float(np.degrees(np.mean(np.abs(spacing_error(theta, s.uav_ids)[keep]))))
         rule, err = spacing_rule(s, law, w, theta[:, keep])
         out["spacing_rule"], out["spacing_rule_err_deg"] = rule, err
     return out
+
+
+def steady(sc: Scenario, law: str, w: float, duration: float, settle: float, sensor_range: float) -> dict[str, Any]:
+    """One law at one target speed, in-process (the reference the batched envelope is checked against)."""
+    s = straight(sc.with_law(law), w, duration)
+    tr = run_scenario(s)
+    r, theta = tr.range_and_los()
+    return measure(s, law, w, tr.t, r, theta, settle, sensor_range)
+
+
+def steady_batch(sc: Scenario, law: str, speeds: Sequence[float], duration: float, settle: float,
+                 sensor_range: float) -> list[dict[str, Any]]:
+    """One law at each target speed, the runs advanced together by the batch runner (a track per run)."""
+    s = straight(sc.with_law(law), speeds[0], duration)  # the target enters only through the tracks
+    tracks = np.stack([target_track(straight(s, w, duration)) for w in speeds])
+    b = run_batch(s, len(speeds), 0, Randomise(0.0, 0.0), track=tracks, keep_theta=True)
+    assert b.theta is not None
+    return [measure(straight(s, w, duration), law, w, b.t, b.r[i].astype(float), b.theta[i].astype(float), settle,
+                    sensor_range) for i, w in enumerate(speeds)]
 
 
 def spacing_rule(sc: Scenario, law: str, w: float, theta: np.ndarray) -> tuple[str, float]:
@@ -83,10 +107,16 @@ def load_bound(path: Path = BOUND_FILE) -> dict[float, dict[str, Any]]:
     return out
 
 
+Job = tuple[Scenario, str, tuple[float, ...], float, float, float]
+
+
 def jobs(sc: Scenario, speeds: Sequence[float], laws: Sequence[str] = LAWS, duration: float = DURATION,
-         settle: float = SETTLE, sensor_range: float = SENSOR_RANGE) -> list[tuple[Scenario, str, float, float, float, float]]:
-    """The runs of an envelope, one per (law, speed), for `run_job` in any process pool."""
-    return [(sc, law, w, duration, settle, sensor_range) for w in speeds for law in laws]
+         settle: float = SETTLE, sensor_range: float = SENSOR_RANGE, workers: int = 1) -> list[Job]:
+    """The batches of an envelope for `run_job` in any process pool: per law, the speeds in as many chunks as it
+    takes to give `workers` processes one each (a batch's cost grows with its runs by less than their number)."""
+    per_law = max(1, min(len(speeds), -(-workers // max(len(laws), 1))))
+    chunks = [tuple(speeds[i::per_law]) for i in range(per_law)]  # interleaved: slow and fast speeds in every chunk
+    return [(sc, law, c, duration, settle, sensor_range) for law in laws for c in chunks if c]
 
 
 def rows_of(results: Sequence[dict[str, Any]], speeds: Sequence[float], laws: Sequence[str] = LAWS,
@@ -119,8 +149,9 @@ def envelope(sc: Scenario, speeds: Sequence[float], laws: Sequence[str] = LAWS, 
              settle: float = SETTLE, sensor_range: float = SENSOR_RANGE, workers: int | None = None,
              bound_file: Path = BOUND_FILE) -> list[dict[str, Any]]:
     """One record per target speed: each law's steady mean/max error, range and spacing, and the bound."""
-    with ProcessPoolExecutor(max_workers=workers or max(1, os.cpu_count() or 1)) as pool:
-        res = list(pool.map(run_job, jobs(sc, speeds, laws, duration, settle, sensor_range)))
+    n = workers or max(1, os.cpu_count() or 1)
+    with ProcessPoolExecutor(max_workers=n) as pool:
+        res = [r for rows in pool.map(run_job, jobs(sc, speeds, laws, duration, settle, sensor_range, n)) for r in rows]
     return rows_of(res, speeds, laws, bound_file)
 
 
@@ -132,8 +163,9 @@ def holdable(sc: Scenario) -> float:
     return holdable_limit(Problem(0.0, sc.uavs[0].guidance.radius, lim.v_min, lim.v_max, lim.a_max, lim.omega_max))
 
 
-def run_job(a: tuple[Scenario, str, float, float, float, float]) -> dict[str, Any]:
-    return steady(*a)
+def run_job(a: Job) -> list[dict[str, Any]]:
+    """One batch of `jobs`: a result per speed."""
+    return steady_batch(*a)
 
 
 def figure(rows: Sequence[dict[str, Any]], laws: Sequence[str], path: Path, hold: float | None = None) -> Path:
@@ -184,4 +216,5 @@ def main(args: Any) -> int:
     return 1 if any(r["below_bound"] for r in rows) else 0
 
 
-__all__ = ["envelope", "jobs", "rows_of", "run_job", "holdable", "steady", "straight", "load_bound", "figure", "main"]
+__all__ = ["envelope", "jobs", "rows_of", "run_job", "holdable", "measure", "steady", "steady_batch", "straight", "load_bound",
+           "figure", "main"]

@@ -257,7 +257,7 @@ def main(args: argparse.Namespace) -> int:
                        + [(folder, *j) for j in JSBSIM_RUNS])
     wind_jobs = [(folder, n, law, on) for n in WIND_SCENARIOS for law, on in WIND_RUNS]
     env_sc = load_scenario(Path(folder) / "s2_manoeuvring.toml")
-    env_jobs = envelope.jobs(env_sc, DEFAULT_SPEEDS)
+    env_jobs = envelope.jobs(env_sc, DEFAULT_SPEEDS, workers=max(1, os.cpu_count() or 1))
     t0 = time.monotonic()
     res: dict[tuple[str, str], tuple[dict[str, Any], Trace]] = {}
     progress = Progress("reproduce")
@@ -273,8 +273,8 @@ def main(args: argparse.Namespace) -> int:
             done += 1
             progress(done, total)
         env_results = []
-        for row in pool.map(envelope.run_job, env_jobs):
-            env_results.append(row)
+        for rows in pool.map(envelope.run_job, env_jobs):
+            env_results.extend(rows)
             done += 1
             progress(done, total)
     env_rows = envelope.rows_of(env_results, DEFAULT_SPEEDS)

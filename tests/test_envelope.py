@@ -39,6 +39,23 @@ def test_every_motion_of_the_bound_respects_the_limits_and_closes_its_period() -
             assert flown[key] == pytest.approx(m[key], rel=1e-6, abs=1e-9), (w, objective)  # the file holds what is flown
 
 
+def test_the_batched_envelope_measures_what_the_inprocess_runs_do() -> None:
+    """`standoff envelope` flies a law's speeds as one batch, a target track per run: each run's figures must be
+    the in-process run's (the batch keeps ranges and angles in float32: ~1e-5 m at 200 m). 5 m/s follows an
+    orbit (the orbits' projection only for the UAVs each orbit weighs in on), 7 m/s a station."""
+    from configs.scenario import load_scenario
+    from standoff.envelope import DEFAULT_CONFIG, steady, steady_batch
+
+    sc = load_scenario(DEFAULT_CONFIG)
+    speeds, duration, settle = (5.0, 7.0), 200.0, 100.0
+    batch = steady_batch(sc, "vvf", speeds, duration, settle, 600.0)
+    for w, b in zip(speeds, batch):
+        one = steady(sc, "vvf", w, duration, settle, 600.0)
+        assert b["w"] == w and b["spacing_rule"] == one["spacing_rule"] and b["in_range"] == one["in_range"]
+        for k in ("mean_m", "max_m", "spacing_deg", "spacing_rule_err_deg"):
+            assert b[k] == pytest.approx(one[k], abs=1e-3), (w, k, b[k], one[k])
+
+
 def test_beyond_the_circle_the_vvf_is_no_worse_than_frew_never_below_the_bound_and_bounded_at_12_mps() -> None:
     out = subprocess.run([sys.executable, "-m", "standoff.cli", "envelope", "--json", "--speeds", "4,5,6,7,12", "--workers", "2"],
                          capture_output=True, text=True, timeout=600)

@@ -235,13 +235,25 @@ def follow(rel: Array, vel_t: Array, theta_peers: Array, adj: Array, delta: Arra
         sel = j == jj
         for o, wt in ((lo, 1.0 - beta), (hi, beta)):
             m = sel * wt
-            if not (m > 0).any():
+            use = m > 0
+            if not use.any():
                 continue
-            gv, o_om, o_acc, o_dist = _one(q, theta, chi, w, theta_peers, adj, delta, p, o)
-            V = V + m[..., None] * gv
-            om = om + m * o_om
-            acc = acc + m * o_acc
-            dist = dist + m * o_dist
+            if use.all():
+                gv, o_om, o_acc, o_dist = _one(q, theta, chi, w, theta_peers, adj, delta, p, o)
+                V = V + m[..., None] * gv
+                om = om + m * o_om
+                acc = acc + m * o_acc
+                dist = dist + m * o_dist
+                continue
+            # only the UAVs this orbit weighs in on: a batch of runs at many target speeds (the envelope) used to
+            # project every UAV on every orbit any of them used (per row the same arithmetic, so the same bits)
+            at = np.nonzero(use)
+            peers = [np.broadcast_to(a, w.shape + np.shape(a)[-1:])[at] for a in (theta_peers, adj, delta)]
+            gv, o_om, o_acc, o_dist = _one(q[at], theta[at], chi[at], w[at], *peers, p, o)
+            V[at] += m[at][..., None] * gv
+            om[at] += m[at] * o_om
+            acc[at] += m[at] * o_acc
+            dist[at] += m[at] * o_dist
     # back to the world frame (and the clockwise mirror)
     Vx, Vy = V[..., 0], d * V[..., 1]
     Vw = stack_last(c * Vx - s * Vy, s * Vx + c * Vy)
