@@ -99,6 +99,9 @@ def main(sc: Scenario, args: argparse.Namespace) -> int:
             prev_sent = tuple(0 for _ in sc.uav_ids)
             live = still_alive(set(sc.uav_ids)) if not args.realtime else set()
             rc = 0
+            # where lockstep wall time goes: observe_s (the world's model and the encoding), publish_s (the puts),
+            # wait_s (from the clock's put until every live agent's command is in), advance_s (integrating them)
+            spent = {"observe_s": 0.0, "publish_s": 0.0, "wait_s": 0.0, "advance_s": 0.0}
             for k in range(sc.ticks):
                 if stop.is_set():
                     rc = 130
@@ -107,6 +110,7 @@ def main(sc: Scenario, args: argparse.Namespace) -> int:
                     live = readmit(live, k)
                 t_work = time.monotonic()
                 poses, readings, truth = world.observe(k)
+                t_observed = time.monotonic()
                 for u in truth.uavs:  # before the clock, so a MAVLink-flown agent has its pose when tick k opens
                     if u.uav in vehicles:
                         pz = poses[u.uav]
@@ -125,6 +129,9 @@ def main(sc: Scenario, args: argparse.Namespace) -> int:
                 live = still_alive(live)
                 sensors = tuple(i for i in sc.uav_ids if readings[i] is not None)
                 p_clock.put(encode(Clock(k, world.time(k), epoch, sensors, prev_sent, tuple(sorted(live))), k))
+                t_sent = time.monotonic()
+                spent["observe_s"] += t_observed - t_work
+                spent["publish_s"] += t_sent - t_observed
                 if args.realtime:
                     health.worked(time.monotonic() - t_work)
                     h = health.sample(time.time() - epoch, inbox.q.qsize() + sum(len(c) for c in cmds.values()))
@@ -161,11 +168,14 @@ def main(sc: Scenario, args: argparse.Namespace) -> int:
                         tick_cmds.pop(i, None)  # never commanded over MAVLink: it flies straight
                     else:
                         tick_cmds[i] = Command(i, k, truth.t, mc[0], mc[1])
+                t_in = time.monotonic()
                 world.advance(k, tick_cmds)
+                spent["wait_s"] += t_in - t_sent
+                spent["advance_s"] += time.monotonic() - t_in
             k_end = sc.ticks
             wall = time.monotonic() - t_start
-            log.info("ran %d ticks (%.1f s simulated) in %.2f s wall: %.1f x real time", k_end, k_end * sc.dt, wall,
-                     k_end * sc.dt / max(wall, 1e-9))
+            log.info("ran %d ticks (%.1f s simulated) in %.2f s wall: %.1f x real time; wall time: %s", k_end, k_end * sc.dt,
+                     wall, k_end * sc.dt / max(wall, 1e-9), ", ".join(f"{n} {v:.2f}" for n, v in spent.items()))
             p_clock.put(encode(Clock(k_end, world.time(k_end), epoch, (), prev_sent, (), done=True), k_end))
             if inbox.rejected:
                 log.warning("rejected payloads: %s", dict(inbox.rejected))

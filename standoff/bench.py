@@ -212,15 +212,18 @@ def bench_lockstep(n_uavs: int = 2, seconds: float = 200.0, config: str = "s3_oc
         out = subprocess.run([sys.executable, "-m", "standoff.cli", "-v", "launch", str(cfg), "--only",
                               ",".join(only), "--run", f"bench{n_uavs}",
                               "-o", str(Path(d) / "b.mcap")], capture_output=True, text=True, timeout=1200)
-        m = re.search(r"in ([0-9.]+) s wall: ([0-9.]+) x real time", (Path(d) / "b.logs" / "world.log").read_text())
+        world_log = (Path(d) / "b.logs" / "world.log").read_text()
+        m = re.search(r"in ([0-9.]+) s wall: ([0-9.]+) x real time", world_log)
         if out.returncode != 0 or m is None:
             raise RuntimeError(f"lockstep bench failed: {out.stderr[-2000:]}")
         agent_log = (Path(d) / "b.logs" / "agent1.log").read_text()
     ticks = seconds / sc.dt
     # where agent 1's wall time went (its "run over" log line, agents/node.py), per tick [ms]
-    spent = {k: 1000.0 * float(v) / ticks for k, v in re.findall(r"(\w+)_s ([0-9.]+)", agent_log.split("wall time:")[-1])}
+    def per_tick(log: str) -> dict[str, float]:  # a "... wall time: a_s 1.23, b_s 4.56" line, per tick [ms]
+        return {k: 1000.0 * float(v) / ticks for k, v in re.findall(r"(\w+)_s ([0-9.]+)", log.split("wall time:")[-1].splitlines()[0])}
+
     return {"wall_s": float(m.group(1)), "speed_factor": float(m.group(2)), "tick_ms": 1000 * float(m.group(1)) / ticks,
-            "agent1_ms_per_tick": spent}
+            "agent1_ms_per_tick": per_tick(agent_log), "world_ms_per_tick": per_tick(world_log)}
 
 
 def _with_graph(text: str, graph: str) -> str:
@@ -264,6 +267,7 @@ def main(args: argparse.Namespace) -> int:
         "lockstep_speed_factor": s3["speed_factor"],
         "lockstep_tick_ms": s3["tick_ms"],
         "lockstep_agent1_ms_per_tick": s3["agent1_ms_per_tick"],
+        "lockstep_world_ms_per_tick": s3["world_ms_per_tick"],
         "lockstep_speed_factor_recorded": s3_recorded["speed_factor"],
         "lockstep_tick_ms_recorded": s3_recorded["tick_ms"],
         "lockstep_speed_factor_n16": n16["speed_factor"],
@@ -317,6 +321,10 @@ def main(args: argparse.Namespace) -> int:
         "|---|---|---|---|---|\n"
         + "| {wait_world:.3f} ms | {wait_inputs:.3f} ms | {compute:.3f} ms | {step:.3f} ms | {publish:.3f} ms |\n".format(
             **res["lockstep_agent1_ms_per_tick"])
+        + "\nAnd the world's (its `ran` log line, the same run). What neither side spends working is the hand-over: a\n"
+        "message's way from one process's put to the other's loop, twice a tick:\n\n"
+        "| its model and encoding | its puts | from the clock's put to every command in | integrating |\n|---|---|---|---|\n"
+        + "| {observe:.3f} ms | {publish:.3f} ms | {wait:.3f} ms | {advance:.3f} ms |\n".format(**res["lockstep_world_ms_per_tick"])
         + "\n## Monte Carlo batch runner (`standoff montecarlo`, standoff/batch.py)\n\n"
         "Whole runs: world (target, LOS, sensor noise), decision, guidance and vehicle vectorised over runs x UAVs, "
         "plus the per-run metrics; one worker process per core, an even share of the runs each. Goals: >= 1e6 "
