@@ -2,13 +2,14 @@
 
 The binary is found from $STANDOFF_SITL, else at ../shared/sitl/arduplane beside the project
 (where this workplace keeps it). These tests start real SITL processes on their own TCP ports
-(instances chosen from the test process id), in their own process groups, and stop them even
+(the first instances whose ports are free), in their own process groups, and stop them even
 when a test fails.
 """
 from __future__ import annotations
 
 import os
 import signal
+import socket
 import subprocess
 import time
 from pathlib import Path
@@ -19,7 +20,7 @@ import pytest
 from procs import ROOT, launch, with_text
 from protocol.frames import GeoOrigin
 from protocol.mavlink import mav
-from configs.scenario import load_scenario
+from configs.scenario import SITL_PORT, SITL_PORT_STEP, load_scenario
 from standoff.recording import iter_messages, load_recording
 
 S3_SITL = ROOT / "configs" / "s3_sitl.toml"
@@ -39,8 +40,23 @@ pytestmark = [pytest.mark.serial,  # real time, and each SITL instance is a busy
                                                         "../shared/sitl/arduplane); the autopilot tests need one")]
 
 
-def instance() -> int:
-    return 20 + os.getpid() % 30  # SITL instance numbers (ports 5760 + 10 k) that other runs here do not use
+def port_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def instances(count: int) -> int:
+    """The first SITL instance k from 20 with `count` consecutive instances whose TCP ports (SERIAL0/1/2: 5760 + 10 k
+    + 0/2/3) are free now: not another test's SITL, nor another run's on this machine. (It was 20 + pid % 30: two
+    runs could draw the same.)"""
+    for k in range(20, 500):
+        if all(port_free(SITL_PORT + SITL_PORT_STEP * i + d) for i in range(k, k + count) for d in (0, 2, 3)):
+            return k
+    raise RuntimeError("no free SITL instance ports from 5960 to 10750")
 
 
 @pytest.fixture(scope="module")
@@ -50,7 +66,7 @@ def vehicle(tmp_path_factory: pytest.TempPathFactory):
 
     assert BINARY is not None
     sc = load_scenario(S3_SITL)
-    k = instance()
+    k = instances(1)
     folder = tmp_path_factory.mktemp("sitl")
     origin = GeoOrigin(*sc.mavlink.origin)
     lat, lon, _ = origin.to_geodetic(sc.uavs[0].x, sc.uavs[0].y, 0.0)
@@ -61,10 +77,10 @@ def vehicle(tmp_path_factory: pytest.TempPathFactory):
                          stdin=subprocess.DEVNULL, start_new_session=True)
     link = None
     try:
-        link = AutopilotLink(1, f"tcp:127.0.0.1:{5760 + 10 * k}", origin)
+        link = AutopilotLink(1, f"tcp:127.0.0.1:{SITL_PORT + SITL_PORT_STEP * k}", origin)
         t0 = time.monotonic()
         link.prepare(100.0, timeout=240.0)
-        yield {"link": link, "port": 5760 + 10 * k, "ready_s": time.monotonic() - t0, "sc": sc}
+        yield {"link": link, "port": SITL_PORT + SITL_PORT_STEP * k, "ready_s": time.monotonic() - t0, "sc": sc}
     finally:
         if link is not None:
             link.close()
@@ -116,7 +132,7 @@ def test_a_guided_command_round_trip_from_the_agent_adapter(vehicle) -> None:
 
 def test_s3_flown_by_two_sitl_autopilots_both_track(tmp_path: Path) -> None:
     """130 s of S3 (the first role change is at ~65 s) with both UAVs on ArduPlane SITL, every process separate."""
-    k = instance() + 2
+    k = instances(2)  # past the `vehicle` fixture's instance, which holds its ports while its module runs
     cfg = with_text(S3_SITL, tmp_path / "s3_sitl_short.toml", {"duration = 800.0": "duration = 130.0",
                                                                  "altitude_step = 10.0": f"altitude_step = 10.0\ninstance_base = {k}"})
     s = launch(cfg, tmp_path / "sitl.mcap", "--realtime", "--sitl", str(BINARY), timeout=600)
