@@ -397,7 +397,7 @@ class AgentNode:
                 self.sensor_ticks.discard(tick)
                 tick += 1
                 since = time.monotonic()
-                block = 0.0
+                block = 0.0 if tick in self.clocks else 0.2
                 continue
             if not self.ready(tick):
                 if tick not in self.pose_ticks or time.monotonic() - since < BARRIER_TIMEOUT:

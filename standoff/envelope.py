@@ -10,8 +10,8 @@ have. A law below the bound is a failure of the bound, not a success of the law;
 flagged.
 
 The runs of one law go through the batch runner together, one target speed a run (`standoff.batch`, a
-track per run): the same guidance and world functions as the in-process runner, which a batch of one
-run equals to the bit in these metrics (tests/test_envelope.py), at a fraction of the per-call cost.
+track per run): the same guidance and world functions as the in-process runner, whose figures a batch gives
+to ~1e-4 m (it keeps ranges in float32; tests/test_envelope.py), at a fraction of the per-call cost.
 """
 from __future__ import annotations
 
@@ -76,8 +76,8 @@ def steady_batch(sc: Scenario, law: str, speeds: Sequence[float], duration: floa
     tracks = np.stack([target_track(straight(s, w, duration)) for w in speeds])
     b = run_batch(s, len(speeds), 0, Randomise(0.0, 0.0), track=tracks, keep_theta=True)
     assert b.theta is not None
-    return [measure(straight(s, w, duration), law, w, b.t, b.r[i].astype(float), b.theta[i].astype(float), settle,
-                    sensor_range) for i, w in enumerate(speeds)]
+    return [measure(s, law, w, b.t, b.r[i].astype(float), b.theta[i].astype(float), settle, sensor_range)
+            for i, w in enumerate(speeds)]
 
 
 def spacing_rule(sc: Scenario, law: str, w: float, theta: np.ndarray) -> tuple[str, float]:

@@ -5,6 +5,7 @@ given, so a test can play the world's (and the peers') messages in any order and
 """
 from __future__ import annotations
 
+import time
 from typing import Any
 
 from protocol.codec import Envelope
@@ -29,9 +30,9 @@ def captures() -> dict[str, Capture]:
     return {k: Capture() for k in KINDS}
 
 
-def arrive(node: Any, kind: str, uav: int | None, body: Any, tick: int, **rx: float) -> None:
-    """Hand `node` a message of `kind` as its subscribers would (rx= [s, wall] when it came, default now)."""
-    node.inbox.q.put(Received(kind, uav, Envelope(kind, tick, 0, body), f"k/{kind}", **rx))
+def arrive(node: Any, kind: str, uav: int | None, body: Any, tick: int, rx: float | None = None) -> None:
+    """Hand `node` a message of `kind` as its subscribers would, received at rx [s, wall] (default: now)."""
+    node.inbox.q.put(Received(kind, uav, Envelope(kind, tick, 0, body), f"k/{kind}", rx=time.time() if rx is None else rx))
 
 
 def reading(tick: int, dt: float = 0.05, uav: int = 1) -> SensorReading:

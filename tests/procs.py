@@ -9,7 +9,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterable
 
 from runtime.transport import free_tcp_port
 
@@ -128,24 +128,30 @@ def free_endpoint() -> str:
     return f"tcp/127.0.0.1:{free_tcp_port()}"
 
 
+def ports_free(ports: Iterable[int], kind: int = socket.SOCK_DGRAM) -> bool:
+    """Whether every loopback port of `ports` (UDP, or kind=socket.SOCK_STREAM: TCP) could be bound a moment ago."""
+    held: list[socket.socket] = []
+    try:
+        for port in ports:
+            s = socket.socket(socket.AF_INET, kind)
+            held.append(s)
+            s.bind(("127.0.0.1", port))
+        return True
+    except OSError:
+        return False
+    finally:
+        for s in held:
+            s.close()
+
+
 def free_udp_base(n: int) -> int:
     """A MAVLink base_port whose UDP ports base+1 .. base+n were all free a moment ago (UAV i listens on base + i)."""
     for _ in range(100):
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
             probe.bind(("127.0.0.1", 0))
             base = probe.getsockname()[1] - 1
-        held = []
-        try:
-            for i in range(1, n + 1):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                held.append(s)
-                s.bind(("127.0.0.1", base + i))
+        if ports_free(range(base + 1, base + n + 1)):
             return base
-        except OSError:
-            continue
-        finally:
-            for s in held:
-                s.close()
     raise AssertionError(f"no {n} consecutive free UDP ports in 100 tries")
 
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from procs import ROOT, launch, with_text
+from procs import ROOT, launch, ports_free, with_text
 from protocol.frames import GeoOrigin
 from protocol.mavlink import mav
 from configs.scenario import SITL_PORT, SITL_PORT_STEP, load_scenario
@@ -40,21 +40,12 @@ pytestmark = [pytest.mark.serial,  # real time, and each SITL instance is a busy
                                                         "../shared/sitl/arduplane); the autopilot tests need one")]
 
 
-def port_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
-
-
 def instances(count: int) -> int:
     """The first SITL instance k from 20 with `count` consecutive instances whose TCP ports (SERIAL0/1/2: 5760 + 10 k
     + 0/2/3) are free now: not another test's SITL, nor another run's on this machine. (It was 20 + pid % 30: two
     runs could draw the same.)"""
     for k in range(20, 500):
-        if all(port_free(SITL_PORT + SITL_PORT_STEP * i + d) for i in range(k, k + count) for d in (0, 2, 3)):
+        if ports_free((SITL_PORT + SITL_PORT_STEP * i + d for i in range(k, k + count) for d in (0, 2, 3)), socket.SOCK_STREAM):
             return k
     raise RuntimeError("no free SITL instance ports from 5960 to 10750")
 

@@ -29,7 +29,7 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -238,18 +238,16 @@ def follow(rel: Array, vel_t: Array, theta_peers: Array, adj: Array, delta: Arra
             use = m > 0
             if not use.any():
                 continue
-            if use.all():
-                gv, o_om, o_acc, o_dist = _one(q, theta, chi, w, theta_peers, adj, delta, p, o)
-                V = V + m[..., None] * gv
-                om = om + m * o_om
-                acc = acc + m * o_acc
-                dist = dist + m * o_dist
-                continue
             # only the UAVs this orbit weighs in on: a batch of runs at many target speeds (the envelope) used to
             # project every UAV on every orbit any of them used (per row the same arithmetic, so the same bits)
-            at = np.nonzero(use)
-            peers = [np.broadcast_to(a, w.shape + np.shape(a)[-1:])[at] for a in (theta_peers, adj, delta)]
-            gv, o_om, o_acc, o_dist = _one(q[at], theta[at], chi[at], w[at], *peers, p, o)
+            if use.all():
+                at: Any = ...
+                args = (q, theta, chi, w, theta_peers, adj, delta)
+            else:
+                at = np.nonzero(use)
+                peers = [np.broadcast_to(a, w.shape + np.shape(a)[-1:])[at] for a in (theta_peers, adj, delta)]
+                args = (q[at], theta[at], chi[at], w[at], *peers)
+            gv, o_om, o_acc, o_dist = _one(*args, p, o)
             V[at] += m[at][..., None] * gv
             om[at] += m[at] * o_om
             acc[at] += m[at] * o_acc
