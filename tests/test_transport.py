@@ -2,6 +2,7 @@
 process."""
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -155,3 +156,45 @@ def test_a_process_that_ends_while_its_subscribers_are_still_receiving_exits_cle
             assert (q.returncode, q.stdout.strip()) == (0, "True") and "FATAL" not in q.stderr, (run, q.returncode, q.stderr[-1500:])
     finally:
         stop_groups([blaster], grace=5.0)
+
+
+THREADS = """
+import argparse, json, os, sys, time
+from runtime.transport import open_session, subscribe
+ep = sys.argv[1]
+world = argparse.Namespace(connect=[], listen=[ep], mode="peer", run="threads", secure_dir=None)
+agent = argparse.Namespace(connect=[ep], listen=["tcp/127.0.0.1:0"], mode="peer", run="threads", secure_dir=None)
+got = []
+with open_session(world, is_world=True) as a, open_session(agent) as b:  # a link, so its rx and tx tasks run
+    subscribe(b.declare_subscriber, "t/x", got.append)
+    time.sleep(1.0)
+    pub = a.declare_publisher("t/x")
+    for _ in range(100):
+        pub.put(b"x")
+    deadline = time.monotonic() + 10
+    while len(got) < 100 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    names = [open(f"/proc/self/task/{t}/comm").read().strip() for t in os.listdir("/proc/self/task")]
+    print(json.dumps({"got": len(got), "zenoh": sorted(n for n in names if n.split("-")[0] in ("app", "acc", "tx", "rx", "net"))}))
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs /proc to list a process's threads")
+@pytest.mark.parametrize("env", [None, "(rx: (worker_threads: 2))"])
+def test_a_process_runs_zenoh_on_one_worker_unless_its_environment_says_otherwise(env: str | None) -> None:
+    """Every subscriber queues in Zenoh, so no Python runs on Zenoh's threads, and its runtimes (app, acc, tx, net, rx
+    with 2 workers) are handed to one worker (runtime.transport.ZENOH_RUNTIME): on 2 cores, 17 processes' 6+
+    threads each cost wake-ups. Measured here: app-0 and its blocking threads app-1, app-2, against acc-0, acc-1,
+    app-0, net-0, net-1, rx-0, rx-1, tx-0 with Zenoh's defaults. ZENOH_RUNTIME in the environment wins."""
+    child_env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
+    if env is not None:
+        child_env["ZENOH_RUNTIME"] = env
+    q = subprocess.run([sys.executable, "-c", THREADS, free_endpoint()], cwd=ROOT, capture_output=True, text=True,
+                       timeout=60, start_new_session=True, env=child_env)
+    assert q.returncode == 0, q.stderr[-1500:]
+    out = json.loads(q.stdout.strip().splitlines()[-1])
+    assert out["got"] == 100  # the messages went through
+    if env is None:
+        assert "app-0" in out["zenoh"] and all(n.startswith("app-") for n in out["zenoh"]), out
+    else:
+        assert {"rx-0", "rx-1", "tx-0"} <= set(out["zenoh"]), out  # the environment's two rx workers, the rest Zenoh's
