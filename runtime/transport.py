@@ -30,7 +30,8 @@ log = logging.getLogger(__name__)
 DEFAULT_WORLD_ENDPOINT = "tcp/127.0.0.1:7447"
 DEFAULT_EXPECT = "world,agents"
 # Zenoh's async runtimes (zenoh-runtime: app, acc, tx, net, and rx with 2 workers by default), all handed to one
-# worker thread. Every subscriber queues in Zenoh (`subscribe`), so no Python runs on Zenoh's threads and one
+# worker thread. Every subscriber of a process that opens its session here queues in Zenoh (`subscribe`: the
+# agents, world, recorder, live server, launcher and fault injector), so no Python runs on Zenoh's threads and one
 # is enough; on 2 cores shared by 3-17 processes, 6+ runtime threads each mostly cost wake-ups (lockstep S3,
 # `bench_lockstep(2, 100.0)`, 5 alternated pairs: 15.5-18.9x with the defaults, 17.2-20.8x with this). The
 # environment variable, if set, wins; it is read when the process first uses Zenoh.
@@ -56,8 +57,8 @@ def add_transport_args(p: argparse.ArgumentParser) -> None:
 def open_session(args: argparse.Namespace, *, is_world: bool = False, user: str = "launch") -> zenoh.Session:
     """The process's session: peer on loopback by default; with --secure-dir, a TLS client of the secure router
     authenticated as --user (default `user`, the process's role)."""
-    # Zenoh hands samples to Python on its own threads; with the default 5 ms GIL switch
-    # interval a callback can wait that long behind the main loop's computation.
+    # Samples reach Python on each subscriber's receiving thread (`subscribe`); with the default 5 ms GIL switch
+    # interval one can wait that long behind the main loop's computation.
     sys.setswitchinterval(1e-4)
     os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)  # before this process first uses Zenoh
     secure_dir = getattr(args, "secure_dir", None)

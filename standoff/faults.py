@@ -175,9 +175,9 @@ def _at_tick(ep: str, run: str, tick: int, fault: Callable[[], None], notes: lis
     `timeout` [s] if it never does, which goes into the cell's `notes`."""
     from protocol.codec import DecodeError, decode
     from protocol.keys import Keys
-    from runtime.transport import open_session
+    from runtime.transport import open_session, subscribe
 
-    reached = threading.Event()  # set on Zenoh's thread: the fault follows the tick at once, not on a poll
+    reached = threading.Event()  # set by the subscriber's receiving thread: the fault follows the tick at once, not on a poll
     # (a lockstep world does ~400 ticks a second: a 50 ms poll put a kill 16 ticks late in one matrix run, 42 in a test)
 
     def on_clock(s: Any) -> None:
@@ -189,10 +189,10 @@ def _at_tick(ep: str, run: str, tick: int, fault: Callable[[], None], notes: lis
 
     ns = argparse.Namespace(connect=[ep], listen=["tcp/127.0.0.1:0"], mode="peer", run=run)
     with open_session(ns) as session:
-        sub = session.declare_subscriber(Keys(run).clock, on_clock)
+        sub = subscribe(session.declare_subscriber, Keys(run).clock, on_clock)
         on_time = reached.wait(timeout)
         fault()  # before the session closes, which takes a while
-        del sub
+        sub.close(1.0)  # the clocks still queued say nothing more
     if not on_time:
         notes.append(f"the world never reached tick {tick} in {timeout:.0f} s: injected then")
 

@@ -39,7 +39,7 @@ from standoff.netns import Hosts
 from standoff.recording import check_file, load_recording, recover
 from standoff.scenario_args import overrides_of
 from standoff.tables import Progress
-from runtime.transport import free_tcp_port, open_session
+from runtime.transport import free_tcp_port, open_session, subscribe
 from simworld.node import STARTUP_TIMEOUT as WORLD_STARTUP_TIMEOUT
 
 log = logging.getLogger("standoff.launch")
@@ -369,7 +369,7 @@ def main(args: argparse.Namespace) -> int:
                 return
             latest["tick"], latest["t"], latest["done"] = c.tick, c.t, latest["done"] or c.done
 
-        clock_sub = watcher.declare_subscriber(Keys(run).clock, on_clock)
+        clock_sub = subscribe(watcher.declare_subscriber, Keys(run).clock, on_clock)
         event_pub = watcher.declare_publisher(Keys(run).event)
         sup = Supervisor(children, argv, logdir, args, lambda ev: event_pub.put(encode(ev, latest["tick"])))
         finish_deadline = None
@@ -400,7 +400,8 @@ def main(args: argparse.Namespace) -> int:
                     late = [c.name for c in sup.running() if not infrastructure(c.name)]
                     log.warning("%s still running %.0f s after the world finished; stopping them", late, FINISH_TIMEOUT)
                     break
-        del clock_sub, event_pub
+        clock_sub.close(1.0)  # [s] the clocks still queued say nothing more
+        del event_pub
     except KeyboardInterrupt:
         reason = "interrupted (Ctrl-C)"
     finally:
