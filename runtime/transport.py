@@ -10,6 +10,7 @@ import argparse
 import atexit
 import logging
 import os
+import random
 import re
 import socket
 import sys
@@ -119,8 +120,37 @@ def subscribe(declare: Callable[..., Any], key: str, on_sample: Callable[[Any], 
     return Receiver(sub, t)
 
 
+EPHEMERAL_RANGE = Path("/proc/sys/net/ipv4/ip_local_port_range")  # Linux: the ports bind(0) and connect() hand out
+FIXED_PORTS = (20000, 32768)  # [first, end) where a fixed port is picked: below Linux's default ephemeral range
+PICKS = 64  # candidates tried before falling back to a port the OS hands out
+
+
+def ephemeral_ports() -> tuple[int, int]:
+    """[first, last] of the ports the kernel hands to bind(0) and outgoing connections (Linux's default if unknown)."""
+    try:
+        lo, hi = (int(v) for v in EPHEMERAL_RANGE.read_text().split())
+        return lo, hi
+    except (OSError, ValueError):
+        return 32768, 60999
+
+
 def free_tcp_port(host: str = "127.0.0.1") -> int:
-    """A port that was free a moment ago (for the launcher's world endpoint)."""
+    """A port that was free a moment ago, for an endpoint other processes are told about before its listener binds
+    it (the launcher's world, a test's). Picked at random below the kernel's ephemeral range: a port bind(0) hands
+    out is back in that range once the test socket closes, and a process listening on port 0 (an agent, the
+    launcher's watcher: all start with the world) or connecting out may get it before the world binds it (it
+    happened: the world's "Address already in use", 2026-12-18). Where the range leaves no room below it, a port
+    bind(0) hands out."""
+    lo = min(FIXED_PORTS[1], ephemeral_ports()[0])
+    rng = random.Random()  # seeded from the OS: processes picking at once pick apart
+    for _ in range(PICKS if lo - FIXED_PORTS[0] >= PICKS else 0):
+        port = rng.randrange(FIXED_PORTS[0], lo)
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            try:
+                s.bind((host, port))
+            except OSError:  # in use (or reserved): another
+                continue
+            return port
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind((host, 0))
         return int(s.getsockname()[1])

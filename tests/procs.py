@@ -123,8 +123,9 @@ def with_text(src: Path, dst: Path, replacements: dict[str, str], append: str = 
 
 
 def free_endpoint() -> str:
-    """A loopback Zenoh endpoint on a port the OS just handed out. Ports are never derived from the test's pid: those
-    fall in the kernel's ephemeral range (32768-60999), where any outgoing connection on the machine may hold them."""
+    """A loopback Zenoh endpoint on a port that was free a moment ago, outside the kernel's ephemeral range
+    (`free_tcp_port`). Ports are never derived from the test's pid: those fall in the ephemeral range (32768-60999),
+    where any outgoing connection or port-0 listener on the machine may hold them."""
     return f"tcp/127.0.0.1:{free_tcp_port()}"
 
 

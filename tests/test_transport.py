@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -15,6 +16,7 @@ import zenoh
 
 from procs import ROOT, free_endpoint, stop_groups
 from runtime.session_config import LEASE_MS, zenoh_config
+from runtime import transport
 from runtime.transport import subscribe
 
 N = 4000  # messages, one a millisecond: the publisher is still sending when the stall ends
@@ -198,3 +200,41 @@ def test_a_process_runs_zenoh_on_one_worker_unless_its_environment_says_otherwis
         assert "app-0" in out["zenoh"] and all(n.startswith("app-") for n in out["zenoh"]), out
     else:
         assert {"rx-0", "rx-1", "tx-0"} <= set(out["zenoh"]), out  # the environment's two rx workers, the rest Zenoh's
+
+
+def test_a_picked_port_is_outside_the_ephemeral_range_so_no_port_0_listener_takes_it_first() -> None:
+    """The launcher tells every process the world's endpoint before the world binds it. A port bind(0) had handed out
+    was free again, and an agent or the watcher listening on port 0 (started with the world) got it first once
+    (the world: "Address already in use"). A picked port is outside the range bind(0) and connect() hand out, and
+    stays free while 300 port-0 listeners open."""
+    lo, hi = transport.ephemeral_ports()
+    picked = {transport.free_tcp_port() for _ in range(20)}
+    assert all(not lo <= p <= hi and p >= 1024 for p in picked), (sorted(picked), lo, hi)
+    assert len(picked) > 1  # random picks: launchers starting at once pick apart
+    port = picked.pop()
+    held: list[socket.socket] = []
+    try:
+        for _ in range(300):
+            s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            held.append(s)
+            s.bind(("127.0.0.1", 0))
+            s.listen()
+            assert s.getsockname()[1] != port
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as world:
+            world.bind(("127.0.0.1", port))
+            world.listen()
+    finally:
+        for s in held:
+            s.close()
+
+
+def test_with_no_room_below_the_ephemeral_range_a_port_the_os_hands_out_is_used(tmp_path: Path,
+                                                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    ranges = tmp_path / "ip_local_port_range"
+    ranges.write_text("1024\t60999\n")  # a machine whose ephemeral range starts low
+    monkeypatch.setattr(transport, "EPHEMERAL_RANGE", ranges)
+    assert transport.ephemeral_ports() == (1024, 60999)
+    port = transport.free_tcp_port()
+    assert 1024 <= port <= 60999
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", port))
