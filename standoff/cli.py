@@ -262,7 +262,8 @@ def build_parser() -> argparse.ArgumentParser:
     fa.add_argument("--json", action="store_true", help="print every cell's results as JSON")
     fa.add_argument("--jobs", type=_positive_int, default=2,
                     help="lockstep link cells run this many at once (default 2; their results are the same at any "
-                         "number: lockstep is deterministic); real-time and process-fault cells always run alone")
+                         "number: lockstep is deterministic); above 1, the real-time clock-offset cells run one by one "
+                         "beside them (which then run at nice +10); process-fault cells always run alone")
     fa.set_defaults(func=lazy("standoff.faults"))
 
     en = sub.add_parser("envelope", help="each law's steady error around a straight target, per speed, beside the bound")

@@ -123,19 +123,26 @@ def cell_config(sc: Scenario, cell: Cell, duration: float, folder: Path) -> Path
 class Run:
     """One cell's processes: the launcher (world, agents, recorder as it is told) and any started by hand."""
 
-    def __init__(self, folder: Path, name: str) -> None:
-        self.folder, self.name = folder, name
+    def __init__(self, folder: Path, name: str, nice: int = 0) -> None:
+        self.folder, self.name, self.nice = folder, name, nice  # nice: added to every process's niceness (inherited)
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
         self.rcs: dict[str, int] = {}
+        self.niceness: dict[str, int] = {}  # who -> the niceness it started with (what the result reports)
 
     def log(self, who: str) -> Path:
         return self.folder / f"{self.name}.{who.replace(':', '').replace(' ', '_')}.log"
 
     def start(self, who: str, argv: list[str]) -> subprocess.Popen[bytes]:
         logf = open(self.log(who), "wb")
+        nice = self.nice
         p = subprocess.Popen(CLI + argv, stdout=logf, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                             start_new_session=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+                             start_new_session=True, env=dict(os.environ, PYTHONUNBUFFERED="1"),
+                             preexec_fn=(lambda: os.nice(nice)) if nice else None)
         self.procs[who] = p
+        try:  # Popen returns once the child has exec'd, so after its preexec_fn
+            self.niceness[who] = os.getpriority(os.PRIO_PROCESS, p.pid)
+        except OSError:  # it has already exited
+            pass
         return p
 
     def signal(self, who: str, sig: int) -> None:
@@ -216,32 +223,48 @@ def _cell_port() -> int:
         return port
 
 
+def beside_lockstep(cell: Cell) -> bool:
+    """A real-time cell whose fault is in its config (a clock offset): it may run beside the deterministic cells
+    when they give way (`BESIDE_NICE`), as make test runs its real-time tests beside the computing ones. A process
+    fault is timed by the wall clock from outside (a kill, a 4 s freeze, a restart 1-3 s later): alone."""
+    return bool(cell.clock_offset or cell.realtime) and not cell.process
+
+
+BESIDE_NICE = 10  # [-] niceness of the deterministic cells' processes while real-time cells run beside them
+
+
 def run_cells(sc: Scenario, todo: list[Cell], configs: dict[str, Path], folder: Path, jobs: int,
               progress: Callable[[int, int], None]) -> list[dict[str, Any]]:
-    """Every cell's result, in the matrix's order: the deterministic ones `jobs` at a time first, then the
+    """Every cell's result, in the matrix's order: the deterministic ones `jobs` at a time first and, with
+    jobs > 1, the real-time clock-offset cells one by one beside them (the deterministic ones at BESIDE_NICE:
+    their results do not depend on the load, and the real-time cells get their cores when they wake); then the
     others one by one (their processes and the wall clock to themselves)."""
     done: dict[str, dict[str, Any]] = {}
     lock = threading.Lock()
 
-    def one(c: Cell) -> None:
+    def one(c: Cell, nice: int = 0) -> None:
         log.info("cell %s: %s", c.name, c.what)
-        res = run_cell(sc, c, configs[c.name], folder)
+        res = run_cell(sc, c, configs[c.name], folder, nice)
         with lock:
             done[c.name] = res
             progress(len(done), len(todo))
 
     progress(0, len(todo))
     together = [c for c in todo if deterministic(c)]
+    beside = [c for c in todo if beside_lockstep(c)] if together and jobs > 1 else []
     if together:
-        with ThreadPoolExecutor(max_workers=jobs, thread_name_prefix="cell") as pool:
-            list(pool.map(one, together))  # list(): re-raises a cell's exception here
+        with ThreadPoolExecutor(max_workers=jobs, thread_name_prefix="cell") as pool, \
+                ThreadPoolExecutor(max_workers=1, thread_name_prefix="cell-rt") as rt:
+            in_turn = rt.submit(lambda: [one(c) for c in beside])
+            list(pool.map(lambda c: one(c, BESIDE_NICE if beside else 0), together))  # list(): re-raises here
+            in_turn.result()
     for c in todo:
         if c.name not in done:
             one(c)
     return [done[c.name] for c in todo]
 
 
-def run_cell(sc: Scenario, cell: Cell, cfg: Path, folder: Path) -> dict[str, Any]:
+def run_cell(sc: Scenario, cell: Cell, cfg: Path, folder: Path, nice: int = 0) -> dict[str, Any]:
     csc = load_scenario(cfg, sc.overrides)
     sets = sc.overrides.args()  # --set changes, given to every process of the cell (and so recorded)
     run = f"faults_{cell.name}".replace(".", "_")
@@ -249,7 +272,7 @@ def run_cell(sc: Scenario, cell: Cell, cfg: Path, folder: Path) -> dict[str, Any
     ep = f"tcp/127.0.0.1:{_cell_port()}"
     net = ["--run", run, "--expect", "world,agents,record", *sets]
     realtime = ["--realtime"] if cell.clock_offset or cell.realtime else []
-    r = Run(folder, cell.name)
+    r = Run(folder, cell.name, nice)
     fault_tick = int(FAULT_AT * csc.ticks)
     notes: list[str] = []
     started = time.time()  # [s] wall clock, so that cells run side by side show it
@@ -310,7 +333,8 @@ def run_cell(sc: Scenario, cell: Cell, cfg: Path, folder: Path) -> dict[str, Any
         except ConfigError as exc:
             notes.append(f"no metrics: {exc}")
     return {"cell": cell.name, "what": cell.what, "bound": cell.bound, "rcs": r.rcs, "complete": complete,
-            "started_at": started, "wall_s": wall, "mode": "real time" if realtime else "lockstep", "duration_s": csc.duration,
+            "started_at": started, "wall_s": wall, "niceness": r.niceness,
+            "mode": "real time" if realtime else "lockstep", "duration_s": csc.duration,
             "summary": summary, "notes": notes, "logs": str(folder)}
 
 
@@ -346,7 +370,7 @@ SECTIONS = {False: "## Lockstep", True: "## Real time"}
 
 
 def markdown(results: list[dict[str, Any]], command: str, sc: Scenario, wall: float, realtime: bool, previous: str = "",
-             jobs: int = 1) -> str:
+             jobs: int = 1, beside: bool = False) -> str:
     """docs/FAULTS.md: one section per mode (lockstep, real time); this run's replaces its own, the other is kept."""
     intro = ("# Fault matrix\n\n"
              f"Scenario `{sc.name}` (seed {sc.seed}), separate processes over Zenoh. Link faults apply to both directions "
@@ -358,7 +382,10 @@ def markdown(results: list[dict[str, Any]], command: str, sc: Scenario, wall: fl
              "the emulated delay competes with real scheduling (the agents step at their own clocks), and each cell is a "
              "cut of the scenario; the clock-offset cells are real time in both sections.\n")
     what = ("Every link cell in real time" if realtime else "Lockstep, except the clock-offset cells (real time)")
-    if jobs > 1:
+    if beside:
+        what += (f"; the clock-offset cells one by one beside the lockstep link cells ({jobs} at a time, at nice "
+                 f"+{BESIDE_NICE}), the process faults alone")
+    elif jobs > 1:
         what += f"; the lockstep link cells {jobs} at a time, every other cell alone"
     L = [SECTIONS[realtime], "",
          f"Generated by `{command}` on {time.strftime('%Y-%m-%d')}, {platform.machine()}, {os.cpu_count()} cores, "
@@ -417,7 +444,8 @@ def main(args: argparse.Namespace) -> int:
         out = Path(args.output)
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(markdown(results, command, sc, wall, rt, out.read_text() if out.exists() else "",
-                                min(jobs, sum(deterministic(c) for c in all_cells))))
+                                min(jobs, sum(deterministic(c) for c in all_cells)),
+                                beside=jobs > 1 and any(map(deterministic, all_cells)) and any(map(beside_lockstep, all_cells))))
         if not args.json:
             print(f"\nwrote {args.output} (logs and recordings in {folder})")
     failed = [r["cell"] for r in results if any(v not in (0, -9) for v in r["rcs"].values())]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 import json
+import os
 import subprocess
 import time
 from pathlib import Path
@@ -186,3 +187,26 @@ def test_link_cells_run_side_by_side_give_the_results_they_give_alone(tmp_path: 
     assert together["delay_double"]["summary"]["uav"]["1"]["counters"]["tuples_discarded"] > 0
     assert "the lockstep link cells 3 at a time" in (d3 / "FAULTS.md").read_text()
     assert "at a time" not in (d1 / "FAULTS.md").read_text()
+
+
+@pytest.mark.serial  # a real-time cell: the wall clock
+def test_with_jobs_the_clock_offset_cells_run_beside_the_lockstep_cells_which_give_way(tmp_path: Path) -> None:
+    """`--jobs 2`: a real-time clock-offset cell runs beside the lockstep link cells (the matrix in less wall time),
+    whose processes run at nice +10 so that the real-time one gets its cores when it wakes; it still hands the role
+    over within the bound, and the table says how the cells ran."""
+    r = subprocess.run(CLI + ["faults", str(ROLES), "--duration", "30", "--only", "baseline,drop_0.3,clock_offset_small",
+                              "--jobs", "2", "--workdir", str(tmp_path), "--json", "-o", str(tmp_path / "FAULTS.md")],
+                       cwd=ROOT, capture_output=True, text=True, timeout=300, start_new_session=True)
+    assert r.returncode == 0, r.stderr[-3000:]
+    cells = {c["cell"]: c for c in json.loads(r.stdout)}
+    rt, lockstep = cells["clock_offset_small"], [cells["baseline"], cells["drop_0.3"]]
+    assert rt["mode"] == "real time" and all(c["mode"] == "lockstep" for c in lockstep)
+    assert rt["started_at"] < min(c["started_at"] + c["wall_s"] for c in lockstep)  # at once
+    base = os.getpriority(os.PRIO_PROCESS, 0)
+    assert all(set(c["niceness"].values()) == {min(19, base + 10)} for c in lockstep), [c["niceness"] for c in lockstep]
+    assert set(rt["niceness"].values()) == {base}
+    s = rt["summary"]
+    assert s["role_changes"] >= 1 and s["tau_within_bound"], (s["role_changes"], s["tau_decision_s"], s["tau_bound_s"])
+    assert all(v == 0 for c in cells.values() for v in c["rcs"].values())
+    assert "the clock-offset cells one by one beside the lockstep link cells (2 at a time, at nice +10)" in \
+        (tmp_path / "FAULTS.md").read_text()
