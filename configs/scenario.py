@@ -684,6 +684,7 @@ def _phasing(t: _Table) -> PhasingParams:
         approach_consensus=t.bool_("approach_consensus", d.approach_consensus),
         shadow_hold=t.num("shadow_hold", d.shadow_hold, lo=0.0),
         shadow_hold_band_deg=t.num("shadow_hold_band_deg", d.shadow_hold_band_deg, lo=0.0, hi=180.0),
+        shadow_queue_band_deg=t.num("shadow_queue_band_deg", d.shadow_queue_band_deg, lo=0.0, hi=180.0),
     )
     if p.sample > p.horizon:
         raise t.err("phasing_sample", f"must be at most phasing_horizon ({p.horizon:g} s), got {p.sample:g}")

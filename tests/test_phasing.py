@@ -182,14 +182,15 @@ def test_the_approach_rule_flies_alike_in_the_agents_and_the_batch_and_moves_a_u
 
 def test_the_approach_rule_lowers_s3s_all_occluded_time_from_random_starts() -> None:
     """S3's random-start dual occlusions lie in the first 60 s (the approach; DESIGN.md "Occlusion-aware
-    phasing"); the same 50 seeds over 120 s with and without the rule: measured 1.10 -> 0.277 s per run."""
+    phasing"); the same 50 seeds over 120 s with and without the rule: measured 1.10 -> 0.162 s per run (0.277 s
+    before the shadow queue and the 24 m/s hold), issue 17's 5 times lower on these seeds."""
     sc = load_scenario(ROOT / "configs" / "s3_occlusion.toml", Overrides(duration=120.0))
     occ, cont = {}, {}
     for mode in ("paper", "occlusion_aware"):
         b = run_batch(sc.with_phasing(mode), 50, 0, Randomise())
         occ[mode] = float(np.mean(np.all(~b.visible, axis=1).sum(1) * sc.dt))
         cont[mode] = float(np.mean(b.fresh.min(1)))
-    assert occ["occlusion_aware"] < 0.3 * occ["paper"] and occ["paper"] > 0.5
+    assert occ["occlusion_aware"] < 0.2 * occ["paper"] and occ["paper"] > 0.5
     assert cont["occlusion_aware"] >= cont["paper"]
 
 
@@ -222,16 +223,50 @@ def test_the_shadow_hold_slows_a_uav_before_a_shadows_entry_edge_only_while_ever
         [-12.0 * (1.0 - 1.0 / 15.0), 0.0])
 
 
+def test_the_shadow_queue_holds_back_only_the_uav_behind_a_peer_that_enters_the_same_shadow() -> None:
+    """phasing.shadow_queue: a UAV short of a wedge's entry edge (within the queue band, behind the obstacle) is
+    slowed against its circling while a heard peer *ahead* of it along the circling is about to enter that wedge or
+    is in it; not while the peer is behind it, past the wedge or not heard, and not once the UAV itself is inside.
+    So of a pair side by side the one ahead goes on and the one behind waits. Both circling directions."""
+    from agents.guidance.phasing import Approach, shadow_queue
+
+    sh = Approach(np.array([[100.0, 0.0]]), np.array([30.0]), push=8.0, push_range=250.0, margin=0.0, consensus=False,
+                  hold=12.0, hold_band=math.radians(15.0), queue_band=math.radians(60.0))
+    half = math.asin(30.0 / 100.0)  # [rad] the wedge's half-width seen from the target at the origin
+    at = lambda beta, r=400.0: r * np.array([math.cos(beta), math.sin(beta)])  # noqa: E731
+    peer = lambda beta: np.array([wrap(beta + math.pi)])  # noqa: E731  its LOS angle to the target
+    heard, unheard = np.ones(1), np.zeros(1)
+    for direction in (1, -1):
+        edge = -direction * half  # the edge a UAV circling in `direction` enters the wedge by
+        short = lambda deg: edge - direction * math.radians(deg)  # noqa: E731  a bearing `deg` short of that edge
+        me = at(short(10.0))
+        q = lambda p, adj=heard, where=me: float(shadow_queue(where, np.zeros(2), sh, direction, p, adj))  # noqa: E731
+        assert q(peer(short(5.0))) == pytest.approx(-direction * 12.0 * (1.0 - 10.0 / 60.0))  # a peer just ahead
+        assert q(peer(0.0)) == pytest.approx(-direction * 12.0 * (1.0 - 10.0 / 60.0))  # a peer inside
+        assert q(peer(short(20.0))) == 0.0  # a peer behind: it waits, not us
+        assert q(peer(-edge + direction * math.radians(5.0))) == 0.0  # a peer past the wedge
+        assert q(peer(short(5.0)), unheard) == 0.0
+        assert q(peer(short(5.0)), where=at(short(70.0))) == 0.0  # we are outside the band
+        assert q(peer(0.0), where=at(0.0)) == 0.0  # we are inside: the push's business
+        assert q(peer(short(5.0)), where=at(short(10.0), 60.0)) == 0.0  # in front of the obstacle
+        # a pair side by side: the one behind holds, the one ahead does not
+        ahead, behind = short(9.0), short(10.0)
+        assert q(peer(ahead), where=at(behind)) < 0.0 if direction == 1 else q(peer(ahead), where=at(behind)) > 0.0
+        assert q(peer(behind), where=at(ahead)) == 0.0
+
+
 def test_the_shadow_hold_keeps_the_last_line_of_sight_open_alike_in_the_agents_and_the_batch() -> None:
     """S3 from the start of Monte Carlo run 16 (seed 0): UAV 2 starts 475 m out and is blind behind
-    obstruction 3 for its first ~45 s while UAV 1 circles into the same shadow. Without the hold both are blind
-    for 10.3 s; with it UAV 1 slows before the shadow until UAV 2 is out (measured 0 s). The agents (in-process)
-    and the batch runner fly it alike."""
+    obstruction 3 for its first ~45 s while UAV 1 circles into the same shadow. Without the hold (nor the queue,
+    which needs its speed) both are blind for 10.2 s; with the defaults UAV 1 slows before the shadow until UAV 2
+    is out (measured 0 s; 0 s too with the hold at 12 m/s and no queue). The agents (in-process) and the batch
+    runner fly it alike."""
     sc = load_scenario(ROOT / "configs" / "s3_occlusion.toml", Overrides(duration=90.0, phasing="occlusion_aware"))
     starts = (((635.9, 77.8), 169.7), ((380.8, 468.4), 109.6))  # [m], [deg]
     sc = replace(sc, uavs=tuple(replace(u, x=p[0], y=p[1], heading=math.radians(h)) for u, (p, h) in zip(sc.uavs, starts)))
+    assert sc.phasing.shadow_hold == 24.0 and sc.phasing.shadow_queue_band_deg == 60.0  # the defaults
     all_blind = {}
-    for hold in (12.0, 0.0):
+    for hold in (24.0, 0.0):
         s = replace(sc, phasing=replace(sc.phasing, shadow_hold=hold))
         tr = run_scenario(s)
         all_blind[hold] = float(np.sum(np.all(~tr.visible, axis=0)) * sc.dt)
@@ -239,4 +274,4 @@ def test_the_shadow_hold_keeps_the_last_line_of_sight_open_alike_in_the_agents_a
         r, _ = tr.range_and_los()
         assert np.max(np.abs(b.r[0] - r)) < 1e-3
     assert all_blind[0.0] > 8.0  # the case is a real one
-    assert all_blind[12.0] < 0.1 * all_blind[0.0]
+    assert all_blind[24.0] < 0.1 * all_blind[0.0]

@@ -12,7 +12,7 @@ import numpy as np
 from agents.geometry import Array, clamp, stack_last, wrap
 from agents.guidance import fields, orbits
 from agents.guidance.params import GuidanceParams
-from agents.guidance.phasing import Approach, Shadows, shadow_hold, shadow_push
+from agents.guidance.phasing import Approach, Shadows, shadow_hold, shadow_push, shadow_queue
 
 
 @dataclass(frozen=True)
@@ -70,12 +70,15 @@ def _approach_terms(rel: Array, g: GuidanceInput, p: GuidanceParams) -> tuple[Ar
     ap = g.approach
     if ap is None:
         return None, None
-    pushes, holds = ap.pushes(), ap.holds() and g.peers_blind is not None
-    if not (pushes or holds):
+    pushes, holds, queues = ap.pushes(), ap.holds() and g.peers_blind is not None, ap.queues()
+    if not (pushes or holds or queues):
         return None, None
     at = Shadows.of(rel, g.target_position, ap)
-    return (shadow_push(rel, g.target_position, ap, at) if pushes else None,
-            shadow_hold(rel, g.target_position, ap, p.direction, g.peers_blind, at) if holds else None)
+    hold = shadow_hold(rel, g.target_position, ap, p.direction, g.peers_blind, at) if holds else None
+    if queues:  # the stronger of the two slow-downs (they act the same way, against the circling)
+        q = shadow_queue(rel, g.target_position, ap, p.direction, g.peer_theta, g.peer_adjacency, at)
+        hold = q if hold is None else np.where(np.abs(q) > np.abs(hold), q, hold)
+    return (shadow_push(rel, g.target_position, ap, at) if pushes else None, hold)
 
 
 def _integral(integral: Array, e: Array, saturated: Array, p: GuidanceParams, dt: float) -> Array:

@@ -51,8 +51,10 @@ class PhasingParams:
     #   angular rate, approach_push / approach_push_range), up to 3 times approach_push
     approach_margin: float = 10.0  # [m] added to the obstacles' radii for it
     approach_consensus: bool = True  # the phase consensus spreads the UAVs from the start of the approach
-    shadow_hold: float = 12.0  # [m/s] while every peer is blind, a UAV about to enter a shadow is slowed by this (0: not)
+    shadow_hold: float = 24.0  # [m/s] while every peer is blind, a UAV about to enter a shadow is slowed by this (0: not)
     shadow_hold_band_deg: float = 15.0  # [deg] ... from this far before the shadow's entry edge (full at the edge)
+    shadow_queue_band_deg: float = 60.0  # [deg] a UAV this far or nearer before a shadow's entry edge is held as well
+    #   while a peer ahead of it is about to enter that shadow (within this band) or is in it: they cross one at a time
 
     @property
     def active(self) -> bool:
@@ -155,6 +157,7 @@ class Approach:
     consensus: bool  # the phase consensus acts from the start of the approach, not only near the circle
     hold: float = 0.0  # [m/s] slow-down before a shadow's entry edge while every peer is blind (0: none)
     hold_band: float = 0.0  # [rad] how far before the edge the slow-down starts
+    queue_band: float = 0.0  # [rad] ... and, this far before it, while a peer ahead enters or is in the shadow (0: not)
 
     @classmethod
     def of(cls, p: PhasingParams, centers: Array, radii: Array) -> "Approach | None":
@@ -162,7 +165,7 @@ class Approach:
         if not p.active:
             return None
         return cls(centers, radii, p.approach_push, p.approach_push_range, p.approach_margin, p.approach_consensus,
-                   p.shadow_hold, math.radians(p.shadow_hold_band_deg))
+                   p.shadow_hold, math.radians(p.shadow_hold_band_deg), math.radians(p.shadow_queue_band_deg))
 
     def pushes(self) -> bool:
         """Whether there is a shadow push to compute (a push speed and at least one obstacle)."""
@@ -171,6 +174,10 @@ class Approach:
     def holds(self) -> bool:
         """Whether there is a shadow hold to compute (a hold speed, a band and at least one obstacle)."""
         return self.hold > 0.0 and self.hold_band > 0.0 and len(self.radii) > 0
+
+    def queues(self) -> bool:
+        """Whether there is a shadow queue to compute (a hold speed, a queue band and at least one obstacle)."""
+        return self.hold > 0.0 and self.queue_band > 0.0 and len(self.radii) > 0
 
 
 @dataclass(frozen=True)
@@ -223,3 +230,24 @@ def shadow_hold(rel: Array, target: Array, sh: Approach, direction: int, peers_b
     before = -direction * s.d - s.half  # (..., k) [rad] > 0: short of the entry edge (along the circling)
     w = clamp(1.0 - before / sh.hold_band, 0.0, 1.0) * (before >= 0.0)
     return -direction * sh.hold * np.minimum((w * s.beyond).sum(-1), 1.0) * peers_blind
+
+
+def shadow_queue(rel: Array, target: Array, sh: Approach, direction: int, peer_theta: Array, peer_adj: Array,
+                 at: Shadows | None = None) -> Array:
+    """Tangential speed [m/s] (...), positive towards increasing bearing, that holds a UAV at rel (..., 2) [m, from
+    the target estimate `target`] back before a shadow's entry edge while a peer *ahead* of it along the circling
+    is about to enter the same shadow (within `sh.queue_band` of its entry edge) or is in it: the two would be
+    hidden together, and a pair that reaches the circle side by side (the consensus has not spread it yet) does
+    just that. The one behind slows, `sh.hold` at the edge fading out `sh.queue_band` before it; the one ahead
+    does not (for it the other is behind), so they cross one at a time and the gap the consensus wants opens.
+    peer_theta (..., m) [rad] the peers' LOS angles to the target (bearing from the target + pi), peer_adj
+    (..., m) > 0 for the peers heard; a peer's range is not known here, so it counts wherever its bearing is."""
+    s = Shadows.of(rel, target, sh) if at is None else at
+    before = -direction * s.d - s.half  # (..., k) [rad], as in shadow_hold
+    o = sh.centers - target[..., None, :]  # (..., k, 2)
+    d_peer = wrap(peer_theta[..., :, None] + math.pi - np.arctan2(o[..., 1], o[..., 0])[..., None, :])  # (..., m, k)
+    before_peer = -direction * d_peer - s.half[..., None, :]
+    ahead = ((before_peer >= -2.0 * s.half[..., None, :]) & (before_peer <= sh.queue_band)
+             & (before_peer < before[..., None, :]) & (peer_adj[..., :, None] > 0.0)).any(-2)  # (..., k)
+    w = clamp(1.0 - before / sh.queue_band, 0.0, 1.0) * (before >= 0.0) * ahead
+    return -direction * sh.hold * np.minimum((w * s.beyond).sum(-1), 1.0)
