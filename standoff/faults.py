@@ -233,6 +233,11 @@ def beside_lockstep(cell: Cell) -> bool:
 BESIDE_NICE = 10  # [-] niceness of the deterministic cells' processes while real-time cells run beside them
 
 
+def beside_cells(cells: list[Cell], jobs: int) -> list[Cell]:
+    """The cells that run beside the deterministic ones: with jobs > 1 and any deterministic cell to run beside."""
+    return [c for c in cells if beside_lockstep(c)] if jobs > 1 and any(map(deterministic, cells)) else []
+
+
 def run_cells(sc: Scenario, todo: list[Cell], configs: dict[str, Path], folder: Path, jobs: int,
               progress: Callable[[int, int], None]) -> list[dict[str, Any]]:
     """Every cell's result, in the matrix's order: the deterministic ones `jobs` at a time first and, with
@@ -251,7 +256,7 @@ def run_cells(sc: Scenario, todo: list[Cell], configs: dict[str, Path], folder: 
 
     progress(0, len(todo))
     together = [c for c in todo if deterministic(c)]
-    beside = [c for c in todo if beside_lockstep(c)] if together and jobs > 1 else []
+    beside = beside_cells(todo, jobs)
     if together:
         with ThreadPoolExecutor(max_workers=jobs, thread_name_prefix="cell") as pool, \
                 ThreadPoolExecutor(max_workers=1, thread_name_prefix="cell-rt") as rt:
@@ -445,7 +450,7 @@ def main(args: argparse.Namespace) -> int:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(markdown(results, command, sc, wall, rt, out.read_text() if out.exists() else "",
                                 min(jobs, sum(deterministic(c) for c in all_cells)),
-                                beside=jobs > 1 and any(map(deterministic, all_cells)) and any(map(beside_lockstep, all_cells))))
+                                beside=bool(beside_cells(all_cells, jobs))))
         if not args.json:
             print(f"\nwrote {args.output} (logs and recordings in {folder})")
     failed = [r["cell"] for r in results if any(v not in (0, -9) for v in r["rcs"].values())]

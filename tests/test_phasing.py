@@ -251,7 +251,7 @@ def test_the_shadow_queue_holds_back_only_the_uav_behind_a_peer_that_enters_the_
         assert q(peer(short(5.0)), where=at(short(10.0), 60.0)) == 0.0  # in front of the obstacle
         # a pair side by side: the one behind holds, the one ahead does not
         ahead, behind = short(9.0), short(10.0)
-        assert q(peer(ahead), where=at(behind)) < 0.0 if direction == 1 else q(peer(ahead), where=at(behind)) > 0.0
+        assert -direction * q(peer(ahead), where=at(behind)) > 0.0  # against the circling
         assert q(peer(behind), where=at(ahead)) == 0.0
 
 

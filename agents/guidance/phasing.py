@@ -187,6 +187,7 @@ class Shadows:
 
     d: Array  # (..., k) [rad] the UAV's bearing from the target, from the wedge's centre line
     half: Array  # (..., k) [rad] the wedge's half-width
+    centre: Array  # (..., k) [rad] the wedge's centre line: the obstacle's bearing from the target
     beyond: Array  # (..., k) [-] how far past the obstacle: 0 in front of it, ramping to 1 over 50 m behind it
     r: Array  # (...) [m] the UAV's range from the target
 
@@ -199,7 +200,14 @@ class Shadows:
         beta = np.arctan2(rel[..., 1], rel[..., 0])[..., None]  # (..., 1) bearing of the UAV from the target
         r = np.hypot(rel[..., 0], rel[..., 1])
         beyond = clamp((r[..., None] - dist - sh.radii) / 50.0, 0.0, 1.0)
-        return cls(wrap(beta - np.arctan2(o[..., 1], o[..., 0])), half, beyond, r)
+        centre = np.arctan2(o[..., 1], o[..., 0])
+        return cls(wrap(beta - centre), half, centre, beyond, r)
+
+
+def short_of_entry(d: Array, half: Array, direction: int) -> Array:
+    """[rad] > 0: how far a bearing d from a wedge's centre line (as `Shadows.d`) is short of the edge a UAV
+    circling in `direction` (+1 CCW) enters the wedge of half-width `half` by; in [-2 half, 0] inside it; below, past it."""
+    return -direction * d - half
 
 
 def shadow_push(rel: Array, target: Array, sh: Approach, at: Shadows | None = None) -> Array:
@@ -227,9 +235,15 @@ def shadow_hold(rel: Array, target: Array, sh: Approach, direction: int, peers_b
     approach like the push, because the UAV that would close the last line of sight is usually the one already
     on the circle."""
     s = Shadows.of(rel, target, sh) if at is None else at
-    before = -direction * s.d - s.half  # (..., k) [rad] > 0: short of the entry edge (along the circling)
+    before = short_of_entry(s.d, s.half, direction)  # (..., k) [rad]
     w = clamp(1.0 - before / sh.hold_band, 0.0, 1.0) * (before >= 0.0)
-    return -direction * sh.hold * np.minimum((w * s.beyond).sum(-1), 1.0) * peers_blind
+    return _slow_down(sh, direction, w, s) * peers_blind
+
+
+def _slow_down(sh: Approach, direction: int, w: Array, s: Shadows) -> Array:
+    """The hold's tangential speed [m/s] (...) for weights w (..., k) per wedge: `sh.hold` against the circling at
+    full weight, behind the obstacles only, at most once however many wedges ask."""
+    return -direction * sh.hold * np.minimum((w * s.beyond).sum(-1), 1.0)
 
 
 def shadow_queue(rel: Array, target: Array, sh: Approach, direction: int, peer_theta: Array, peer_adj: Array,
@@ -243,11 +257,11 @@ def shadow_queue(rel: Array, target: Array, sh: Approach, direction: int, peer_t
     peer_theta (..., m) [rad] the peers' LOS angles to the target (bearing from the target + pi), peer_adj
     (..., m) > 0 for the peers heard; a peer's range is not known here, so it counts wherever its bearing is."""
     s = Shadows.of(rel, target, sh) if at is None else at
-    before = -direction * s.d - s.half  # (..., k) [rad], as in shadow_hold
-    o = sh.centers - target[..., None, :]  # (..., k, 2)
-    d_peer = wrap(peer_theta[..., :, None] + math.pi - np.arctan2(o[..., 1], o[..., 0])[..., None, :])  # (..., m, k)
-    before_peer = -direction * d_peer - s.half[..., None, :]
-    ahead = ((before_peer >= -2.0 * s.half[..., None, :]) & (before_peer <= sh.queue_band)
-             & (before_peer < before[..., None, :]) & (peer_adj[..., :, None] > 0.0)).any(-2)  # (..., k)
+    before = short_of_entry(s.d, s.half, direction)  # (..., k) [rad]
+    d_peer = wrap(peer_theta[..., :, None] + math.pi - s.centre[..., None, :])  # (..., m, k) peers' bearings, as s.d
+    before_peer = short_of_entry(d_peer, s.half[..., None, :], direction)
+    # ahead of us and not past the wedge (nearer than the band too, since we are within it where w > 0), heard
+    ahead = ((before_peer >= -2.0 * s.half[..., None, :]) & (before_peer < before[..., None, :])
+             & (peer_adj[..., :, None] > 0.0)).any(-2)  # (..., k)
     w = clamp(1.0 - before / sh.queue_band, 0.0, 1.0) * (before >= 0.0) * ahead
-    return -direction * sh.hold * np.minimum((w * s.beyond).sum(-1), 1.0)
+    return _slow_down(sh, direction, w, s)
