@@ -27,8 +27,9 @@ import numpy as np
 import zenoh
 
 from agents.agent import Agent
+from agents.estimation import FilteredTarget
 from agents.guidance import GuidanceInput, GuidanceParams, guidance_step
-from protocol.messages import Pose, SensorReading, TargetState
+from protocol.messages import Pose, SensorReading, TargetShare, TargetState
 from simworld.vehicle import VehicleState, step_vehicle
 from configs.scenario import load_scenario
 from standoff.formations import with_n_uavs
@@ -50,16 +51,29 @@ def bench_runner(seconds: float = 200.0) -> dict[str, float]:
     return {"inprocess_speed_factor": seconds / wall, "inprocess_wall_s": wall, "simulated_s": seconds}
 
 
-def bench_agent_tick(ticks: int = 4000) -> float:
-    """Mean wall time of one Agent.step (decision + guidance) [us]."""
+def bench_agent_tick(ticks: int = 4000, model: str = "raw") -> float:
+    """Mean wall time of one Agent.step (decision + guidance) [us]. With a target filter (`model` cv, ct, imm) the
+    target moves, and every other tick brings an own reading (10 Hz) and, between them, a peer's share."""
     sc = load_scenario(CONFIGS / "s3_occlusion.toml")
+    if model != "raw":
+        sc = sc.with_filter(model)
     agent = Agent(agent_config(sc, 1))
+    v_t = 0.0 if model == "raw" else 2.0  # [m/s] the target's speed, east (raw: as this bench always measured it)
+    shares: dict[int, tuple[TargetShare, ...]] = {}
+    if model != "raw":  # the peer's shares, made before the clock starts: only agent 1's work is timed
+        peer = FilteredTarget(2, sc.target_filter)
+        for k in range(1, ticks, 2):
+            t = k * sc.dt
+            peer.put_own(TargetState(t, 1000.0 + v_t * t + 0.5, 0.3, 2.0, 0.0, 2))
+            share = peer.share(t)
+            assert share is not None
+            shares[k] = (TargetShare(2, k, t, share),)
     t0 = time.perf_counter()
     for k in range(ticks):
         t = k * sc.dt
         pose = Pose(1, k, t, 900.0 + 0.1 * k, 200.0, 0.3, 15.0)
-        sensor = SensorReading(1, k, TargetState(t, 1000.0, 0.0, 2.0, 0.0, 1)) if k % 2 == 0 else None
-        agent.step(k, t, pose, sensor, ())
+        sensor = SensorReading(1, k, TargetState(t, 1000.0 + v_t * t, 0.0, 2.0, 0.0, 1)) if k % 2 == 0 else None
+        agent.step(k, t, pose, sensor, shares.get(k, ()))
     return (time.perf_counter() - t0) / ticks * 1e6
 
 
@@ -277,6 +291,7 @@ def main(args: argparse.Namespace) -> int:
         **lat,
         **put,
         "agent_tick_us": bench_agent_tick(),
+        "agent_tick_imm_us": bench_agent_tick(model="imm"),
         "decode_us": bench_decode(),
         "batch_uav_steps_per_s": bench_batch(),
         "lockstep_scaling": {str(n): v for n, v in scaling.items()},
@@ -308,7 +323,8 @@ def main(args: argparse.Namespace) -> int:
         f"express (as the processes publish) {res['put_express_us']:.1f} us, batched {res['put_batched_us']:.1f} us |\n"
         f"| in-process runner, S3 (2 UAVs, 20 Hz), simulated s per wall s | {res['inprocess_speed_factor']:.1f} x real time "
         f"({res['simulated_s']:.0f} s in {res['inprocess_wall_s']:.2f} s) |\n"
-        f"| one agent tick (decision + guidance, Agent.step) | {res['agent_tick_us']:.0f} us |\n"
+        f"| one agent tick (decision + guidance, Agent.step) | {res['agent_tick_us']:.0f} us "
+        f"(with the imm target filter, a reading and a peer's share every 0.1 s: {res['agent_tick_imm_us']:.0f} us) |\n"
         "| decoding one validated message (codec) | " + ", ".join(f"{k} {v:.1f} us" for k, v in res["decode_us"].items()) + " |\n"
         f"| batched guidance + vehicle (4096 UAVs per numpy call) | {res['batch_uav_steps_per_s']:.3g} UAV-steps/s |\n\n"
         "\nLockstep tick cost with the number of agents (S3 obstacles and target, 30 s simulated, no recorder; complete graph up to 8):\n\n"

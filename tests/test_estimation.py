@@ -19,6 +19,8 @@ from agents.estimation import (
     pack_cov,
     unpack_cov,
 )
+from agents.estimation import imm, single
+from agents.estimation.update import fuse_share, own_update
 from protocol.codec import decode, encode
 from protocol.messages import TargetShare, TargetState
 
@@ -368,3 +370,54 @@ def test_over_noise_seeds_imm_beats_cv_under_every_s5_canopy() -> None:
     print({m: {s: (round(mean[m][s], 1), round(max(r[s] for r in runs[m]), 1)) for s in spans} for m in runs})
     assert all(mean["imm"][s] < mean["cv"][s] for s in spans)
     assert mean["imm"]["C"] < 15.0 < 25.0 < mean["cv"]["C"]
+
+
+def random_track(rng: np.random.Generator, p: FilterParams, turn: float) -> imm.Track:
+    """A track of p's shape with random modes, states (turn rate `turn` in every mode of a 5-state) and covariances."""
+    M, n = len(p.modes), p.dim
+    mu = rng.dirichlet(np.ones(M))
+    x = rng.normal(0.0, 20.0, size=(M, n))
+    x[:, 2:4] = rng.normal(0.0, 3.0, size=(M, 2))
+    if n == 5:
+        x[:, 4] = turn
+    A = rng.normal(size=(M, n, n))
+    return imm.Track(mu, x, A @ np.swapaxes(A, -1, -2) + 0.5 * np.eye(n))
+
+
+def assert_tracks_close(a: imm.Track, b: imm.Track) -> None:
+    for u, v in zip(a, b):
+        assert np.shape(u) == np.shape(v) and np.allclose(u, v, rtol=1e-9, atol=1e-9), (u, v)
+
+
+@pytest.mark.parametrize("model", ["cv", "ct", "imm"])
+def test_the_agents_one_track_filter_computes_what_the_vectorised_one_does(model: str) -> None:
+    """agents/estimation/single.py (the agent's path, on floats) against update.py over imm.py (the batch's, and the
+    definitions) on random tracks: predictions over no time, a tick and a blind stretch, through zero and small turn
+    rates; an own update near the track, far from it (a restart) and without a track; a share fused, adopted without
+    a track, adopted outside the gate when our sensor is stale, refused when it is fresh."""
+    p = FilterParams(model=model, sigma_pos=6.0)
+    rng = np.random.default_rng(11)
+    one = np.array(True)
+    for trial in range(40):
+        tr = random_track(rng, p, turn=(0.0, 1e-7, 0.02, -0.3)[trial % 4])
+        for dt in (0.0, 0.05, 0.1, 3.0, 30.0):
+            assert_tracks_close(single.predict(tr, dt, p), imm.predict(tr, np.array(dt), p))
+        for got, want in zip(single.combine(tr), imm.combine(tr)):
+            assert np.allclose(got, want, rtol=1e-9, atol=1e-9)
+        xc = imm.combine(tr)[0]
+        for z, t_f in (((xc[0] + 3.0, xc[1] - 2.0), 9.9), ((xc[0] + 900.0, xc[1]), 9.9), ((1.0, 2.0), -math.inf)):
+            speed, heading = float(rng.uniform(0.0, 4.0)), float(rng.uniform(-3.0, 3.0))
+            got = single.own_update(tr, t_f, 10.0, z, speed, heading, p)
+            want = own_update(tr, np.array(t_f), one, 10.0, np.array(z), np.array(speed), np.array(heading), p)
+            assert_tracks_close(got[0], want[0])
+            assert got[1] == float(want[1]) and got[2] == bool(want[2])
+        near = random_track(rng, p, turn=0.01)._replace(x=tr.x + rng.normal(0.0, 0.5, size=tr.x.shape))
+        far = near._replace(x=near.x + np.array([500.0, 0.0, 0.0, 0.0, 0.0][:p.dim]))
+        for share, t_f, last_own in ((near, 9.9, 9.9), (near, -math.inf, -math.inf), (far, 9.9, 5.0), (far, 9.9, 9.9)):
+            got = single.fuse_share(tr, t_f, last_own, share, 10.0, p)
+            want = fuse_share(tr, np.array(t_f), np.array(last_own), share, np.array(10.0), one, p)
+            assert got[2] == bool(want[2]) and got[1] == float(want[1])
+            assert_tracks_close(got[0], want[0])
+    # A mode held at probability 0 whose likelihood is the larger by far: weighed in logs, not 0/0 (nan) as before
+    for reweight in (imm._reweight, lambda mu, ll: single._reweight(mu, list(ll))):
+        assert np.array_equal(reweight(np.array([1.0, 0.0]), np.array([-2000.0, 0.0])), [1.0, 0.0])

@@ -132,7 +132,13 @@ def combine(tr: Track) -> tuple[Array, Array]:
 def _reweight(mu: Array, loglik: Array) -> Array:
     ll = loglik - loglik.max(-1, keepdims=True)
     w = mu * np.exp(ll)
-    return w / w.sum(-1, keepdims=True)
+    s = w.sum(-1, keepdims=True)
+    if not np.all(s > 0):  # the likeliest mode is one held at probability 0: weigh in logs there (0/0 before)
+        with np.errstate(divide="ignore"):
+            lw = np.log(mu) + loglik
+        w = np.where(s > 0, w, np.exp(lw - lw.max(-1, keepdims=True)))
+        s = w.sum(-1, keepdims=True)
+    return w / s
 
 
 def update_position(tr: Track, z: Array, p: FilterParams) -> tuple[Track, Array]:

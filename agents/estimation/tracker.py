@@ -4,7 +4,8 @@ It offers the interface of agents/decision/targets.TargetStore (put_own, put_sha
 select), so the agent steers on either without knowing which. The state is kept at the
 time of its newest information and predicted to "now" on demand; nothing is integrated
 while nothing arrives, so an agent whose every peer is occluded keeps orbiting the
-prediction while its uncertainty (position_sigma) grows.
+prediction while its uncertainty (position_sigma) grows. The updates are agents/estimation/single.py's,
+the one-track twins of update.py's vectorised ones (numpy's per-call cost on one track, DESIGN.md).
 """
 from __future__ import annotations
 
@@ -12,10 +13,10 @@ import math
 
 import numpy as np
 
-from agents.estimation import imm
+from agents.estimation import imm, single
 from agents.estimation.cv import FilterParams, position_sigma
 from agents.estimation.fusion import pack_cov, unpack_cov
-from agents.estimation.update import fuse_share, own_update, share_state
+from agents.estimation.update import share_state
 from agents.geometry import Array
 from agents.timing import age
 from protocol.messages import SOURCE_NONE, SOURCE_OWN, SOURCE_PREDICTED, SOURCE_SHARED, TargetState
@@ -39,8 +40,8 @@ class FilteredTarget:
         assert self.track is not None
         key = (t, self._version)
         if self._memo is None or self._memo[0] != key:  # select, sigma and share ask for the same time
-            tr = imm.predict(self.track, np.array(age(t, self.t)), self.p)
-            self._memo = (key, (tr, *imm.combine(tr)))
+            tr = single.predict(self.track, age(t, self.t), self.p)
+            self._memo = (key, (tr, *single.combine(tr)))
         return self._memo[1]
 
     def _state(self) -> imm.Track:
@@ -55,10 +56,9 @@ class FilteredTarget:
     def put_own(self, ts: TargetState) -> None:
         if self.track is not None and ts.t < self.t:
             return  # older than what the filter holds: nothing to add
-        self.track, t_f, restarted = own_update(self._state(), np.array(self.t), np.array(True), ts.t,
-                                                np.array([ts.x, ts.y]), np.array(ts.speed), np.array(ts.heading), self.p)
+        self.track, self.t, restarted = single.own_update(self._state(), self.t, ts.t, (ts.x, ts.y), ts.speed,
+                                                          ts.heading, self.p)
         self.restarts += int(restarted)
-        self.t = float(t_f)
         self._version += 1
         self.last_own = max(self.last_own, ts.t)
 
@@ -82,12 +82,11 @@ class FilteredTarget:
             start = imm.start(np.array([ts.x, ts.y]), np.array(ts.speed), np.array(ts.heading), self.p)
             x2, P2 = start.x[0], start.P[0]
         share = share_state(x2, P2, mu2, self.p)
-        tr, t_f, used = fuse_share(self._state(), np.array(self.t), np.array(self.last_own), share,
-                                   np.array(ts.t), np.array(True), self.p)
+        tr, t_f, used = single.fuse_share(self._state(), self.t, self.last_own, share, ts.t, self.p)
         if not used:
             self.shares_rejected += 1  # outside the gate while we see it ourselves: trust our sensor
             return False
-        self.track, self.t = tr, float(t_f)
+        self.track, self.t = tr, t_f
         self._version += 1
         self.last_shared = max(self.last_shared, ts.t)
         return True
