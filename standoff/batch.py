@@ -286,7 +286,8 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
             send = meas_ok & observable & (~slave | mode_dual | ~peer_all)
         if send.any():
             if filtered:
-                pending_share = (send, imm.predict(ftr, np.maximum(t - f_t, 0.0), fp), np.full((N, n), t))
+                dt_f = np.where(np.isfinite(f_t), np.maximum(t - f_t, 0.0), 0.0)  # no track: any (inf gave nan warnings)
+                pending_share = (send, imm.predict(ftr, dt_f, fp), np.full((N, n), t))
             else:
                 pending_share = (send, np.stack([np.full((N, n), t), mx, my, ms, mh], -1), np.zeros(0))
 

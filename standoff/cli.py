@@ -133,9 +133,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     mc = sub.add_parser("montecarlo", help="N randomised runs vectorised in numpy: statistics table and histograms")
     mc.add_argument("config", help="scenario TOML file")
-    mc.add_argument("--runs", type=_positive_int, default=100, help="runs per guidance law (default 100)")
+    mc.add_argument("--runs", type=_positive_int, default=100, help="runs per variant (default 100)")
     mc.add_argument("--guidance", help="law, or laws to compare on identical seeds, comma-separated (e.g. vvf,lvf)")
-    add_scenario_args(mc, duration=False)
+    add_scenario_args(mc, duration=False, compare=True)
     mc.add_argument("--seed", type=int, default=0, help="base seed of the start states and sensor noise")
     mc.add_argument("--start-jitter", type=float, default=100.0, metavar="M", help="UAV starts drawn in a disc of this radius [m]")
     mc.add_argument("--heading-jitter", type=float, default=180.0, metavar="DEG", help="start headings within +- this [deg]")

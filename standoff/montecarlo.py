@@ -154,20 +154,68 @@ def statistics(per_run: list[dict[str, float | None]]) -> dict[str, dict[str, An
     return out
 
 
-def stats_table(stats_by_law: dict[str, dict[str, dict[str, Any]]]) -> str:
-    """One row per metric and law: mean, median, p5, p95, 95 % CI, defined-in."""
+def paired(base: list[dict[str, float | None]], other: list[dict[str, float | None]]) -> dict[str, dict[str, Any]]:
+    """`other` against `base` run by run (the same seeds: start states and sensor noise): per metric, over the runs
+    where both define it, the mean difference other - base with a 95 % bootstrap interval of it (resampling runs,
+    so what the runs share cancels), in how many runs it is larger and smaller, and base / other for the mean and
+    the p95 (None where other's is 0), and both sides' mean and p95."""
+    out: dict[str, dict[str, Any]] = {}
+    for key in METRICS:
+        pairs = np.array([(a[key], b[key]) for a, b in zip(base, other) if a.get(key) is not None and b.get(key) is not None],
+                         dtype=float).reshape(-1, 2)
+        if not len(pairs):
+            out[key] = {"n": 0, "of": len(base)}
+            continue
+        a, b = pairs[:, 0], pairs[:, 1]
+        d = b - a
+        out[key] = {"n": int(d.size), "of": len(base), "mean_difference": float(d.mean()), "ci95": list(mean_ci95(d)),
+                    "larger": int(np.sum(d > 0)), "smaller": int(np.sum(d < 0)),
+                    "means": [float(a.mean()), float(b.mean())],
+                    "p95s": [float(np.percentile(a, 95)), float(np.percentile(b, 95))],
+                    "mean_ratio": _ratio(a.mean(), b.mean()), "p95_ratio": _ratio(np.percentile(a, 95), np.percentile(b, 95))}
+    return out
+
+
+def _ratio(x: float, y: float) -> float | None:
+    return float(x / y) if y != 0 else None
+
+
+def paired_table(base: str, paired_by_variant: dict[str, dict[str, dict[str, Any]]]) -> str:
+    """One row per metric and variant: the run-by-run comparison with `base` (`paired`)."""
+    from standoff.tables import table
+
+    def ratio(v: float | None, of: float) -> str:
+        return f"{v:.3g}" if v is not None else "inf" if of > 0 else "—"  # None: the variant's is 0 (and the base's?)
+
+    rows = []
+    for key, (label, unit) in METRICS.items():
+        for variant, pr in paired_by_variant.items():
+            p = pr[key]
+            if not p["n"]:
+                rows.append([f"{label} [{unit}]", variant, "—", "—", "—", "—", f"0/{p['of']}"])
+                continue
+            rows.append([f"{label} [{unit}]", variant, f"{p['mean_difference']:+.3g}",
+                         f"{p['ci95'][0]:+.3g} .. {p['ci95'][1]:+.3g}", f"{p['larger']} / {p['smaller']}",
+                         f"{ratio(p['mean_ratio'], p['means'][0])} / {ratio(p['p95_ratio'], p['p95s'][0])}",
+                         f"{p['n']}/{p['of']}"])
+    return table(["metric", f"against {base}", "mean difference", "95% CI", "runs larger / smaller",
+                  f"{base} / it: mean, p95", "runs"], rows)
+
+
+def stats_table(stats_by_variant: dict[str, dict[str, dict[str, Any]]]) -> str:
+    """One row per metric and variant: mean, median, p5, p95, 95 % CI, defined-in."""
     from standoff.tables import table
 
     rows = []
     for key, (label, unit) in METRICS.items():
-        for law, st in stats_by_law.items():
+        for variant, st in stats_by_variant.items():
             s = st[key]
             if not s["n"]:
-                rows.append([f"{label} [{unit}]", law, "—", "—", "—", "—", "—", f"0/{s['of']}"])
+                rows.append([f"{label} [{unit}]", variant, "—", "—", "—", "—", "—", f"0/{s['of']}"])
                 continue
-            rows.append([f"{label} [{unit}]", law, f"{s['mean']:.3g}", f"{s['median']:.3g}", f"{s['p5']:.3g}",
+            rows.append([f"{label} [{unit}]", variant, f"{s['mean']:.3g}", f"{s['median']:.3g}", f"{s['p5']:.3g}",
                          f"{s['p95']:.3g}", f"{s['ci95'][0]:.3g} .. {s['ci95'][1]:.3g}", f"{s['n']}/{s['of']}"])
-    return table(["metric", "law", "mean", "median", "p5", "p95", "95% CI of mean", "runs"], rows)
+    return table(["metric", "variant", "mean", "median", "p5", "p95", "95% CI of mean", "runs"], rows)
 
 
 def histograms(per_run_by_law: dict[str, list[dict[str, float | None]]], path: Path, title: str) -> Path:
@@ -201,30 +249,61 @@ def histograms(per_run_by_law: dict[str, list[dict[str, float | None]]], path: P
     return save_figure(fig, path)
 
 
+def variants(args: Any, configured_law: str) -> dict[str, dict[str, str | None]]:
+    """The variants to run on the same seeds: every combination of the laws (--guidance), filters (--filter) and
+    phasings (--phasing) named, labelled by the values that differ between them (the law when nothing does)."""
+    laws = [x.strip() for x in args.guidance.split(",")] if args.guidance else [configured_law]
+    filters: tuple[str | None, ...] = args.filter if isinstance(args.filter, tuple) else (args.filter,)
+    phasings: tuple[str | None, ...] = args.phasing if isinstance(args.phasing, tuple) else (args.phasing,)
+    out: dict[str, dict[str, str | None]] = {}
+    for law in laws:  # (a law the scenario cannot batch is refused by montecarlo(), before any worker starts)
+        for f in filters:
+            for ph in phasings:
+                shown = [v for v, many in ((law, len(laws) > 1), (f, len(filters) > 1), (ph, len(phasings) > 1)) if many]
+                out[" ".join(x for x in shown if x) or law] = {"law": law, "target_filter": f, "phasing": ph}
+    return out
+
+
 def main(args: Any) -> int:
-    """CLI entry: run every requested law on the same seeds, print the table, write JSON + PNG."""
+    """CLI entry: run every requested variant on the same seeds, print the tables, write JSON + PNG."""
     from configs.scenario import load_scenario
     from standoff.scenario_args import overrides_of
     from standoff.tables import Progress
 
-    sc = load_scenario(args.config, overrides_of(args))  # --duration, --set, --filter, --phasing
-    laws = [x.strip() for x in args.guidance.split(",")] if args.guidance else [sc.uavs[0].guidance.law]
+    base = overrides_of(args)  # --duration, --set, and --filter / --phasing where they name one value
+    sc = load_scenario(args.config, base)
+    todo = variants(args, sc.uavs[0].guidance.law)
     rnd = Randomise(start_jitter=args.start_jitter, heading_jitter=math.radians(args.heading_jitter))
     per_run: dict[str, list[dict[str, float | None]]] = {}
-    for law in laws:
-        per_run[law] = montecarlo(sc, args.runs, args.seed, law, rnd,
-                                  args.workers, args.chunk, Progress(f"{sc.name} {law} x{args.runs}"))
-    stats = {law: statistics(pr) for law, pr in per_run.items()}
-    print(f"{sc.name}: {args.runs} runs per law, seed {args.seed}, start jitter {rnd.start_jitter:g} m, "
-          f"heading jitter +-{args.heading_jitter:g} deg, filter {sc.target_filter.model}, "
-          f"phasing {sc.phasing.mode}\n")
+    scenarios = {}
+    for name, v in todo.items():
+        sv = load_scenario(args.config, replace(base, target_filter=v["target_filter"] or base.target_filter,
+                                                phasing=v["phasing"] or base.phasing))
+        scenarios[name] = sv
+        per_run[name] = montecarlo(sv, args.runs, args.seed, v["law"], rnd,
+                                   args.workers, args.chunk, Progress(f"{sc.name} {name} x{args.runs}"))
+    stats = {name: statistics(pr) for name, pr in per_run.items()}
+    first, *others = per_run
+    pairs = {name: paired(per_run[first], per_run[name]) for name in others}
+    kinds = {"target_filter": list(dict.fromkeys(s.target_filter.model for s in scenarios.values())),
+             "phasing": list(dict.fromkeys(s.phasing.mode for s in scenarios.values()))}
+    shown = {key: v[0] if len(v) == 1 else ",".join(v) for key, v in kinds.items()}
+    print(f"{sc.name}: {args.runs} runs per variant, seed {args.seed}, start jitter {rnd.start_jitter:g} m, "
+          f"heading jitter +-{args.heading_jitter:g} deg, filter {shown['target_filter']}, phasing {shown['phasing']}\n")
     print(stats_table(stats))
+    if pairs:
+        print(f"\nRun by run against {first} (the same start states and sensor noise):\n")
+        print(paired_table(first, pairs))
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     (out / "montecarlo.json").write_text(json.dumps(
         {"scenario": sc.name, "runs": args.runs, "seed": args.seed, "randomise": asdict(rnd),
-         "target_filter": sc.target_filter.model, "phasing": sc.phasing.mode, "overrides": sc.overrides.args(),
-         "statistics": stats, "per_run": per_run}, indent=1))
-    png = histograms(per_run, out / "histograms.png", f"{sc.name}: {args.runs} runs per law")
+         "target_filter": kinds["target_filter"][0] if len(kinds["target_filter"]) == 1 else kinds["target_filter"],
+         "phasing": kinds["phasing"][0] if len(kinds["phasing"]) == 1 else kinds["phasing"],
+         "overrides": sc.overrides.args(),
+         "variants": {name: {"law": todo[name]["law"], "target_filter": scenarios[name].target_filter.model,
+                             "phasing": scenarios[name].phasing.mode} for name in todo},
+         "statistics": stats, "per_run": per_run, "paired": {"against": first, "variants": pairs}}, indent=1))
+    png = histograms(per_run, out / "histograms.png", f"{sc.name}: {args.runs} runs per variant")
     print(f"\nwrote {out / 'montecarlo.json'} and {png}")
     return 0

@@ -15,7 +15,7 @@ from procs import CLI, ROOT
 from standoff.batch import Randomise, run_batch
 from configs.scenario import load_scenario
 from standoff.metrics import summarize
-from standoff.montecarlo import montecarlo, statistics
+from standoff.montecarlo import montecarlo, paired, statistics
 from standoff.runner import run_scenario
 
 CONFIGS = ROOT / "configs"
@@ -95,6 +95,42 @@ def test_statistics_of_known_values() -> None:
     assert s["role_changes"] == {"n": 0, "of": 100}  # never defined: no made-up numbers
 
 
+def test_paired_statistics_of_known_values() -> None:
+    """Run by run: only runs where both sides define a metric; the difference's mean and interval; the ratios."""
+    base = [{"all_occluded_s": v} for v in (1.0, 2.0, 3.0, None, 6.0)]
+    other = [{"all_occluded_s": v} for v in (0.5, 1.0, 1.5, 4.0, None)]
+    p = paired(base, other)["all_occluded_s"]  # type: ignore[arg-type]
+    assert p["n"] == 3 and p["of"] == 5 and p["mean_difference"] == pytest.approx(-1.0)
+    assert p["ci95"][0] <= -1.0 <= p["ci95"][1] and p["ci95"][1] < 0.0  # halving each run: never a positive bound
+    assert (p["larger"], p["smaller"]) == (0, 3) and p["means"] == pytest.approx([2.0, 1.0])
+    assert p["mean_ratio"] == pytest.approx(2.0) and p["p95_ratio"] == pytest.approx(2.0)
+    none = paired([{"all_occluded_s": 1.0}], [{"all_occluded_s": 0.0}])["all_occluded_s"]
+    assert none["mean_ratio"] is None and none["p95_ratio"] is None  # divided by 0: no number made up
+    assert paired(base, other)["role_changes"] == {"n": 0, "of": 5}  # type: ignore[arg-type]
+
+
+def test_montecarlo_cli_compares_phasings_run_by_run(tmp_path: Path) -> None:
+    """`--phasing paper,occlusion_aware`: both on the same runs, and the run-by-run comparison issue 17 asks for
+    (all-occluded time, continuity, max |r - R| after convergence) in the table and in montecarlo.json."""
+    out = subprocess.run(CLI + ["montecarlo", "tests/data/phasing.toml", "--runs", "20", "--duration", "60",
+                                "--phasing", "paper,occlusion_aware", "--workers", "1", "-o", str(tmp_path)],
+                         cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "Run by run against paper" in out.stdout and "occlusion_aware" in out.stdout
+    doc = json.loads((tmp_path / "montecarlo.json").read_text())
+    assert doc["variants"] == {"paper": {"law": "vvf", "target_filter": "raw", "phasing": "paper"},
+                               "occlusion_aware": {"law": "vvf", "target_filter": "raw", "phasing": "occlusion_aware"}}
+    assert doc["phasing"] == ["paper", "occlusion_aware"] and doc["paired"]["against"] == "paper"
+    pr, paired_doc = doc["per_run"], doc["paired"]["variants"]["occlusion_aware"]
+    for key in ("all_occluded_s", "continuity", "max_error_after_convergence_m"):
+        d = [b[key] - a[key] for a, b in zip(pr["paper"], pr["occlusion_aware"]) if a[key] is not None and b[key] is not None]
+        got = paired_doc[key]
+        assert got["n"] == len(d) and got["mean_difference"] == pytest.approx(float(np.mean(d)), abs=1e-12), key
+        assert got["larger"] == sum(x > 0 for x in d) and got["smaller"] == sum(x < 0 for x in d), key
+    occ = [r["all_occluded_s"] for r in pr["paper"]], [r["all_occluded_s"] for r in pr["occlusion_aware"]]
+    assert sum(occ[1]) < sum(occ[0])  # the layout's opposite obstacles: the phasing keeps a line of sight
+
+
 def test_montecarlo_cli_compares_laws_on_the_same_seeds(tmp_path: Path) -> None:
     out = subprocess.run(CLI + ["montecarlo", "configs/s3_occlusion.toml", "--runs", "4", "--duration", "200",
                                 "--guidance", "vvf,lvf", "--workers", "2", "-o", str(tmp_path)],
@@ -113,6 +149,8 @@ def test_montecarlo_cli_compares_laws_on_the_same_seeds(tmp_path: Path) -> None:
 @pytest.mark.parametrize(("args", "message"), [
     (["--runs", "0"], "must be a positive integer"),
     (["--guidance", "vvf,warp"], "unknown law 'warp'"),
+    (["--phasing", "paper,sideways"], "unknown 'sideways'"),
+    (["--filter", "cv,cv"], "names a value twice"),
 ])
 def test_montecarlo_bad_arguments_name_the_problem(args: list[str], message: str, tmp_path: Path) -> None:
     out = subprocess.run(CLI + ["montecarlo", "configs/s3_occlusion.toml", *args, "-o", str(tmp_path)],
