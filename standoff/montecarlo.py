@@ -185,7 +185,7 @@ def paired_table(base: str, paired_by_variant: dict[str, dict[str, dict[str, Any
     from standoff.tables import table
 
     def ratio(v: float | None, of: float) -> str:
-        return f"{v:.3g}" if v is not None else "inf" if of > 0 else "—"  # None: the variant's is 0 (and the base's?)
+        return f"{v:.3g}" if v is not None else "inf" if of > 0 else "—"  # None: the variant's is 0; "—": both are
 
     rows = []
     for key, (label, unit) in METRICS.items():
@@ -275,7 +275,7 @@ def main(args: Any) -> int:
     todo = variants(args, sc.uavs[0].guidance.law)
     rnd = Randomise(start_jitter=args.start_jitter, heading_jitter=math.radians(args.heading_jitter))
     per_run: dict[str, list[dict[str, float | None]]] = {}
-    scenarios = {}
+    scenarios: dict[str, Scenario] = {}
     for name, v in todo.items():
         sv = load_scenario(args.config, replace(base, target_filter=v["target_filter"] or base.target_filter,
                                                 phasing=v["phasing"] or base.phasing))

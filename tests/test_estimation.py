@@ -4,6 +4,7 @@ from __future__ import annotations
 from dataclasses import replace
 import math
 from pathlib import Path
+from typing import Any, Callable
 
 import numpy as np
 import pytest
@@ -213,29 +214,25 @@ def test_ct_predict_is_continuous_through_zero_turn_rate() -> None:
     assert np.allclose(P0[:2, 4], [dt * dt / 2 * 1.5, dt * dt / 2 * 3.0])  # the turn rate's column of F
 
 
-def test_ct_filter_equals_stone_soups_extended_kalman_filter_on_a_noisy_turn() -> None:
-    """The whole ct filter (position updates, EKF prediction) against Stone Soup's EKF on the same measurements."""
+def beside_stone_soup(f: FilteredTarget, predictor: Any, steps: int, seed: int, speed: Callable[[float], float],
+                      turn_deg: Callable[[float], float]) -> tuple[np.ndarray, np.ndarray]:
+    """Feed our filter f and Stone Soup's Kalman `predictor` with its KalmanUpdater the same 10 Hz position
+    measurements (6 m noise) of a target at speed(t) [m/s] turning at turn_deg(t) [deg/s]; Stone Soup's track starts
+    from ours after the first. Returns Stone Soup's final state and covariance, in our order of the state."""
     import datetime
 
     from stonesoup.models.measurement.linear import LinearGaussian
-    from stonesoup.models.transition.nonlinear import ConstantTurn
-    from stonesoup.predictor.kalman import ExtendedKalmanPredictor
     from stonesoup.types.detection import Detection
     from stonesoup.types.hypothesis import SingleHypothesis
     from stonesoup.types.state import GaussianState
     from stonesoup.updater.kalman import KalmanUpdater
 
-    p = FilterParams(model="ct", sigma_pos=6.0, measure_heading=False, gate=1e9)
-    f = FilteredTarget(1, p)
-    order = [0, 2, 1, 3, 4]
-    t0 = datetime.datetime(2026, 1, 1)
-    predictor = ExtendedKalmanPredictor(ConstantTurn(linear_noise_coeffs=np.array([p.mode_accel_psd] * 2),
-                                                     turn_noise_coeff=p.turn_psd))
-    updater = KalmanUpdater(LinearGaussian(ndim_state=5, mapping=(0, 2), noise_covar=np.eye(2) * p.sigma_pos ** 2))
-    rng = np.random.default_rng(12)
+    order = [0, 2, 1, 3, 4][:f.p.dim]  # ours [x, y, vx, vy (, w)] <-> Stone Soup's [x, vx, y, vy (, w)]
+    updater = KalmanUpdater(LinearGaussian(ndim_state=f.p.dim, mapping=(0, 2), noise_covar=np.eye(2) * f.p.sigma_pos ** 2))
+    t0, rng = datetime.datetime(2026, 1, 1), np.random.default_rng(seed)
     x = y = h = 0.0
     state = None
-    for k in range(400):
+    for k in range(steps):
         t = 0.1 * k
         z = (x + 6 * rng.normal(), y + 6 * rng.normal())
         f.put_own(TargetState(t, z[0], z[1], 2.5, 0.0, 1))
@@ -247,11 +244,25 @@ def test_ct_filter_equals_stone_soups_extended_kalman_filter_on_a_noisy_turn() -
             pred = predictor.predict(state, timestamp=when)
             state = updater.update(SingleHypothesis(pred, Detection(np.array([[z[0]], [z[1]]]), timestamp=when,
                                                                     measurement_model=updater.measurement_model)))
-        x, y, h = x + 2.5 * math.cos(h) * 0.1, y + 2.5 * math.sin(h) * 0.1, h - math.radians(1.5) * 0.1
+        x, y, h = x + speed(t) * math.cos(h) * 0.1, y + speed(t) * math.sin(h) * 0.1, h + math.radians(turn_deg(t)) * 0.1
+    assert state is not None
+    return np.asarray(state.state_vector, float).ravel()[order], np.asarray(state.covar, float)[np.ix_(order, order)]
+
+
+def test_ct_filter_equals_stone_soups_extended_kalman_filter_on_a_noisy_turn() -> None:
+    """The whole ct filter (position updates, EKF prediction) against Stone Soup's EKF on the same measurements."""
+    from stonesoup.models.transition.nonlinear import ConstantTurn
+    from stonesoup.predictor.kalman import ExtendedKalmanPredictor
+
+    p = FilterParams(model="ct", sigma_pos=6.0, measure_heading=False, gate=1e9)
+    f = FilteredTarget(1, p)
+    predictor = ExtendedKalmanPredictor(ConstantTurn(linear_noise_coeffs=np.array([p.mode_accel_psd] * 2),
+                                                     turn_noise_coeff=p.turn_psd))
+    theirs, theirs_P = beside_stone_soup(f, predictor, 400, 12, lambda t: 2.5, lambda t: -1.5)
+    assert f.track is not None
     ours = f.track.x[0]
-    theirs = np.asarray(state.state_vector, float).ravel()[order]
     assert np.allclose(ours, theirs, rtol=1e-5, atol=1e-4)  # (its finite-difference Jacobian: ~1e-6 relative)
-    assert np.allclose(f.track.P[0], np.asarray(state.covar, float)[np.ix_(order, order)], rtol=1e-3, atol=1e-7)
+    assert np.allclose(f.track.P[0], theirs_P, rtol=1e-3, atol=1e-7)
     assert abs(ours[4] + math.radians(1.5)) < math.radians(0.3)  # and both learnt the turn rate
 
 
@@ -421,3 +432,119 @@ def test_the_agents_one_track_filter_computes_what_the_vectorised_one_does(model
     # A mode held at probability 0 whose likelihood is the larger by far: weighed in logs, not 0/0 (nan) as before
     for reweight in (imm._reweight, lambda mu, ll: single._reweight(mu, list(ll))):
         assert np.array_equal(reweight(np.array([1.0, 0.0]), np.array([-2000.0, 0.0])), [1.0, 0.0])
+
+
+def test_cv_filter_equals_stone_soups_kalman_filter_on_a_noisy_track() -> None:
+    """The cv filter (white-acceleration prediction, Joseph position update) against Stone Soup's Kalman filter on
+    the same measurements of a target that speeds up and turns."""
+    from stonesoup.models.transition.linear import CombinedLinearGaussianTransitionModel, ConstantVelocity
+    from stonesoup.predictor.kalman import KalmanPredictor
+
+    p = FilterParams(model="cv", sigma_pos=6.0, accel_psd=0.02, gate=1e9)
+    f = FilteredTarget(1, p)
+    predictor = KalmanPredictor(CombinedLinearGaussianTransitionModel([ConstantVelocity(p.accel_psd)] * 2))
+    theirs, theirs_P = beside_stone_soup(f, predictor, 600, 13, lambda t: 2.0 + 0.1 * t, lambda t: 2.0 if t > 30.0 else 0.0)
+    assert f.track is not None
+    assert np.allclose(f.track.x[0], theirs, rtol=1e-9, atol=1e-9)
+    assert np.allclose(f.track.P[0], theirs_P, rtol=1e-9, atol=1e-12)
+
+
+def test_covariance_intersection_equals_stone_soups_at_the_weight_it_chooses() -> None:
+    """Our fusion is Stone Soup's CovarianceIntersection (what its ChernoffUpdater applies to Gaussians) at our
+    closed-form weight (Franken & Hupper's improved fast CI), for the 4-state of cv and the 5-state of ct and imm."""
+    from stonesoup.mixturereducer.gaussianmixture import CovarianceIntersection
+    from stonesoup.types.state import GaussianState
+
+    rng = np.random.default_rng(14)
+    for n in (4, 5, 4, 5, 5):
+        A, B = rng.normal(size=(n, n)), rng.normal(size=(n, n)) * rng.uniform(0.2, 5.0)
+        P1, P2 = A @ A.T + 0.1 * np.eye(n), B @ B.T + 0.1 * np.eye(n)
+        x1, x2 = rng.normal(0, 10, n), rng.normal(0, 10, n)
+        x, P, w = covariance_intersection(x1, P1, x2, P2)
+        ss = CovarianceIntersection.merge_components(GaussianState(x1[:, None], P1), GaussianState(x2[:, None], P2),
+                                                     weights=[float(w), 1.0 - float(w)])
+        assert np.allclose(x, np.asarray(ss.state_vector, float).ravel(), rtol=1e-9, atol=1e-9)
+        assert np.allclose(P, np.asarray(ss.covar, float), rtol=1e-9, atol=1e-12)
+        assert 0.0 < w < 1.0
+
+
+def test_imm_equals_an_imm_assembled_from_stone_soups_mode_filters() -> None:
+    """Stone Soup 1.9 has no IMM, so the test assembles one (Blom & Bar-Shalom) around its filters: the chain's
+    transition matrix from the generator's matrix exponential, the mixing by hand, each mode predicted by Stone
+    Soup (the EKF on its ConstantTurn; its Kalman predictor on constant velocity with the turn rate reset to the
+    prior), its innovation from Stone Soup's measurement prediction, the modes reweighted by those likelihoods.
+    Against our imm (position updates only) on a target that turns one way and then the other: the mode
+    probabilities and each mode's state. (Always turning: Stone Soup's finite-difference Jacobian is off near
+    omega = 0, see test_ct_predict_equals_stone_soups_constant_turn_model.)"""
+    import datetime
+
+    from scipy.linalg import expm
+    from scipy.stats import multivariate_normal
+    from stonesoup.base import Property
+    from stonesoup.models.measurement.linear import LinearGaussian
+    from stonesoup.models.transition.linear import (CombinedLinearGaussianTransitionModel, ConstantVelocity,
+                                                    LinearGaussianTransitionModel)
+    from stonesoup.models.transition.nonlinear import ConstantTurn
+    from stonesoup.predictor.kalman import ExtendedKalmanPredictor, KalmanPredictor
+    from stonesoup.types.detection import Detection
+    from stonesoup.types.hypothesis import SingleHypothesis
+    from stonesoup.types.state import GaussianState
+    from stonesoup.updater.kalman import KalmanUpdater
+
+    class TurnRateToPrior(LinearGaussianTransitionModel):
+        """omega' = 0 with variance sigma^2: the CV mode's turn rate on the IMM's 5-state."""
+        sigma: float = Property(doc="[rad/s]")
+
+        def matrix(self, **kwargs):  # type: ignore[no-untyped-def]
+            return np.zeros((1, 1))
+
+        def covar(self, **kwargs):  # type: ignore[no-untyped-def]
+            return np.array([[self.sigma ** 2]])
+
+    p = FilterParams(model="imm", sigma_pos=6.0, measure_heading=False, gate=1e9)
+    f = FilteredTarget(1, p)
+    order = [0, 2, 1, 3, 4]
+    q = p.mode_accel_psd
+    predictors = [KalmanPredictor(CombinedLinearGaussianTransitionModel(
+                      [ConstantVelocity(q), ConstantVelocity(q), TurnRateToPrior(sigma=p.sigma_turn0)])),
+                  ExtendedKalmanPredictor(ConstantTurn(linear_noise_coeffs=np.array([q, q]), turn_noise_coeff=p.turn_psd))]
+    updater = KalmanUpdater(LinearGaussian(ndim_state=5, mapping=(0, 2), noise_covar=np.eye(2) * p.sigma_pos ** 2))
+    a, b = 1.0 / p.sojourn_cv, 1.0 / p.sojourn_ct  # [1/s] cv -> ct, ct -> cv
+    t0, rng, dt = datetime.datetime(2026, 1, 1), np.random.default_rng(15), 0.1
+    Pi = expm(np.array([[-a, a], [b, -b]]) * dt)  # P(mode j after dt | mode i)
+    x = y = h = 0.0
+    mu = xs = Ps = None
+    for k in range(500):
+        t = dt * k
+        z = np.array([x + 6 * rng.normal(), y + 6 * rng.normal()])
+        f.put_own(TargetState(t, z[0], z[1], 2.5, 0.0, 1))
+        when = t0 + datetime.timedelta(seconds=t)
+        if mu is None:
+            assert f.track is not None
+            mu, xs, Ps = f.track.mu.copy(), [f.track.x[m][order] for m in range(2)], [f.track.P[m][np.ix_(order, order)] for m in range(2)]
+        else:
+            c = mu @ Pi
+            new_x, new_P, lik = [], [], []
+            for j in range(2):
+                cond = mu * Pi[:, j] / c[j]  # mu_{i|j}
+                x0 = cond[0] * xs[0] + cond[1] * xs[1]
+                P0 = sum(cond[i] * (Ps[i] + np.outer(xs[i] - x0, xs[i] - x0)) for i in range(2))
+                pred = predictors[j].predict(GaussianState(x0[:, None], P0, timestamp=when - datetime.timedelta(seconds=dt)),
+                                             timestamp=when)
+                mp = updater.predict_measurement(pred)
+                lik.append(multivariate_normal.pdf(z, np.asarray(mp.state_vector, float).ravel(), np.asarray(mp.covar, float)))
+                upd = updater.update(SingleHypothesis(pred, Detection(z[:, None], timestamp=when,
+                                                                      measurement_model=updater.measurement_model),
+                                                      measurement_prediction=mp))
+                new_x.append(np.asarray(upd.state_vector, float).ravel())
+                new_P.append(np.asarray(upd.covar, float))
+            w = c * np.array(lik)
+            mu, xs, Ps = w / w.sum(), new_x, new_P
+        turn = -1.5 if t < 25.0 else 3.0  # [deg/s]
+        x, y, h = x + 2.5 * math.cos(h) * dt, y + 2.5 * math.sin(h) * dt, h + math.radians(turn) * dt
+    assert f.track is not None and mu is not None
+    assert np.allclose(f.track.mu, mu, atol=2e-3), (f.track.mu, mu)
+    for m in range(2):
+        assert np.allclose(f.track.x[m], xs[m][order], rtol=1e-4, atol=1e-3), m  # (its finite-difference Jacobian)
+        assert np.allclose(f.track.P[m], Ps[m][np.ix_(order, order)], rtol=1e-3, atol=1e-6), m
+    assert f.track.x[1][4] == pytest.approx(math.radians(3.0), abs=math.radians(0.6))  # both learnt the new turn

@@ -39,7 +39,7 @@ def pack_cov(P: Array) -> tuple[float, ...]:
     """The upper-triangle entries of a 4x4 (10) or 5x5 (15, with the turn rate) covariance, row by row
     (what a TargetShare carries)."""
     P = np.asarray(P)
-    return tuple(float(v) for v in P[_IU[P.shape[-1]]])
+    return tuple(P[_IU[P.shape[-1]]].tolist())  # Python floats, as the codec wants
 
 
 def unpack_cov(c: tuple[float, ...]) -> Array | None:

@@ -120,7 +120,7 @@ class FilteredTarget:
         tr, x, P = self._at(now)
         imm_track = len(self.p.modes) > 1
         modes = tuple(float(m) for m in tr.mu) if imm_track else ()
-        states = tuple(v for m in range(len(modes)) for v in (*map(float, tr.x[m]), *pack_cov(tr.P[m]))) if imm_track else ()
+        states = tuple(v for m in range(len(modes)) for v in (*tr.x[m].tolist(), *pack_cov(tr.P[m]))) if imm_track else ()
         return TargetState(now, float(x[0]), float(x[1]), float(math.hypot(x[2], x[3])),
                            float(math.atan2(x[3], x[2])), self.uav_id, pack_cov(P), float(imm.turn_rate(x)), modes, states)
 
