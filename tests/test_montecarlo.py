@@ -166,7 +166,7 @@ def test_s4_filter_meets_the_goal_and_beats_raw_measurements() -> None:
     for u, m in cv["uav"].items():
         assert m["window_error_m"]["250-350"] <= 24.0, u
         assert m["window_error_m"]["800-1000"] <= 8.0, u
-    raw = run("s4_noisy", "vvf")[1]  # the run test_scenarios checks (cached)
+    raw = run("s4_noisy", "vvf")[1]  # the run test_scenarios checks (cached only if that file ran in this worker)
     assert raw["target_filter"] == "raw" and cv["target_filter"] == "cv"
     for u in cv["uav"]:
         assert cv["uav"][u]["window_error_m"]["800-1000"] < 0.5 * raw["uav"][u]["window_error_m"]["800-1000"]
