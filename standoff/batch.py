@@ -284,17 +284,18 @@ def run_batch(sc: Scenario, runs: int, seed: int, rnd: Randomise = Randomise(),
             peer_all = ~any_last(~(alive_rs | ~not_self[None])) & (n > 1)
             slave = (master != 0) & (master != ids_a[None])
             send = meas_ok & observable & (~slave | mode_dual | ~peer_all)
+        if filtered:  # the tracks at t: what a share carries and what guidance steers on (no track: over 0 s)
+            has = np.isfinite(f_t)
+            at_t = imm.predict(ftr, np.where(has, np.maximum(t - f_t, 0.0), 0.0), fp)
         if send.any():
             if filtered:
-                dt_f = np.where(np.isfinite(f_t), np.maximum(t - f_t, 0.0), 0.0)  # no track: any (inf gave nan warnings)
-                pending_share = (send, imm.predict(ftr, dt_f, fp), np.full((N, n), t))
+                pending_share = (send, at_t, np.full((N, n), t))
             else:
                 pending_share = (send, np.stack([np.full((N, n), t), mx, my, ms, mh], -1), np.zeros(0))
 
         # 5. the state guidance steers on
         if filtered:
-            has = np.isfinite(f_t)
-            ex, _ = imm.combine(imm.predict(ftr, np.where(has, np.maximum(t - f_t, 0.0), 0.0), fp))
+            ex, _ = imm.combine(at_t)
             est_p, est_v = ex[..., :2], ex[..., 2:4]
             age = t - np.maximum(last_own, last_shared)
         else:

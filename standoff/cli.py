@@ -12,7 +12,7 @@ from typing import Any, Callable, Sequence
 from agents.guidance.params import LAWS
 from configs.scenario import ConfigError, load_scenario
 from runtime.errors import EndpointError
-from standoff.scenario_args import add_scenario_args, overrides_of, positive_float
+from standoff.scenario_args import add_scenario_args, choice_list, overrides_of, positive_float
 
 
 def lazy(module: str, function: str = "main") -> Callable[[argparse.Namespace], int]:
@@ -41,12 +41,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
 
 def cmd_montecarlo(args: argparse.Namespace) -> int:
-    from agents.guidance.params import LAWS as _laws
     from standoff.montecarlo import main as mc_main
 
-    for law in (args.guidance or "").split(","):
-        if law.strip() and law.strip() not in _laws:
-            raise SystemExit(f"standoff montecarlo: --guidance: unknown law {law.strip()!r}; one of {', '.join(_laws)}")
     return mc_main(args)
 
 
@@ -134,7 +130,8 @@ def build_parser() -> argparse.ArgumentParser:
     mc = sub.add_parser("montecarlo", help="N randomised runs vectorised in numpy: statistics table and histograms")
     mc.add_argument("config", help="scenario TOML file")
     mc.add_argument("--runs", type=_positive_int, default=100, help="runs per variant (default 100)")
-    mc.add_argument("--guidance", help="law, or laws to compare on identical seeds, comma-separated (e.g. vvf,lvf)")
+    mc.add_argument("--guidance", type=choice_list("guidance", LAWS, "law"),
+                    help="law, or laws to compare on identical seeds, comma-separated (e.g. vvf,lvf)")
     add_scenario_args(mc, duration=False, compare=True)
     mc.add_argument("--seed", type=int, default=0, help="base seed of the start states and sensor noise")
     mc.add_argument("--start-jitter", type=float, default=100.0, metavar="M", help="UAV starts drawn in a disc of this radius [m]")

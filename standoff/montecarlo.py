@@ -12,7 +12,7 @@ import json
 import math
 import os
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, replace
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Callable
 
@@ -251,16 +251,17 @@ def histograms(per_run_by_law: dict[str, list[dict[str, float | None]]], path: P
 
 def variants(args: Any, configured_law: str) -> dict[str, dict[str, str | None]]:
     """The variants to run on the same seeds: every combination of the laws (--guidance), filters (--filter) and
-    phasings (--phasing) named, labelled by the values that differ between them (the law when nothing does)."""
-    laws = [x.strip() for x in args.guidance.split(",")] if args.guidance else [configured_law]
-    filters: tuple[str | None, ...] = args.filter if isinstance(args.filter, tuple) else (args.filter,)
-    phasings: tuple[str | None, ...] = args.phasing if isinstance(args.phasing, tuple) else (args.phasing,)
+    phasings (--phasing) named (tuples, from scenario_args.choice_list), labelled by the values of the flags that
+    name several (the law when none does)."""
+    laws: tuple[str, ...] = args.guidance or (configured_law,)
+    filters: tuple[str | None, ...] = args.filter or (None,)  # None: the config's
+    phasings: tuple[str | None, ...] = args.phasing or (None,)
     out: dict[str, dict[str, str | None]] = {}
     for law in laws:  # (a law the scenario cannot batch is refused by montecarlo(), before any worker starts)
         for f in filters:
             for ph in phasings:
-                shown = [v for v, many in ((law, len(laws) > 1), (f, len(filters) > 1), (ph, len(phasings) > 1)) if many]
-                out[" ".join(x for x in shown if x) or law] = {"law": law, "target_filter": f, "phasing": ph}
+                shown = [str(v) for v, axis in ((law, laws), (f, filters), (ph, phasings)) if len(axis) > 1]
+                out[" ".join(shown) or law] = {"law": law, "target_filter": f, "phasing": ph}
     return out
 
 
@@ -270,17 +271,13 @@ def main(args: Any) -> int:
     from standoff.scenario_args import overrides_of
     from standoff.tables import Progress
 
-    base = overrides_of(args)  # --duration, --set, and --filter / --phasing where they name one value
-    sc = load_scenario(args.config, base)
+    sc = load_scenario(args.config, overrides_of(args))  # --duration, --set (the variants' flags: below)
     todo = variants(args, sc.uavs[0].guidance.law)
     rnd = Randomise(start_jitter=args.start_jitter, heading_jitter=math.radians(args.heading_jitter))
     per_run: dict[str, list[dict[str, float | None]]] = {}
-    scenarios: dict[str, Scenario] = {}
+    scenarios = {name: sc.with_overrides(v["target_filter"], v["phasing"]) for name, v in todo.items()}
     for name, v in todo.items():
-        sv = load_scenario(args.config, replace(base, target_filter=v["target_filter"] or base.target_filter,
-                                                phasing=v["phasing"] or base.phasing))
-        scenarios[name] = sv
-        per_run[name] = montecarlo(sv, args.runs, args.seed, v["law"], rnd,
+        per_run[name] = montecarlo(scenarios[name], args.runs, args.seed, v["law"], rnd,
                                    args.workers, args.chunk, Progress(f"{sc.name} {name} x{args.runs}"))
     stats = {name: statistics(pr) for name, pr in per_run.items()}
     first, *others = per_run

@@ -18,13 +18,15 @@ def positive_float(v: str) -> float:
     return x
 
 
-def choice_list(flag: str, choices: tuple[str, ...]) -> Callable[[str], tuple[str, ...]]:
-    """An argparse type: one of `choices`, or several comma-separated (variants to compare), each checked."""
+def choice_list(flag: str, choices: tuple[str, ...], noun: str = "") -> Callable[[str], tuple[str, ...]]:
+    """An argparse type: one of `choices`, or several comma-separated (variants to compare), each checked; `noun`
+    names what a bad one is in the message ("unknown law 'warp'")."""
     def parse(v: str) -> tuple[str, ...]:
         items = tuple(x.strip() for x in v.split(","))
         for x in items:
             if x not in choices:
-                raise argparse.ArgumentTypeError(f"unknown {x!r}; one of {', '.join(choices)} (comma-separated to compare)")
+                what = f"{noun} " if noun else ""
+                raise argparse.ArgumentTypeError(f"unknown {what}{x!r}; one of {', '.join(choices)} (comma-separated to compare)")
         if len(set(items)) != len(items):
             raise argparse.ArgumentTypeError(f"{v!r} names a value twice")
         return items

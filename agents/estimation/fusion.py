@@ -20,12 +20,9 @@ _DIM_OF = {10: 4, 15: 5}  # entries of the upper triangle -> dimension
 
 def covariance_intersection(x1: Array, P1: Array, x2: Array, P2: Array) -> tuple[Array, Array, Array]:
     """(x, P, w) fused from two estimates (..., 4) / (..., 4, 4) of unknown correlation."""
-    if P1.shape == P2.shape:  # one call each for both (numpy's per-call cost is most of it on one track)
-        I1, I2 = np.linalg.inv(np.stack([P1, P2]))
-        d1, d2, d12 = np.linalg.det(np.stack([I1, I2, I1 + I2]))
-    else:
-        I1, I2 = np.linalg.inv(P1), np.linalg.inv(P2)
-        d1, d2, d12 = np.linalg.det(I1), np.linalg.det(I2), np.linalg.det(I1 + I2)
+    # one call each for both inputs (numpy's per-call cost is most of the work on one track)
+    I1, I2 = np.linalg.inv(np.stack(np.broadcast_arrays(P1, P2)))
+    d1, d2, d12 = np.linalg.det(np.stack([I1, I2, I1 + I2]))
     w = np.clip((d1 - d2 + d12) / (2.0 * d12), 0.0, 1.0)
     wi = w[..., None, None]
     Iinv = wi * I1 + (1.0 - wi) * I2

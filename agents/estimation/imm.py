@@ -104,7 +104,8 @@ def _predict_none(tr: Track, dt: Array, p: FilterParams) -> Track:
     is the identity (no time to switch; with every mode probable, a mode is mixed only with itself), so is
     each model's step, except that the CV mode of a 5-state sets its turn rate to 0 and its spread to
     sigma_turn0, uncorrelated, as cv5_predict always does. (An agent asks for its track at the time the
-    track holds three times in five: the estimate it steers on, its uncertainty and its share.)"""
+    track holds three times in five: the estimate it steers on, its uncertainty and its share. The one-track
+    filter, agents/estimation/single.py, calls it too.)"""
     mu, x, P = tr
     lead = np.broadcast_shapes(mu.shape[:-1], dt.shape)
     if p.dim == 5 and "cv" in p.modes:
@@ -114,9 +115,10 @@ def _predict_none(tr: Track, dt: Array, p: FilterParams) -> Track:
         P[..., k, 4, :] = 0.0
         P[..., k, :, 4] = 0.0
         P[..., k, 4, 4] = p.sigma_turn0 ** 2
-    if lead != mu.shape[:-1]:
-        x = np.broadcast_to(x, lead + x.shape[-2:]).copy()
-        P = np.broadcast_to(P, lead + P.shape[-3:]).copy()
+    if lead == mu.shape[:-1]:  # (one track, or dt of the track's shape: nothing to broadcast)
+        return Track(mu, x, P)
+    x = np.broadcast_to(x, lead + x.shape[-2:]).copy()
+    P = np.broadcast_to(P, lead + P.shape[-3:]).copy()
     return Track(np.broadcast_to(mu, lead + mu.shape[-1:]), x, P)
 
 

@@ -26,6 +26,7 @@ from agents.estimation.update import STALE_OWN
 from agents.geometry import Array
 
 _EYE5 = np.eye(5)
+_NO_TIME = np.zeros(())  # [s] a step of 0 s, as imm._predict_none takes it
 _SQRT2 = math.sqrt(2.0)
 _SQRT2PI = math.sqrt(2.0 * math.pi)
 
@@ -94,15 +95,8 @@ def predict(tr: Track, dt: float, p: FilterParams) -> Track:
     """imm.predict of one track over dt [s]: mix the modes through the chain, then each by its model."""
     mu, x, P = tr
     M = len(p.modes)
-    if dt == 0.0 and all(m > 0.0 for m in mu):  # imm._predict_none: the CV mode's turn-rate reset is all it does
-        if p.dim == 5 and "cv" in p.modes:
-            k = p.modes.index("cv")
-            x, P = x.copy(), P.copy()
-            x[k, 4] = 0.0
-            P[k, 4, :] = 0.0
-            P[k, :, 4] = 0.0
-            P[k, 4, 4] = p.sigma_turn0 ** 2
-        return Track(mu, x, P)
+    if dt == 0.0 and all(m > 0.0 for m in mu):  # the CV mode's turn-rate reset is all a step of 0 s does
+        return imm._predict_none(tr, _NO_TIME, p)
     if M > 1:  # imm.transition and the mixing, on floats
         a, b = 1.0 / p.sojourn_cv, 1.0 / p.sojourn_ct
         e = math.exp(-(a + b) * dt)
